@@ -1,0 +1,107 @@
+//! The one place that talks to the adapter: instance, adapter, device, error scope.
+//!
+//! Everything runs against `wgpu::Limits::default()` so the same code fits lavapipe natively and the
+//! browser's WebGPU (SwiftShader included).
+
+use thiserror::Error;
+
+/// Why a GPU context could not be made or a GPU command failed.
+#[derive(Debug, Error)]
+pub enum GpuError {
+    /// No adapter at all: natively a missing Vulkan driver, in the browser no WebGPU.
+    #[error(
+        "no GPU adapter found ({0}). Natively install a Vulkan driver (Debian: apt-get install mesa-vulkan-drivers \
+         gives the lavapipe software rasterizer); in a browser enable WebGPU (Chrome/Edge 113+, or \
+         --enable-unsafe-webgpu for headless Chromium)"
+    )]
+    NoAdapter(String),
+    /// The adapter refused a device with the default limits.
+    #[error("the GPU adapter refused a device with WebGPU's default limits: {0}")]
+    Device(String),
+    /// A validation or out-of-memory error reported by wgpu.
+    #[error("GPU command failed: {0}")]
+    Command(String),
+    /// Mapping a buffer for readback failed.
+    #[error("reading a GPU buffer back failed: {0}")]
+    Readback(String),
+    /// The request does not fit the device limits.
+    #[error("{0}")]
+    Limits(String),
+}
+
+/// A device and queue with the limits the code was written for.
+#[derive(Debug, Clone)]
+pub struct GpuContext {
+    /// The logical device.
+    pub device: wgpu::Device,
+    /// Its queue.
+    pub queue: wgpu::Queue,
+    /// What the adapter says about itself (name, backend, device type).
+    pub adapter_info: wgpu::AdapterInfo,
+    /// The limits the device was created with: `wgpu::Limits::default()`.
+    pub limits: wgpu::Limits,
+}
+
+impl GpuContext {
+    /// Finds an adapter (Vulkan natively, WebGPU on wasm32) and opens a device with default limits.
+    pub async fn new() -> Result<Self, GpuError> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = if cfg!(target_arch = "wasm32") {
+            wgpu::Backends::BROWSER_WEBGPU
+        } else {
+            wgpu::Backends::VULKAN
+        };
+        let instance = wgpu::Instance::new(desc);
+        let adapter = instance
+            .request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::HighPerformance,
+                force_fallback_adapter: false,
+                compatible_surface: None,
+            })
+            .await
+            .map_err(|e| GpuError::NoAdapter(e.to_string()))?;
+        let limits = wgpu::Limits::default();
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("refpose"),
+                required_features: wgpu::Features::empty(),
+                required_limits: limits.clone(),
+                experimental_features: wgpu::ExperimentalFeatures::disabled(),
+                memory_hints: wgpu::MemoryHints::Performance,
+                trace: wgpu::Trace::Off,
+            })
+            .await
+            .map_err(|e| GpuError::Device(e.to_string()))?;
+        Ok(Self {
+            device,
+            queue,
+            adapter_info: adapter.get_info(),
+            limits,
+        })
+    }
+
+    /// Blocking constructor for the CLI and native tests.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn new_blocking() -> Result<Self, GpuError> {
+        pollster::block_on(Self::new())
+    }
+
+    /// One line that says which adapter runs the work, for logs and benchmark reports.
+    pub fn describe(&self) -> String {
+        let i = &self.adapter_info;
+        format!("{} ({:?}, {:?}, driver {})", i.name, i.backend, i.device_type, i.driver_info)
+    }
+
+    /// Runs `f` inside validation and out-of-memory error scopes and turns a caught error into `GpuError`.
+    pub async fn scoped<T>(&self, f: impl FnOnce() -> T) -> Result<T, GpuError> {
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let out = f();
+        let v = validation.pop().await;
+        let o = oom.pop().await;
+        match v.or(o) {
+            Some(e) => Err(GpuError::Command(e.to_string())),
+            None => Ok(out),
+        }
+    }
+}

@@ -1,0 +1,8 @@
+//! GPU side of the pipeline (wgpu: Vulkan natively, WebGPU in the browser).
+
+pub mod atlas;
+pub mod context;
+pub mod readback;
+
+pub use atlas::AtlasLayout;
+pub use context::{GpuContext, GpuError};

@@ -1,0 +1,7 @@
+//! refpose: relative 3D rotation of an unseen object between one RGB-D reference and one RGB query,
+//! by render-and-compare (semantic maps + a 2.5D mesh of the reference + a differentiable renderer).
+//!
+//! The modules follow the data: capture -> crops/features/mesh -> render -> loss -> search/refine -> report.
+
+pub mod cpu;
+pub mod gpu;
