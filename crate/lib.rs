@@ -3,5 +3,15 @@
 //!
 //! The modules follow the data: capture -> crops/features/mesh -> render -> loss -> search/refine -> report.
 
+pub mod capture;
 pub mod cpu;
+pub mod crop;
+mod error;
+pub mod geometry;
 pub mod gpu;
+pub mod mesh;
+pub mod picture;
+pub mod protocol;
+pub mod render;
+
+pub use error::Error;

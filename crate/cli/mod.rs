@@ -1,12 +1,21 @@
 //! Subcommands. Each lives in its own file; this one only parses and dispatches.
 
+mod bench_render;
+mod demo;
+mod pair_args;
+mod render;
+
 use clap::{Parser, Subcommand};
 
 /// Errors of the command line: any layer's error, shown with its message.
 pub(crate) type CliResult = Result<(), Box<dyn std::error::Error>>;
 
 #[derive(Parser)]
-#[command(name = "refpose", version, about = "Relative 3D rotation of an unseen object from one RGB-D reference and one RGB query")]
+#[command(
+    name = "refpose",
+    version,
+    about = "Relative 3D rotation of an unseen object from one RGB-D reference and one RGB query"
+)]
 pub(crate) struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -14,6 +23,10 @@ pub(crate) struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run on the bundled sample pair and write the pictures of each stage.
+    Demo(demo::DemoArgs),
+    /// Render a reference mesh at another image's ground-truth pose, beside that image's crop.
+    Render(render::RenderArgs),
     /// Benchmarks (renders or loss evaluations per second).
     Bench {
         #[command(subcommand)]
@@ -22,10 +35,17 @@ enum Command {
 }
 
 #[derive(Subcommand)]
-enum BenchTarget {}
+enum BenchTarget {
+    /// Renders per second of an LM-O mesh, batched and unbatched.
+    Render(bench_render::BenchRenderArgs),
+}
 
 pub(crate) fn run(cli: Cli) -> CliResult {
     match cli.command {
-        Command::Bench { target } => match target {},
+        Command::Demo(a) => demo::run(a),
+        Command::Render(a) => render::run(a),
+        Command::Bench { target } => match target {
+            BenchTarget::Render(a) => bench_render::run(a),
+        },
     }
 }

@@ -19,7 +19,12 @@ impl AtlasLayout {
     /// The widest layout of `count` tiles that fits `max_dim` (the device's max 2D texture size).
     /// Returns `None` if not even one tile fits.
     pub fn fit(tile_width: u32, tile_height: u32, count: u32, max_dim: u32) -> Option<Self> {
-        if tile_width == 0 || tile_height == 0 || tile_width > max_dim || tile_height > max_dim || count == 0 {
+        if tile_width == 0
+            || tile_height == 0
+            || tile_width > max_dim
+            || tile_height > max_dim
+            || count == 0
+        {
             return None;
         }
         let max_cols = max_dim / tile_width;
@@ -41,12 +46,18 @@ impl AtlasLayout {
 
     /// Atlas texture size in pixels.
     pub fn size(&self) -> (u32, u32) {
-        (self.columns * self.tile_width, self.rows() * self.tile_height)
+        (
+            self.columns * self.tile_width,
+            self.rows() * self.tile_height,
+        )
     }
 
     /// Pixel origin (x, y) of tile `i`.
     pub fn origin(&self, i: u32) -> (u32, u32) {
-        ((i % self.columns) * self.tile_width, (i / self.columns) * self.tile_height)
+        (
+            (i % self.columns) * self.tile_width,
+            (i / self.columns) * self.tile_height,
+        )
     }
 }
 

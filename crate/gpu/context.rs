@@ -57,6 +57,7 @@ impl GpuContext {
                 power_preference: wgpu::PowerPreference::HighPerformance,
                 force_fallback_adapter: false,
                 compatible_surface: None,
+                ..Default::default()
             })
             .await
             .map_err(|e| GpuError::NoAdapter(e.to_string()))?;
@@ -86,10 +87,28 @@ impl GpuContext {
         pollster::block_on(Self::new())
     }
 
+    /// Resolves when all submitted work has finished (natively a blocking poll; on the web a callback).
+    pub async fn wait_idle(&self) -> Result<(), GpuError> {
+        let (tx, rx) = futures_channel::oneshot::channel();
+        self.queue.on_submitted_work_done(move || {
+            // A dropped receiver means nobody waits any more.
+            let _ = tx.send(());
+        });
+        #[cfg(not(target_arch = "wasm32"))]
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| GpuError::Command(e.to_string()))?;
+        rx.await
+            .map_err(|_| GpuError::Command("the device was lost".into()))
+    }
+
     /// One line that says which adapter runs the work, for logs and benchmark reports.
     pub fn describe(&self) -> String {
         let i = &self.adapter_info;
-        format!("{} ({:?}, {:?}, driver {})", i.name, i.backend, i.device_type, i.driver_info)
+        format!(
+            "{} ({:?}, {:?}, driver {})",
+            i.name, i.backend, i.device_type, i.driver_info
+        )
     }
 
     /// Runs `f` inside validation and out-of-memory error scopes and turns a caught error into `GpuError`.

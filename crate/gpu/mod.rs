@@ -6,3 +6,4 @@ pub mod readback;
 
 pub use atlas::AtlasLayout;
 pub use context::{GpuContext, GpuError};
+pub mod raster;

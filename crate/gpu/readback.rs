@@ -4,7 +4,11 @@
 use super::context::{GpuContext, GpuError};
 
 /// Copies `size` bytes of `src` (COPY_SRC) into a staging buffer and returns them.
-pub async fn read_buffer(ctx: &GpuContext, src: &wgpu::Buffer, size: u64) -> Result<Vec<u8>, GpuError> {
+pub async fn read_buffer(
+    ctx: &GpuContext,
+    src: &wgpu::Buffer,
+    size: u64,
+) -> Result<Vec<u8>, GpuError> {
     let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("readback staging"),
         size,
@@ -31,13 +35,21 @@ pub async fn map_and_read(ctx: &GpuContext, staging: &wgpu::Buffer) -> Result<Ve
     rx.await
         .map_err(|_| GpuError::Readback("the map callback was dropped".into()))?
         .map_err(|e| GpuError::Readback(e.to_string()))?;
-    let out = staging.slice(..).get_mapped_range().to_vec();
+    let out = staging
+        .slice(..)
+        .get_mapped_range()
+        .map_err(|e| GpuError::Readback(e.to_string()))?
+        .to_vec();
     staging.unmap();
     Ok(out)
 }
 
 /// Reads a buffer of `f32` values.
-pub async fn read_f32(ctx: &GpuContext, src: &wgpu::Buffer, count: usize) -> Result<Vec<f32>, GpuError> {
+pub async fn read_f32(
+    ctx: &GpuContext,
+    src: &wgpu::Buffer,
+    count: usize,
+) -> Result<Vec<f32>, GpuError> {
     let bytes = read_buffer(ctx, src, (count * 4) as u64).await?;
     Ok(bytemuck::cast_slice(&bytes).to_vec())
 }

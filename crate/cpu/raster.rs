@@ -1,0 +1,168 @@
+//! CPU twin of `shaders/raster.wgsl` plus the fixed-function steps the GPU does for it (clip -> viewport,
+//! edge functions with a top-left rule at pixel centres, depth test `Less`, facing).
+//!
+//! Written to read like the shader (same names, same float order), so GPU-vs-CPU differences come only
+//! from the GPU's fixed-point vertex snapping and its tie-breaking on edges through pixel centres.
+//! One deliberate difference: a triangle with a vertex in front of the near plane is dropped whole
+//! instead of being clipped (objects are never that close to the camera).
+#![allow(clippy::needless_range_loop)] // index loops mirror the WGSL
+
+use crate::mesh::Mesh;
+use crate::render::{CameraUniform, Culling, PoseUniform, Rendered};
+use glam::{Vec2, Vec3, Vec4};
+
+/// As `to_clip` in the shader.
+fn to_clip(camera: &CameraUniform, p: Vec3) -> Vec4 {
+    let u = camera.fx * p.x / p.z + camera.cx;
+    let v = camera.fy * p.y / p.z + camera.cy;
+    let ndc_x = 2.0 * (u + 0.5) / camera.width - 1.0;
+    let ndc_y = 1.0 - 2.0 * (v + 0.5) / camera.height;
+    let ndc_z = camera.far / (camera.far - camera.near) * (1.0 - camera.near / p.z);
+    Vec4::new(ndc_x * p.z, ndc_y * p.z, ndc_z * p.z, p.z)
+}
+
+/// As `vs_main`: the clip position of one vertex.
+fn vs_main(camera: &CameraUniform, pose: &PoseUniform, position: Vec3) -> Vec4 {
+    let row = |r: [f32; 4]| Vec3::new(r[0], r[1], r[2]);
+    let p = Vec3::new(
+        row(pose.rows[0]).dot(position),
+        row(pose.rows[1]).dot(position),
+        row(pose.rows[2]).dot(position),
+    ) + row(pose.t);
+    to_clip(camera, p)
+}
+
+/// Clip -> framebuffer (y down, pixel (i, j) centred at (i + 0.5, j + 0.5)) and depth.
+fn viewport(camera: &CameraUniform, clip: Vec4) -> (Vec2, f32) {
+    let ndc = clip / clip.w;
+    let fb = Vec2::new(
+        (ndc.x + 1.0) * 0.5 * camera.width,
+        (1.0 - ndc.y) * 0.5 * camera.height,
+    );
+    (fb, ndc.z)
+}
+
+/// Edge function of p against edge a -> b; positive on the inner side of a triangle with positive area.
+fn edge(a: Vec2, b: Vec2, p: Vec2) -> f32 {
+    (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x)
+}
+
+/// Top-left rule: of the two triangles sharing an edge (a -> b in one, b -> a in the other), exactly one
+/// owns the pixel centres that lie on it.
+fn owns_edge(a: Vec2, b: Vec2) -> bool {
+    (a.y == b.y && b.x > a.x) || b.y < a.y
+}
+
+/// Renders `mesh` under `pose` with the camera, like one tile of the GPU atlas.
+pub fn render(
+    mesh: &Mesh,
+    camera: &CameraUniform,
+    pose: &PoseUniform,
+    culling: Culling,
+) -> Rendered {
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let mut out = Rendered {
+        width: w as u32,
+        height: h as u32,
+        rgb: vec![[0.0; 4]; w * h],
+        sem: vec![[0.0; 4]; w * h],
+    };
+    let mut depth_buffer = vec![1.0f32; w * h];
+    let clips: Vec<Vec4> = mesh
+        .positions
+        .iter()
+        .map(|&p| vs_main(camera, pose, Vec3::from(p)))
+        .collect();
+    for tri in &mesh.triangles {
+        let c = tri.map(|i| clips[i as usize]);
+        if c.iter().any(|c| c.w <= camera.near) {
+            continue;
+        }
+        let mut s = [Vec2::ZERO; 3];
+        let mut d = [0.0f32; 3];
+        for k in 0..3 {
+            (s[k], d[k]) = viewport(camera, c[k]);
+        }
+        let area = edge(s[0], s[1], s[2]);
+        if area == 0.0 {
+            continue;
+        }
+        // Positive area in y-down framebuffer coordinates is the mesh's front side.
+        let front = area > 0.0;
+        if culling == Culling::True && !front {
+            continue;
+        }
+        // Orient the triangle positively so the inside test is one sign.
+        let (order, area) = if front {
+            ([0, 1, 2], area)
+        } else {
+            ([0, 2, 1], -area)
+        };
+        let v = order.map(|k| s[k]);
+        let x0 = (v.iter().map(|p| p.x).fold(f32::MAX, f32::min) - 0.5)
+            .ceil()
+            .max(0.0) as usize;
+        let y0 = (v.iter().map(|p| p.y).fold(f32::MAX, f32::min) - 0.5)
+            .ceil()
+            .max(0.0) as usize;
+        let x1 = ((v.iter().map(|p| p.x).fold(f32::MIN, f32::max) - 0.5).floor() as i64)
+            .min(w as i64 - 1);
+        let y1 = ((v.iter().map(|p| p.y).fold(f32::MIN, f32::max) - 0.5).floor() as i64)
+            .min(h as i64 - 1);
+        if x1 < 0 || y1 < 0 {
+            continue;
+        }
+        let owns = [
+            owns_edge(v[1], v[2]),
+            owns_edge(v[2], v[0]),
+            owns_edge(v[0], v[1]),
+        ];
+        for y in y0..=y1 as usize {
+            for x in x0..=x1 as usize {
+                let p = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
+                let e = [
+                    edge(v[1], v[2], p),
+                    edge(v[2], v[0], p),
+                    edge(v[0], v[1], p),
+                ];
+                if (0..3).any(|k| e[k] < 0.0 || (e[k] == 0.0 && !owns[k])) {
+                    continue;
+                }
+                // Barycentrics of the original vertex order.
+                let mut b = [0.0f32; 3];
+                for k in 0..3 {
+                    b[order[k]] = e[k] / area;
+                }
+                let z = b[0] * d[0] + b[1] * d[1] + b[2] * d[2];
+                let i = y * w + x;
+                if !(0.0..=1.0).contains(&z) || z >= depth_buffer[i] {
+                    continue;
+                }
+                depth_buffer[i] = z;
+                (out.rgb[i], out.sem[i]) = fs_main(camera, mesh, tri, b, front);
+            }
+        }
+    }
+    out
+}
+
+/// As `fs_main`: affine (screen-space) interpolation of the attributes; background where back-facing.
+fn fs_main(
+    camera: &CameraUniform,
+    mesh: &Mesh,
+    tri: &[u32; 3],
+    b: [f32; 3],
+    front: bool,
+) -> ([f32; 4], [f32; 4]) {
+    if !(front || camera.shade_back == 1) {
+        return ([0.0; 4], [0.0; 4]);
+    }
+    let mut a = [0.0f32; 6];
+    for k in 0..3 {
+        let attr = mesh.attributes[tri[k] as usize];
+        for c in 0..6 {
+            a[c] += b[k] * attr[c];
+        }
+    }
+    ([a[0], a[1], a[2], 1.0], [a[3], a[4], a[5], 1.0])
+}

@@ -1,0 +1,20 @@
+//! The library's error: one variant per layer, each carrying that layer's message.
+
+use thiserror::Error;
+
+/// Any failure of the pipeline.
+#[derive(Debug, Error)]
+pub enum Error {
+    /// Reading or validating inputs.
+    #[error(transparent)]
+    Capture(#[from] crate::capture::CaptureError),
+    /// Cropping.
+    #[error(transparent)]
+    Crop(#[from] crate::crop::CropError),
+    /// Building the mesh.
+    #[error(transparent)]
+    Mesh(#[from] crate::mesh::MeshError),
+    /// GPU work.
+    #[error(transparent)]
+    Gpu(#[from] crate::gpu::GpuError),
+}

@@ -1,0 +1,7 @@
+//! Cameras, image-plane affines, rotations and poses.
+
+pub mod camera;
+pub mod rotation;
+
+pub use camera::{Affine2, Intrinsics};
+pub use rotation::{geodesic_deg, Pose};

@@ -1,0 +1,380 @@
+//! The render pipeline of `shaders/raster.wgsl`: many poses of one mesh per submission, pose `i` into tile
+//! `i` of an atlas (one render pass, one draw per pose with its own viewport).
+
+use super::atlas::AtlasLayout;
+use super::context::{GpuContext, GpuError};
+use super::readback;
+use crate::geometry::{Intrinsics, Pose};
+use crate::mesh::Mesh;
+use crate::render::{CameraUniform, Culling, PoseUniform, Rendered};
+use wgpu::util::DeviceExt;
+
+/// Poses per draw batch: the size of the pose uniform array in the shader (64 KiB of uniforms).
+pub const MAX_POSES: u32 = 1024;
+/// Colour format of both attribute targets (renderable and readable as unfilterable float everywhere).
+pub const ATTRIBUTE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
+const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+/// Floats per vertex: position, RGB, semantic.
+const VERTEX_FLOATS: usize = 9;
+
+/// A mesh uploaded to the GPU.
+#[derive(Debug)]
+pub struct GpuMesh {
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    index_count: u32,
+}
+
+impl GpuMesh {
+    /// Uploads positions, attributes and triangles.
+    pub fn new(ctx: &GpuContext, mesh: &Mesh) -> Self {
+        let mut data = Vec::with_capacity(mesh.positions.len() * VERTEX_FLOATS);
+        for (p, a) in mesh.positions.iter().zip(&mesh.attributes) {
+            data.extend_from_slice(p);
+            data.extend_from_slice(a);
+        }
+        let vertices = ctx
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("mesh vertices"),
+                contents: bytemuck::cast_slice(&data),
+                usage: wgpu::BufferUsages::VERTEX,
+            });
+        let indices = ctx
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("mesh indices"),
+                contents: bytemuck::cast_slice(&mesh.triangles),
+                usage: wgpu::BufferUsages::INDEX,
+            });
+        Self {
+            vertices,
+            indices,
+            index_count: mesh.triangles.len() as u32 * 3,
+        }
+    }
+}
+
+/// The atlas textures a batch renders into; the loss kernels read `rgb` and `sem` directly.
+#[derive(Debug)]
+pub struct RenderTargets {
+    /// Tile layout.
+    pub layout: AtlasLayout,
+    /// RGB + coverage, `ATTRIBUTE_FORMAT`.
+    pub rgb: wgpu::Texture,
+    /// Semantic + coverage, `ATTRIBUTE_FORMAT`.
+    pub sem: wgpu::Texture,
+    depth: wgpu::Texture,
+}
+
+impl RenderTargets {
+    /// Targets for up to `count` tiles of `width` x `height` (fewer if the texture size limit says so:
+    /// check `layout.capacity`).
+    pub fn new(ctx: &GpuContext, width: u32, height: u32, count: u32) -> Result<Self, GpuError> {
+        let max = ctx.limits.max_texture_dimension_2d;
+        let layout =
+            AtlasLayout::fit(width, height, count.min(MAX_POSES), max).ok_or_else(|| {
+                GpuError::Limits(format!(
+                    "a {width}x{height} render does not fit the {max} px texture limit"
+                ))
+            })?;
+        let (w, h) = layout.size();
+        let make = |label, format, usage| {
+            ctx.device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size: wgpu::Extent3d {
+                    width: w,
+                    height: h,
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            })
+        };
+        let colour = wgpu::TextureUsages::RENDER_ATTACHMENT
+            | wgpu::TextureUsages::TEXTURE_BINDING
+            | wgpu::TextureUsages::COPY_SRC;
+        Ok(Self {
+            layout,
+            rgb: make("render rgb", ATTRIBUTE_FORMAT, colour),
+            sem: make("render sem", ATTRIBUTE_FORMAT, colour),
+            depth: make(
+                "render depth",
+                DEPTH_FORMAT,
+                wgpu::TextureUsages::RENDER_ATTACHMENT,
+            ),
+        })
+    }
+}
+
+/// The raster pipeline for one culling rule.
+#[derive(Debug)]
+pub struct Rasterizer {
+    pipeline: wgpu::RenderPipeline,
+    bind_group: wgpu::BindGroup,
+    camera: wgpu::Buffer,
+    poses: wgpu::Buffer,
+    culling: Culling,
+}
+
+impl Rasterizer {
+    /// Builds the pipeline.
+    pub fn new(ctx: &GpuContext, culling: Culling) -> Self {
+        let device = &ctx.device;
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("raster.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("../../shaders/raster.wgsl").into()),
+        });
+        let uniform = |binding| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("raster"),
+            entries: &[uniform(0), uniform(1)],
+        });
+        let camera = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("raster camera"),
+            size: std::mem::size_of::<CameraUniform>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let poses = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("raster poses"),
+            size: (std::mem::size_of::<PoseUniform>() as u32 * MAX_POSES) as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("raster"),
+            layout: &bgl,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: camera.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: poses.as_entire_binding(),
+                },
+            ],
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("raster"),
+            bind_group_layouts: &[Some(&bgl)],
+            immediate_size: 0,
+        });
+        let target = Some(wgpu::ColorTargetState {
+            format: ATTRIBUTE_FORMAT,
+            blend: None,
+            write_mask: wgpu::ColorWrites::ALL,
+        });
+        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("raster"),
+            layout: Some(&layout),
+            vertex: wgpu::VertexState {
+                module: &module,
+                entry_point: Some("vs_main"),
+                compilation_options: Default::default(),
+                buffers: &[Some(wgpu::VertexBufferLayout {
+                    array_stride: (VERTEX_FLOATS * 4) as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x3],
+                })],
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleList,
+                // Mesh triangles have (b-a) x (c-a) > 0 in y-down pixels: clockwise in y-up NDC.
+                front_face: wgpu::FrontFace::Cw,
+                cull_mode: (culling == Culling::True).then_some(wgpu::Face::Back),
+                ..Default::default()
+            },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: DEPTH_FORMAT,
+                depth_write_enabled: Some(true),
+                depth_compare: Some(wgpu::CompareFunction::Less),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &module,
+                entry_point: Some("fs_main"),
+                compilation_options: Default::default(),
+                targets: &[target.clone(), target],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        Self {
+            pipeline,
+            bind_group,
+            camera,
+            poses,
+            culling,
+        }
+    }
+
+    /// Records the render of `poses` (at most `targets.layout.capacity`) into `encoder`. The pose and camera
+    /// uniforms are written through the queue, so submit before the next `encode` on this rasterizer.
+    pub fn encode(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        mesh: &GpuMesh,
+        k: &Intrinsics,
+        poses: &[Pose],
+        targets: &RenderTargets,
+    ) -> Result<(), GpuError> {
+        let layout = targets.layout;
+        if poses.len() > layout.capacity as usize {
+            return Err(GpuError::Limits(format!(
+                "{} poses do not fit a batch of {}",
+                poses.len(),
+                layout.capacity
+            )));
+        }
+        if (k.width, k.height) != (layout.tile_width, layout.tile_height) {
+            return Err(GpuError::Limits(format!(
+                "intrinsics are for {}x{} but the targets are {}x{}",
+                k.width, k.height, layout.tile_width, layout.tile_height
+            )));
+        }
+        let uniforms: Vec<PoseUniform> = poses.iter().map(PoseUniform::from).collect();
+        ctx.queue.write_buffer(
+            &self.camera,
+            0,
+            bytemuck::bytes_of(&CameraUniform::new(k, self.culling)),
+        );
+        ctx.queue
+            .write_buffer(&self.poses, 0, bytemuck::cast_slice(&uniforms));
+        let rgb = targets.rgb.create_view(&Default::default());
+        let sem = targets.sem.create_view(&Default::default());
+        let depth = targets.depth.create_view(&Default::default());
+        let clear = |view| {
+            Some(wgpu::RenderPassColorAttachment {
+                view,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                    store: wgpu::StoreOp::Store,
+                },
+            })
+        };
+        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("raster"),
+            color_attachments: &[clear(&rgb), clear(&sem)],
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &depth,
+                depth_ops: Some(wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(1.0),
+                    store: wgpu::StoreOp::Discard,
+                }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.set_vertex_buffer(0, mesh.vertices.slice(..));
+        pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
+        for i in 0..poses.len() as u32 {
+            let (x, y) = layout.origin(i);
+            let (w, h) = (layout.tile_width, layout.tile_height);
+            pass.set_viewport(x as f32, y as f32, w as f32, h as f32, 0.0, 1.0);
+            pass.set_scissor_rect(x, y, w, h);
+            pass.draw_indexed(0..mesh.index_count, 0, i..i + 1);
+        }
+        Ok(())
+    }
+
+    /// Renders `poses` and reads the images back (tests, the CLI and pictures; the search never reads back).
+    pub async fn render(
+        &self,
+        ctx: &GpuContext,
+        mesh: &GpuMesh,
+        k: &Intrinsics,
+        poses: &[Pose],
+    ) -> Result<Vec<Rendered>, GpuError> {
+        let mut out = Vec::with_capacity(poses.len());
+        let targets = RenderTargets::new(ctx, k.width, k.height, poses.len() as u32)?;
+        for chunk in poses.chunks(targets.layout.capacity as usize) {
+            let mut enc = ctx.device.create_command_encoder(&Default::default());
+            ctx.scoped(|| self.encode(ctx, &mut enc, mesh, k, chunk, &targets))
+                .await??;
+            ctx.queue.submit([enc.finish()]);
+            let rgb = read_texture(ctx, &targets.rgb).await?;
+            let sem = read_texture(ctx, &targets.sem).await?;
+            let (aw, _) = targets.layout.size();
+            for i in 0..chunk.len() as u32 {
+                let (x0, y0) = targets.layout.origin(i);
+                let tile = |atlas: &[[f32; 4]]| {
+                    let mut v = Vec::with_capacity((k.width * k.height) as usize);
+                    for y in 0..k.height {
+                        let row = ((y0 + y) * aw + x0) as usize;
+                        v.extend_from_slice(&atlas[row..row + k.width as usize]);
+                    }
+                    v
+                };
+                out.push(Rendered {
+                    width: k.width,
+                    height: k.height,
+                    rgb: tile(&rgb),
+                    sem: tile(&sem),
+                });
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Reads a whole `ATTRIBUTE_FORMAT` texture back, rows unpadded.
+pub async fn read_texture(
+    ctx: &GpuContext,
+    tex: &wgpu::Texture,
+) -> Result<Vec<[f32; 4]>, GpuError> {
+    let (w, h) = (tex.width(), tex.height());
+    let row_bytes = w * 16;
+    let padded =
+        row_bytes.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+    let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("texture readback"),
+        size: (padded * h) as u64,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    enc.copy_texture_to_buffer(
+        tex.as_image_copy(),
+        wgpu::TexelCopyBufferInfo {
+            buffer: &staging,
+            layout: wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(padded),
+                rows_per_image: Some(h),
+            },
+        },
+        tex.size(),
+    );
+    ctx.queue.submit([enc.finish()]);
+    let bytes = readback::map_and_read(ctx, &staging).await?;
+    let mut out = Vec::with_capacity((w * h) as usize);
+    for y in 0..h as usize {
+        let row = &bytes[y * padded as usize..y * padded as usize + row_bytes as usize];
+        out.extend(bytemuck::cast_slice::<u8, [f32; 4]>(row).iter().copied());
+    }
+    Ok(out)
+}

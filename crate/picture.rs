@@ -1,0 +1,61 @@
+//! Pictures for people: crops, renders and meshes as PNG.
+
+use crate::crop::Rgb;
+use crate::mesh::Mesh;
+use image::RgbImage;
+
+/// An RGB plane in [0, 1] as an 8-bit image.
+pub fn to_image(rgb: &Rgb) -> RgbImage {
+    RgbImage::from_fn(rgb.width, rgb.height, |x, y| {
+        image::Rgb(
+            rgb.get(x, y)
+                .map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8),
+        )
+    })
+}
+
+/// Images side by side (tops aligned, black below shorter ones).
+pub fn side_by_side(images: &[&RgbImage]) -> RgbImage {
+    let w = images.iter().map(|i| i.width()).sum();
+    let h = images.iter().map(|i| i.height()).max().unwrap_or(0);
+    let mut out = RgbImage::new(w, h);
+    let mut x0 = 0;
+    for img in images {
+        for (x, y, p) in img.enumerate_pixels() {
+            out.put_pixel(x0 + x, y, *p);
+        }
+        x0 += img.width();
+    }
+    out
+}
+
+/// The mesh's triangle edges drawn in green over `background` (the crop the mesh was built from).
+pub fn wireframe(mesh: &Mesh, background: &Rgb) -> RgbImage {
+    let mut out = to_image(background);
+    let green = image::Rgb([40u8, 255, 80]);
+    for tri in &mesh.triangles {
+        for (a, b) in [(tri[0], tri[1]), (tri[1], tri[2]), (tri[2], tri[0])] {
+            let ([ua, va], [ub, vb]) = (mesh.pixels[a as usize], mesh.pixels[b as usize]);
+            let steps = ua.abs_diff(ub).max(va.abs_diff(vb)).max(1);
+            for s in 0..=steps {
+                let t = s as f32 / steps as f32;
+                let x = (ua as f32 + t * (ub as f32 - ua as f32)).round() as u32;
+                let y = (va as f32 + t * (vb as f32 - va as f32)).round() as u32;
+                if x < out.width() && y < out.height() {
+                    out.put_pixel(x, y, green);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Saves a PNG, naming the file on failure.
+pub fn save(img: &RgbImage, path: &std::path::Path) -> Result<(), String> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    }
+    img.save(path)
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))
+}

@@ -1,0 +1,87 @@
+// Rasterizer of the 2.5D mesh: one draw per pose, each into its own tile (viewport) of an atlas.
+// CPU twin: crate/cpu/raster.rs.
+
+struct Camera {
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    // Tile size in pixels.
+    width: f32,
+    height: f32,
+    near: f32,
+    far: f32,
+    // 1: back-facing fragments are shaded like front ones (Culling::None); 0: they output background.
+    shade_back: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+// Rows of R, and t in .xyz of the last vector.
+struct Pose {
+    r0: vec4f,
+    r1: vec4f,
+    r2: vec4f,
+    t: vec4f,
+}
+
+const MAX_POSES: u32 = 1024u;
+
+@group(0) @binding(0) var<uniform> camera: Camera;
+@group(0) @binding(1) var<uniform> poses: array<Pose, MAX_POSES>;
+
+struct VertexIn {
+    @location(0) position: vec3f,
+    @location(1) rgb: vec3f,
+    @location(2) sem: vec3f,
+}
+
+struct VertexOut {
+    @builtin(position) clip: vec4f,
+    // Affine in screen space, as the paper's renderer (it passed w = 1).
+    @location(0) @interpolate(linear) rgb: vec3f,
+    @location(1) @interpolate(linear) sem: vec3f,
+}
+
+// Pixel coordinates (integer = pixel centre) -> clip space with w = z, so that depth is the exact plane
+// depth and clipping against z = near works.
+fn to_clip(p: vec3f) -> vec4f {
+    let u = camera.fx * p.x / p.z + camera.cx;
+    let v = camera.fy * p.y / p.z + camera.cy;
+    let ndc_x = 2.0 * (u + 0.5) / camera.width - 1.0;
+    let ndc_y = 1.0 - 2.0 * (v + 0.5) / camera.height;
+    let ndc_z = camera.far / (camera.far - camera.near) * (1.0 - camera.near / p.z);
+    return vec4f(ndc_x * p.z, ndc_y * p.z, ndc_z * p.z, p.z);
+}
+
+@vertex
+fn vs_main(in: VertexIn, @builtin(instance_index) pose_index: u32) -> VertexOut {
+    let pose = poses[pose_index];
+    let p = vec3f(dot(pose.r0.xyz, in.position), dot(pose.r1.xyz, in.position), dot(pose.r2.xyz, in.position))
+        + pose.t.xyz;
+    var out: VertexOut;
+    out.clip = to_clip(p);
+    out.rgb = in.rgb;
+    out.sem = in.sem;
+    return out;
+}
+
+struct FragmentOut {
+    // .a = 1 where the object is drawn.
+    @location(0) rgb: vec4f,
+    @location(1) sem: vec4f,
+}
+
+@fragment
+fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> FragmentOut {
+    var out: FragmentOut;
+    if (front || camera.shade_back == 1u) {
+        out.rgb = vec4f(in.rgb, 1.0);
+        out.sem = vec4f(in.sem, 1.0);
+    } else {
+        out.rgb = vec4f(0.0);
+        out.sem = vec4f(0.0);
+    }
+    return out;
+}
