@@ -21,7 +21,12 @@ fn gpu_render(mesh: &Mesh, k: &Intrinsics, poses: &[Pose], culling: Culling) -> 
 }
 
 fn cpu_render(mesh: &Mesh, k: &Intrinsics, pose: &Pose, culling: Culling) -> Rendered {
-    cpu::raster::render(mesh, &CameraUniform::new(k, culling), &PoseUniform::from(pose), culling)
+    cpu::raster::render(
+        mesh,
+        &CameraUniform::new(k, culling),
+        &PoseUniform::from(pose),
+        culling,
+    )
 }
 
 /// Pixels whose 5x5 neighbourhood is entirely mesh vertices: away from silhouette edges and depth holes.
@@ -59,7 +64,10 @@ fn reproduction(r: &Rendered, pair: &PaperPair, mesh: &Mesh) -> (f64, f64) {
             close += 1;
         }
     }
-    (close as f64 / covered as f64, covered as f64 / inner_n as f64)
+    (
+        close as f64 / covered as f64,
+        covered as f64 / inner_n as f64,
+    )
 }
 
 fn camera_frame_mesh(pair: &PaperPair) -> Mesh {
@@ -76,9 +84,15 @@ fn reference_at_its_own_pose_reproduces_its_crop() {
     for (name, r) in [("gpu", gpu), ("cpu", &cpu)] {
         let (close, coverage) = reproduction(r, &pair, &mesh);
         println!("{name}: {:.4} of covered interior pixels within 2/255, interior coverage {coverage:.4}", close);
-        assert!(close >= 0.99, "{name}: only {close} of covered interior pixels match the crop");
+        assert!(
+            close >= 0.99,
+            "{name}: only {close} of covered interior pixels match the crop"
+        );
         // The long-edge filter removes some steep interior triangles (the paper's rule), so not all of it.
-        assert!(coverage >= 0.95, "{name}: only {coverage} of the interior is covered");
+        assert!(
+            coverage >= 0.95,
+            "{name}: only {coverage} of the interior is covered"
+        );
     }
 }
 
@@ -92,12 +106,19 @@ fn agreement(a: &Rendered, b: &Rendered, tol: f32) -> (f64, f64) {
         if ca && cb {
             both += 1;
             let d = (0..3)
-                .map(|c| (a.rgb[i][c] - b.rgb[i][c]).abs().max((a.sem[i][c] - b.sem[i][c]).abs()))
+                .map(|c| {
+                    (a.rgb[i][c] - b.rgb[i][c])
+                        .abs()
+                        .max((a.sem[i][c] - b.sem[i][c]).abs())
+                })
                 .fold(0.0f32, f32::max);
             close += usize::from(d <= tol);
         }
     }
-    (same_cov as f64 / a.rgb.len() as f64, close as f64 / both.max(1) as f64)
+    (
+        same_cov as f64 / a.rgb.len() as f64,
+        close as f64 / both.max(1) as f64,
+    )
 }
 
 #[test]
@@ -112,7 +133,10 @@ fn gpu_and_cpu_twin_agree() {
     }
     let k = pair.loss_k();
     let mut poses = vec![pair.query_gt];
-    poses.extend(random_rotations(5, 3).into_iter().map(|r| Pose { r, t: pair.query_gt.t }));
+    poses.extend(random_rotations(5, 3).into_iter().map(|r| Pose {
+        r,
+        t: pair.query_gt.t,
+    }));
     for culling in [Culling::Paper, Culling::True, Culling::None] {
         let gpu = gpu_render(&mesh, &k, &poses, culling);
         for (i, (g, pose)) in gpu.iter().zip(&poses).enumerate() {
@@ -120,8 +144,14 @@ fn gpu_and_cpu_twin_agree() {
             let (cov, close) = agreement(g, &c, 2e-3);
             println!("{culling:?} pose {i}: coverage agrees on {cov:.5}, attributes within 2e-3 on {close:.5}");
             // Tolerance: edge pixels may flip (vertex snapping, tie-breaking); values differ by float rounding.
-            assert!(cov >= 0.998, "{culling:?} pose {i}: coverage agrees on only {cov}");
-            assert!(close >= 0.995, "{culling:?} pose {i}: attributes agree on only {close}");
+            assert!(
+                cov >= 0.9999,
+                "{culling:?} pose {i}: coverage agrees on only {cov}"
+            );
+            assert!(
+                close >= 0.999,
+                "{culling:?} pose {i}: attributes agree on only {close}"
+            );
         }
     }
 }
@@ -161,7 +191,9 @@ fn occluding_pair() -> (Mesh, Intrinsics) {
 }
 
 fn assert_px(got: [f32; 4], want: [f32; 4], what: &str) {
-    let d = (0..4).map(|c| (got[c] - want[c]).abs()).fold(0.0f32, f32::max);
+    let d = (0..4)
+        .map(|c| (got[c] - want[c]).abs())
+        .fold(0.0f32, f32::max);
     assert!(d < 1e-5, "{what}: got {got:?}, want {want:?}");
 }
 
@@ -187,7 +219,10 @@ fn culling_rules_on_a_synthetic_mesh() {
         t: DVec3::new(0.0, 0.0, 3.0),
     };
     let j = (20 * 64 + 43) as usize; // mirrored in x
-    for (culling, want) in [(Culling::Paper, [0.0; 4]), (Culling::True, [0.0, 1.0, 0.0, 1.0])] {
+    for (culling, want) in [
+        (Culling::Paper, [0.0; 4]),
+        (Culling::True, [0.0, 1.0, 0.0, 1.0]),
+    ] {
         let cpu = cpu_render(&mesh, &k, &flip, culling);
         let gpu = gpu_render(&mesh, &k, &[flip], culling).remove(0);
         assert_px(cpu.rgb[j], want, &format!("CPU turned {culling:?}"));
@@ -201,28 +236,51 @@ fn batched_renders_equal_single_renders() {
     let k = pair.loss_k().scaled(0.25);
     let poses: Vec<Pose> = random_rotations(7, 11)
         .into_iter()
-        .map(|r| Pose { r, t: pair.query_gt.t })
+        .map(|r| Pose {
+            r,
+            t: pair.query_gt.t,
+        })
         .collect();
     let batch = gpu_render(&pair.mesh, &k, &poses, Culling::Paper);
     for (i, pose) in poses.iter().enumerate() {
-        let single = gpu_render(&pair.mesh, &k, std::slice::from_ref(pose), Culling::Paper).remove(0);
+        let single =
+            gpu_render(&pair.mesh, &k, std::slice::from_ref(pose), Culling::Paper).remove(0);
         // A tile's viewport offset changes float rounding before the rasterizer's snapping, so an edge
         // pixel may flip and interpolated values move by float rounding.
         let (cov, close) = agreement(&batch[i], &single, 1e-3);
-        assert!(cov >= 0.999 && close >= 0.999, "pose {i}: coverage {cov}, values {close}");
+        assert!(
+            cov >= 0.999 && close >= 0.999,
+            "pose {i}: coverage {cov}, values {close}"
+        );
     }
 }
 
 #[test]
 fn real_lmo_pairs_overlap_the_query_mask_at_the_gt_pose() {
-    let Some(lmo) = common::shared_lmo() else { return };
+    let Some(lmo) = common::shared_lmo() else {
+        return;
+    };
     let scene = BopScene::open(&lmo, 2).expect("scene");
     // Well-visible instances (visib_fract > 0.9, mask_agreement > 0.9 in scene_gt_info_render.json).
-    let pairs = [(5, 1107, 79), (12, 310, 266), (11, 322, 41), (10, 703, 1157), (12, 754, 918)];
+    let pairs = [
+        (5, 1107, 79),
+        (12, 310, 266),
+        (11, 322, 41),
+        (10, 703, 1157),
+        (12, 754, 918),
+    ];
     for (obj, r, q) in pairs {
-        let pair = PaperPair::load(&scene, r, q, obj, DepthDir::DepthRender, &MeshOptions::default())
-            .unwrap_or_else(|e| panic!("{obj} {r}->{q}: {e}"));
-        let render = gpu_render(&pair.mesh, &pair.loss_k(), &[pair.query_gt], Culling::Paper).remove(0);
+        let pair = PaperPair::load(
+            &scene,
+            r,
+            q,
+            obj,
+            DepthDir::DepthRender,
+            &MeshOptions::default(),
+        )
+        .unwrap_or_else(|e| panic!("{obj} {r}->{q}: {e}"));
+        let render =
+            gpu_render(&pair.mesh, &pair.loss_k(), &[pair.query_gt], Culling::Paper).remove(0);
         let iou = render.coverage().iou(&pair.query.crop2.mask);
         println!("object {obj} {r} -> {q}: IoU {iou:.3}");
         assert!(iou >= 0.8, "object {obj} {r} -> {q}: IoU {iou}");

@@ -233,6 +233,14 @@ impl BopScene {
             None => None,
             Some(d) => {
                 let p = self.dir.join(d.folder()).join(format!("{imid:06}.png"));
+                if !p.is_file() {
+                    return Err(CaptureError::Invalid(format!(
+                        "{} does not exist: image {imid} has no depth in {}/ (LM-O has sensor depth for few \
+                         frames; --depth-dir depth_render uses depth rendered from the models)",
+                        p.display(),
+                        d.folder()
+                    )));
+                }
                 let map = decode::depth_u16(
                     &decode::read_file(&p)?,
                     &p.display().to_string(),

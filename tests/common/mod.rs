@@ -8,29 +8,40 @@ use refpose::protocol::PaperPair;
 use std::path::PathBuf;
 
 /// The bundled sample (always present).
-pub fn sample() -> PathBuf {
+pub(crate) fn sample() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("www/sample")
 }
 
 /// The sample's pair: LM-O scene 2, object 5, reference 1107, query 79.
-pub fn sample_pair() -> PaperPair {
+pub(crate) fn sample_pair() -> PaperPair {
     let scene = BopScene::open(&sample(), 2).expect("bundled sample opens");
-    PaperPair::load(&scene, 1107, 79, 5, DepthDir::DepthRender, &MeshOptions::default()).expect("sample pair loads")
+    PaperPair::load(
+        &scene,
+        1107,
+        79,
+        5,
+        DepthDir::DepthRender,
+        &MeshOptions::default(),
+    )
+    .expect("sample pair loads")
 }
 
 /// `../shared/data/lmo-scene2/lmo`, or None with a printed reason (the caller then skips).
-pub fn shared_lmo() -> Option<PathBuf> {
+pub(crate) fn shared_lmo() -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/lmo-scene2/lmo");
     if p.join("test/000002/scene_gt.json").is_file() {
         Some(p)
     } else {
-        eprintln!("SKIP: {} is absent (real LM-O data lives in ../shared)", p.display());
+        eprintln!(
+            "SKIP: {} is absent (real LM-O data lives in ../shared)",
+            p.display()
+        );
         None
     }
 }
 
 /// `../shared/oracles`, or None with a printed reason.
-pub fn shared_oracles() -> Option<PathBuf> {
+pub(crate) fn shared_oracles() -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/oracles");
     if p.is_dir() {
         Some(p)
@@ -41,7 +52,7 @@ pub fn shared_oracles() -> Option<PathBuf> {
 }
 
 /// A GPU context; panics with the adapter error (CI installs lavapipe, so no adapter is a failure).
-pub fn gpu() -> GpuContext {
+pub(crate) fn gpu() -> GpuContext {
     std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     GpuContext::new_blocking().unwrap_or_else(|e| panic!("{e}"))
 }

@@ -1,0 +1,184 @@
+//! Bad input gives a clear error that names the file or field and says what to do; nothing panics.
+
+mod common;
+
+use refpose::capture::bop::{BopScene, DepthDir};
+use refpose::mesh::MeshOptions;
+use refpose::protocol::PaperPair;
+use std::path::{Path, PathBuf};
+
+fn copy_dir(src: &Path, dst: &Path) {
+    std::fs::create_dir_all(dst).expect("mkdir");
+    for e in std::fs::read_dir(src).expect("read_dir") {
+        let e = e.expect("entry");
+        let to = dst.join(e.file_name());
+        if e.file_type().expect("type").is_dir() {
+            copy_dir(&e.path(), &to);
+        } else {
+            std::fs::copy(e.path(), &to).expect("copy");
+        }
+    }
+}
+
+/// A fresh copy of the bundled sample scene folder, to break on purpose.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("refpose-inputs-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    copy_dir(&common::sample().join("test/000002"), &dir);
+    dir
+}
+
+fn load(dir: &Path) -> Result<PaperPair, refpose::Error> {
+    let scene = BopScene::open(dir, 2)?;
+    PaperPair::load(
+        &scene,
+        1107,
+        79,
+        5,
+        DepthDir::DepthRender,
+        &MeshOptions::default(),
+    )
+}
+
+fn error_of(dir: &Path) -> String {
+    let e = load(dir).expect_err("must fail").to_string();
+    println!("{e}");
+    e
+}
+
+fn edit_json(path: &Path, f: impl FnOnce(&mut serde_json::Value)) {
+    let mut v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(path).expect("read")).expect("json");
+    f(&mut v);
+    std::fs::write(path, serde_json::to_vec(&v).expect("ser")).expect("write");
+}
+
+#[test]
+fn the_intact_sample_loads() {
+    let pair = load(&scratch("intact")).expect("intact sample");
+    assert!(pair.mesh.triangles.len() > 1000);
+}
+
+#[test]
+fn missing_scene_names_what_was_expected() {
+    let e = BopScene::open(Path::new("/nonexistent/bop"), 2)
+        .expect_err("missing")
+        .to_string();
+    assert!(e.contains("test/000002/scene_gt.json"), "{e}");
+}
+
+#[test]
+fn malformed_json_names_file_and_field() {
+    let d = scratch("json");
+    std::fs::write(d.join("scene_gt.json"), b"{\"1107\": [").expect("write");
+    assert!(error_of(&d).contains("scene_gt.json"));
+
+    let d = scratch("camk");
+    edit_json(&d.join("scene_camera.json"), |v| {
+        v["1107"]["cam_K"] = serde_json::json!([1, 2, 3])
+    });
+    let e = error_of(&d);
+    assert!(
+        e.contains("scene_camera.json") && e.contains("1107.cam_K") && e.contains("expected 9"),
+        "{e}"
+    );
+
+    let d = scratch("rot");
+    edit_json(&d.join("scene_gt.json"), |v| {
+        v["79"][0]["cam_R_m2c"] = serde_json::json!("identity")
+    });
+    let e = error_of(&d);
+    assert!(e.contains("79[0].cam_R_m2c"), "{e}");
+}
+
+#[test]
+fn absent_object_lists_the_objects_present() {
+    let scene = BopScene::open(&scratch("obj"), 2).expect("open");
+    let e = PaperPair::load(
+        &scene,
+        1107,
+        79,
+        9,
+        DepthDir::DepthRender,
+        &MeshOptions::default(),
+    )
+    .expect_err("no object 9")
+    .to_string();
+    assert!(e.contains("object 9") && e.contains("[5]"), "{e}");
+}
+
+#[test]
+fn truncated_and_huge_images_are_rejected() {
+    let d = scratch("trunc");
+    let p = d.join("rgb/000079.png");
+    let bytes = std::fs::read(&p).expect("read");
+    std::fs::write(&p, &bytes[..bytes.len() / 3]).expect("write");
+    let e = error_of(&d);
+    assert!(
+        e.contains("000079.png") && e.contains("not a readable image"),
+        "{e}"
+    );
+
+    let d = scratch("huge");
+    image::RgbImage::new(9000, 4)
+        .save(d.join("rgb/000079.png"))
+        .expect("save");
+    let e = error_of(&d);
+    assert!(e.contains("000079.png") && e.contains("limit"), "{e}");
+}
+
+#[test]
+fn wrong_depth_units_and_missing_depth_are_explained() {
+    let d = scratch("units");
+    // A depth_scale that turns millimetres into micrometres: the can would be 1 mm away.
+    edit_json(&d.join("scene_camera.json"), |v| {
+        v["1107"]["depth_scale"] = serde_json::json!(0.001)
+    });
+    let e = error_of(&d);
+    assert!(
+        e.contains("depth units") && e.contains("depth_scale"),
+        "{e}"
+    );
+
+    let d = scratch("nodepth");
+    std::fs::remove_file(d.join("depth_render/001107.png")).expect("rm");
+    let e = error_of(&d);
+    assert!(e.contains("depth_render/001107.png"), "{e}");
+
+    let d = scratch("rgbdepth");
+    image::RgbImage::new(288, 288)
+        .save(d.join("depth_render/001107.png"))
+        .expect("save");
+    let e = error_of(&d);
+    assert!(e.contains("16-bit"), "{e}");
+}
+
+#[test]
+fn empty_and_misaligned_masks_on_disk_are_explained() {
+    let d = scratch("empty");
+    image::GrayImage::new(288, 288)
+        .save(d.join("mask_visib/000079_000000.png"))
+        .expect("save");
+    assert!(error_of(&d).contains("empty"));
+
+    let d = scratch("misaligned");
+    image::GrayImage::from_pixel(100, 80, image::Luma([255]))
+        .save(d.join("mask_visib/000079_000000.png"))
+        .expect("save");
+    assert!(error_of(&d).contains("aligned"));
+}
+
+#[test]
+fn a_mask_without_depth_under_it_is_explained() {
+    let d = scratch("nooverlap");
+    // Depth only in the top-left corner, far from the can.
+    let mut z = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(288, 288);
+    for y in 0..10 {
+        for x in 0..10 {
+            z.put_pixel(x, y, image::Luma([1000]));
+        }
+    }
+    z.save(d.join("depth_render/001107.png")).expect("save");
+    let e = error_of(&d);
+    assert!(e.contains("registered"), "{e}");
+}
