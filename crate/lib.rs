@@ -15,3 +15,6 @@ pub mod protocol;
 pub mod render;
 
 pub use error::Error;
+
+#[cfg(target_arch = "wasm32")]
+pub mod web;

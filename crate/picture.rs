@@ -29,18 +29,23 @@ pub fn side_by_side(images: &[&RgbImage]) -> RgbImage {
     out
 }
 
-/// The mesh's triangle edges drawn in green over `background` (the crop the mesh was built from).
-pub fn wireframe(mesh: &Mesh, background: &Rgb) -> RgbImage {
-    let mut out = to_image(background);
+/// The mesh's triangle edges drawn in green over `background` (the crop the mesh was built from), both
+/// enlarged `scale` times so single-pixel triangles stay visible.
+pub fn wireframe(mesh: &Mesh, background: &Rgb, scale: u32) -> RgbImage {
+    let small = to_image(background);
+    let mut out = RgbImage::from_fn(small.width() * scale, small.height() * scale, |x, y| {
+        *small.get_pixel(x / scale, y / scale)
+    });
     let green = image::Rgb([40u8, 255, 80]);
+    let centre = |i: u32| mesh.pixels[i as usize].map(|c| (c * scale + scale / 2) as f32);
     for tri in &mesh.triangles {
         for (a, b) in [(tri[0], tri[1]), (tri[1], tri[2]), (tri[2], tri[0])] {
-            let ([ua, va], [ub, vb]) = (mesh.pixels[a as usize], mesh.pixels[b as usize]);
-            let steps = ua.abs_diff(ub).max(va.abs_diff(vb)).max(1);
+            let ([ua, va], [ub, vb]) = (centre(a), centre(b));
+            let steps = (ub - ua).abs().max((vb - va).abs()).max(1.0) as u32;
             for s in 0..=steps {
                 let t = s as f32 / steps as f32;
-                let x = (ua as f32 + t * (ub as f32 - ua as f32)).round() as u32;
-                let y = (va as f32 + t * (vb as f32 - va as f32)).round() as u32;
+                let x = (ua + t * (ub - ua)).round() as u32;
+                let y = (va + t * (vb - va)).round() as u32;
                 if x < out.width() && y < out.height() {
                     out.put_pixel(x, y, green);
                 }

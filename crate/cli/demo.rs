@@ -46,7 +46,7 @@ pub(crate) fn run(a: DemoArgs) -> CliResult {
         ("query_crop2.png", picture::to_image(&pair.query.crop2.rgb)),
         (
             "mesh.png",
-            picture::wireframe(&pair.mesh, &pair.reference.crop1.rgb),
+            picture::wireframe(&pair.mesh, &pair.reference.crop1.rgb, 4),
         ),
         (
             "render_at_gt.png",

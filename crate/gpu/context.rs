@@ -94,12 +94,19 @@ impl GpuContext {
             // A dropped receiver means nobody waits any more.
             let _ = tx.send(());
         });
+        self.drive()?;
+        rx.await
+            .map_err(|_| GpuError::Command("the device was lost".into()))
+    }
+
+    /// Natively, blocks until submitted work is done so that pending callbacks fire; on the web the
+    /// browser fires them from its event loop and this does nothing.
+    pub fn drive(&self) -> Result<(), GpuError> {
         #[cfg(not(target_arch = "wasm32"))]
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| GpuError::Command(e.to_string()))?;
-        rx.await
-            .map_err(|_| GpuError::Command("the device was lost".into()))
+        Ok(())
     }
 
     /// One line that says which adapter runs the work, for logs and benchmark reports.

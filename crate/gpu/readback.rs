@@ -28,10 +28,7 @@ pub async fn map_and_read(ctx: &GpuContext, staging: &wgpu::Buffer) -> Result<Ve
         // The receiver only disappears if the caller was dropped; nothing to report then.
         let _ = tx.send(r);
     });
-    #[cfg(not(target_arch = "wasm32"))]
-    ctx.device
-        .poll(wgpu::PollType::wait_indefinitely())
-        .map_err(|e| GpuError::Readback(e.to_string()))?;
+    ctx.drive()?;
     rx.await
         .map_err(|_| GpuError::Readback("the map callback was dropped".into()))?
         .map_err(|e| GpuError::Readback(e.to_string()))?;
