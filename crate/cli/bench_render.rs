@@ -24,6 +24,9 @@ pub(crate) struct BenchRenderArgs {
     /// Query image id (its crop K and GT translation are used).
     #[arg(long, default_value_t = 79)]
     query: u32,
+    /// Mesh pixel stride (the coarse search stage uses a sparser mesh).
+    #[arg(long, default_value_t = 1)]
+    stride: u32,
     /// Repetitions per configuration (the median is reported).
     #[arg(long, default_value_t = 5)]
     reps: usize,
@@ -40,7 +43,7 @@ pub(crate) fn run(a: BenchRenderArgs) -> CliResult {
         scene: 2,
         obj: 5,
         depth_dir: DepthDir::DepthRender,
-        stride: 1,
+        stride: a.stride,
         edge_ratio: 4.0,
     }
     .load(a.reference, a.query)?;
