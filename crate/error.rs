@@ -14,6 +14,9 @@ pub enum Error {
     /// Building the mesh.
     #[error(transparent)]
     Mesh(#[from] crate::mesh::MeshError),
+    /// A configuration that cannot run.
+    #[error("{0}")]
+    Config(String),
     /// GPU work.
     #[error(transparent)]
     Gpu(#[from] crate::gpu::GpuError),

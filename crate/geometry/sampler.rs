@@ -9,15 +9,33 @@ const PAPER_RAYS: usize = 200;
 /// Number of in-plane hints of the paper sampler's second block.
 const PAPER_HINTS: usize = 4000;
 
-/// The paper's sunflower rays: for k in 0..200 with i = k + 0.5, phi = acos(1 - 2i/200),
-/// theta = pi (1 + sqrt 5) i.
-pub fn sunflower_rays() -> Vec<DVec3> {
-    (0..PAPER_RAYS)
+/// `n` points on the unit sphere as a sunflower (Fibonacci) spiral: for k in 0..n with i = k + 0.5,
+/// phi = acos(1 - 2i/n), theta = pi (1 + sqrt 5) i.
+pub fn fibonacci_sphere(n: usize) -> Vec<DVec3> {
+    (0..n)
         .map(|k| {
             let i = k as f64 + 0.5;
-            let phi = (1.0 - 2.0 * i / PAPER_RAYS as f64).acos();
+            let phi = (1.0 - 2.0 * i / n as f64).acos();
             let theta = std::f64::consts::PI * (1.0 + 5f64.sqrt()) * i;
             DVec3::new(theta.cos() * phi.sin(), theta.sin() * phi.sin(), phi.cos())
+        })
+        .collect()
+}
+
+/// The paper's 200 sunflower rays.
+pub fn sunflower_rays() -> Vec<DVec3> {
+    fibonacci_sphere(PAPER_RAYS)
+}
+
+/// Rotations near `centre`: exp(angle * axis) * centre for `axes` axes on a Fibonacci sphere and the angles
+/// radius/2 and radius (degrees).
+pub fn neighbourhood(centre: &DMat3, axes: usize, radius_deg: f64) -> Vec<DMat3> {
+    let axes = fibonacci_sphere(axes);
+    [0.5, 1.0]
+        .iter()
+        .flat_map(|f| {
+            let angle = (f * radius_deg).to_radians();
+            axes.iter().map(move |a| DMat3::from_axis_angle(*a, angle) * *centre)
         })
         .collect()
 }

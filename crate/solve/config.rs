@@ -1,0 +1,110 @@
+//! Configuration of the search as data: printed with every result, so a result can be reproduced from its
+//! JSON alone.
+
+use crate::cpu::msssim::Variant;
+use crate::render::Culling;
+use serde::{Deserialize, Serialize};
+
+/// Which candidate rotations to score first.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum Sampler {
+    /// The paper's 4200 candidates (200 sunflower rays, 4200 in-plane hints).
+    Paper,
+    /// A near-uniform SO(3) grid of `count` rotations.
+    Uniform {
+        /// Number of rotations.
+        count: usize,
+    },
+}
+
+/// A cheaper first pass: every candidate at a lower resolution with a sparser mesh.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Coarse {
+    /// How many times the loss image is halved for this pass (1: 180x240 for 360x480; 5-level MS-SSIM needs
+    /// at least 161 px a side, so 360x480 allows one halving).
+    pub halvings: u32,
+    /// Mesh pixel stride for this pass.
+    pub stride: u32,
+    /// How many of the best candidates go on to the full resolution.
+    pub keep: usize,
+}
+
+/// Re-sampling around the best hypotheses with a finer set of rotations.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Local {
+    /// How many of the best hypotheses get neighbours.
+    pub seeds: usize,
+    /// Rotation axes per seed (a Fibonacci sphere).
+    pub axes: usize,
+    /// Largest perturbation angle in degrees; rings at 1/2 and 1 of it.
+    pub radius_deg: f64,
+}
+
+/// The search configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SearchConfig {
+    /// A name for reports ("paper", "fast").
+    pub name: String,
+    /// Candidate set.
+    pub sampler: Sampler,
+    /// Optional coarse pass.
+    pub coarse: Option<Coarse>,
+    /// Optional local re-sampling at full resolution.
+    pub local: Option<Local>,
+    /// MS-SSIM variant of the loss.
+    pub variant: Variant,
+    /// Weight of the RGB term: L = w_rgb (1 - MS-SSIM(rgb)) + w_sem (1 - MS-SSIM(sem)).
+    pub w_rgb: f32,
+    /// Weight of the semantic term (used only when semantic maps are present).
+    pub w_sem: f32,
+    /// How many hypotheses to report.
+    pub top_k: usize,
+    /// Back-face rule of the renderer.
+    pub culling: Culling,
+}
+
+impl SearchConfig {
+    /// The paper: 4200 candidates scored at 360x480 with the paper's loss, no coarse stage.
+    pub fn paper() -> Self {
+        Self {
+            name: "paper".into(),
+            sampler: Sampler::Paper,
+            coarse: None,
+            local: None,
+            variant: Variant::Paper,
+            w_rgb: 1.0,
+            w_sem: 1.0,
+            top_k: 5,
+            culling: Culling::Paper,
+        }
+    }
+
+    /// The product default: the same candidates at half resolution on a sparser mesh, the best re-scored
+    /// at full resolution, then a finer local grid around the best.
+    pub fn fast() -> Self {
+        Self {
+            name: "fast".into(),
+            coarse: Some(Coarse {
+                halvings: 1,
+                stride: 2,
+                keep: 48,
+            }),
+            local: Some(Local {
+                seeds: 3,
+                axes: 12,
+                radius_deg: 6.0,
+            }),
+            ..Self::paper()
+        }
+    }
+
+    /// A configuration by name.
+    pub fn named(name: &str) -> Result<Self, String> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "fast" => Ok(Self::fast()),
+            _ => Err(format!("unknown config {name:?}: use paper or fast")),
+        }
+    }
+}

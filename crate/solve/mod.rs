@@ -1,0 +1,8 @@
+//! Search and refinement of the rotation.
+
+pub mod config;
+pub mod search;
+pub mod target;
+
+pub use config::SearchConfig;
+pub use search::{search, Hypothesis, Scorer, SearchResult};
