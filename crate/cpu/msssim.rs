@@ -1,0 +1,603 @@
+//! CPU twin of the MS-SSIM kernels in `shaders/msssim_*.wgsl`: the same passes in the same order
+//! (pool, blur, per-pixel cs/ssim, means, level combination; backward: per-pixel derivatives,
+//! transposed blur, unpooling), loops by index and the same names, so a GPU result can be checked
+//! line by line. It computes in f64: it is the oracle of the GPU tests, the fallback without a GPU,
+//! and it precomputes the target's statistics (mu_y, sigma_yy per level) that the GPU kernels read.
+//!
+//! Definition (DESIGN.md §1 step 6): 11-tap Gaussian (sigma 1.5, normalised), valid separable
+//! convolution, data range 1, C1 = 0.01², C2 = 0.03², 5 levels, 2x2 average pooling between levels
+//! with padding (H%2, W%2) on both sides counted as zeros. Levels 0..3 contribute their mean cs,
+//! level 4 its mean ssim, with the exponents of [`Variant::exponents`].
+//!
+//! Images are planar f32 `[channel][row][col]`, 3 channels, values in [0, 1]; `x` is the rendered
+//! image (the one gradients are taken for), `y` the fixed target.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Number of scales.
+pub const LEVELS: usize = 5;
+/// Gaussian window size (taps).
+pub const WIN: usize = 11;
+/// Gaussian standard deviation in pixels.
+pub const SIGMA: f64 = 1.5;
+/// Channels per image.
+pub const CHANNELS: usize = 3;
+/// Luminance stabiliser (K1 * data range)².
+pub const C1: f64 = 0.01 * 0.01;
+/// Contrast stabiliser (K2 * data range)².
+pub const C2: f64 = 0.03 * 0.03;
+/// Per-level weights.
+pub const WEIGHTS: [f64; LEVELS] = [0.0448, 0.2856, 0.3001, 0.2363, 0.1333];
+/// Smallest image side: every one of the 5 levels (each the ceiling of half the previous one) must
+/// hold the 11-tap window, so ceil(side / 16) >= 11.
+pub const MIN_SIZE: usize = (WIN - 1) * (1 << (LEVELS - 1)) + 1;
+
+/// Which MS-SSIM.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Variant {
+    /// pytorch-msssim 1.0: per channel prod relu(cs_l)^w_l (l < 4) * relu(ssim_4)^w_4, then the
+    /// mean over channels.
+    #[default]
+    Standard,
+    /// The paper's loss: cs and ssim averaged over channels and pixels, mapped v -> (v + 1) / 2,
+    /// combined as prod_{l<4} (cs_l^w_l * ssim_4^w_4), so the last ssim gets exponent 4 * w_4.
+    Paper,
+}
+
+impl Variant {
+    /// Both variants, for loops in tests and benchmarks.
+    pub const ALL: [Variant; 2] = [Variant::Standard, Variant::Paper];
+
+    /// The lowercase name used on the command line and in JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::Standard => "standard",
+            Variant::Paper => "paper",
+        }
+    }
+
+    /// Exponent of each level's term: cs for levels 0..3, ssim for level 4.
+    pub fn exponents(self) -> [f64; LEVELS] {
+        let mut e = WEIGHTS;
+        if self == Variant::Paper {
+            e[LEVELS - 1] *= (LEVELS - 1) as f64;
+        }
+        e
+    }
+}
+
+impl fmt::Display for Variant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Variant {
+    type Err = MsSsimError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Variant::ALL
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| MsSsimError::UnknownVariant(s.to_string()))
+    }
+}
+
+/// Why an MS-SSIM could not be computed.
+#[derive(Debug, Error, PartialEq, Eq)]
+pub enum MsSsimError {
+    /// An image side is below [`MIN_SIZE`].
+    #[error(
+        "MS-SSIM with 5 levels and an 11-tap window needs images of at least {MIN_SIZE}x{MIN_SIZE} pixels \
+         (each level, halved 4 times, must stay >= 11 px); got {height}x{width} (height x width)"
+    )]
+    TooSmall {
+        /// Image height.
+        height: usize,
+        /// Image width.
+        width: usize,
+    },
+    /// A buffer does not hold `[3][height][width]` values.
+    #[error("expected {expected} values ([3][{height}][{width}] f32), got {got}")]
+    Length {
+        /// Values expected.
+        expected: usize,
+        /// Values given.
+        got: usize,
+        /// Image height.
+        height: usize,
+        /// Image width.
+        width: usize,
+    },
+    /// A variant name that is neither `standard` nor `paper`.
+    #[error("unknown MS-SSIM variant '{0}': use 'standard' or 'paper'")]
+    UnknownVariant(String),
+}
+
+/// Size of one level's image (`h` x `w`) and of its valid map (`hv` x `wv`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LevelDims {
+    /// Image height at this level.
+    pub h: usize,
+    /// Image width at this level.
+    pub w: usize,
+}
+
+impl LevelDims {
+    /// Height of the valid convolution's output.
+    pub fn hv(self) -> usize {
+        self.h + 1 - WIN
+    }
+
+    /// Width of the valid convolution's output.
+    pub fn wv(self) -> usize {
+        self.w + 1 - WIN
+    }
+
+    /// Size after 2x2 pooling with padding (h%2, w%2) on both sides: floor((h + 2p - 2) / 2) + 1.
+    pub fn pooled(self) -> Self {
+        let side = |s: usize| (s + 2 * (s % 2) - 2) / 2 + 1;
+        Self {
+            h: side(self.h),
+            w: side(self.w),
+        }
+    }
+}
+
+/// The sizes of the 5 levels of a `height` x `width` image.
+pub fn pyramid(height: usize, width: usize) -> Result<[LevelDims; LEVELS], MsSsimError> {
+    if height < MIN_SIZE || width < MIN_SIZE {
+        return Err(MsSsimError::TooSmall { height, width });
+    }
+    let mut dims = [LevelDims {
+        h: height,
+        w: width,
+    }; LEVELS];
+    for l in 1..LEVELS {
+        dims[l] = dims[l - 1].pooled();
+    }
+    Ok(dims)
+}
+
+/// The normalised Gaussian window.
+pub fn gaussian() -> [f64; WIN] {
+    let half = (WIN / 2) as f64;
+    let mut g = [0.0; WIN];
+    for (k, gk) in g.iter_mut().enumerate() {
+        let t = k as f64 - half;
+        *gk = (-t * t / (2.0 * SIGMA * SIGMA)).exp();
+    }
+    let sum: f64 = g.iter().sum();
+    g.map(|v| v / sum)
+}
+
+/// Where each level's block starts in [`Target::packed`]: per level `y [3][h][w]`, then
+/// `mu_y [3][hv][wv]`, then `sigma_yy [3][hv][wv]`. The GPU driver binds the packed buffer with these
+/// offsets.
+pub fn packed_offsets(dims: &[LevelDims; LEVELS]) -> ([usize; LEVELS], usize) {
+    let mut offsets = [0; LEVELS];
+    let mut len = 0;
+    for (l, d) in dims.iter().enumerate() {
+        offsets[l] = len;
+        len += CHANNELS * (d.h * d.w + 2 * d.hv() * d.wv());
+    }
+    (offsets, len)
+}
+
+/// The target at every level with the statistics that do not depend on `x`.
+struct TargetLevel {
+    /// `[3][h][w]`.
+    y: Vec<f64>,
+    /// Blur of y, `[3][hv][wv]`.
+    mu_y: Vec<f64>,
+    /// Blur of y² minus mu_y², `[3][hv][wv]`.
+    sigma_yy: Vec<f64>,
+}
+
+/// A fixed target image, ready to be compared with any number of rendered images.
+pub struct Target {
+    dims: [LevelDims; LEVELS],
+    gauss: [f64; WIN],
+    levels: Vec<TargetLevel>,
+}
+
+/// The values of one pixel of a level's maps that the loss and its gradient need.
+struct PixelTerms {
+    /// Contrast-structure term.
+    cs: f64,
+    /// Luminance term times cs.
+    ssim: f64,
+    /// d(cs)/d(mu_x, e_xx, e_xy).
+    d_cs: [f64; 3],
+    /// d(ssim)/d(mu_x, e_xx, e_xy).
+    d_ssim: [f64; 3],
+}
+
+/// cs and ssim at one pixel from the blurred moments (e_xx = blur(x²), e_xy = blur(xy)) and their
+/// derivatives; the WGSL twin is `pixel_terms` in `msssim_level.wgsl`.
+fn pixel_terms(mu_x: f64, e_xx: f64, e_xy: f64, mu_y: f64, sigma_yy: f64) -> PixelTerms {
+    let sigma_xx = e_xx - mu_x * mu_x;
+    let sigma_xy = e_xy - mu_x * mu_y;
+    let den_cs = sigma_xx + sigma_yy + C2;
+    let cs = (2.0 * sigma_xy + C2) / den_cs;
+    let den_l = mu_x * mu_x + mu_y * mu_y + C1;
+    let lum = (2.0 * mu_x * mu_y + C1) / den_l;
+    // sigma_xy = e_xy - mu_x mu_y and sigma_xx = e_xx - mu_x² carry the mu_x dependence.
+    let d_cs = [
+        (2.0 * mu_x * cs - 2.0 * mu_y) / den_cs,
+        -cs / den_cs,
+        2.0 / den_cs,
+    ];
+    let d_lum = 2.0 * (mu_y - mu_x * lum) / den_l;
+    let d_ssim = [d_lum * cs + lum * d_cs[0], lum * d_cs[1], lum * d_cs[2]];
+    PixelTerms {
+        cs,
+        ssim: lum * cs,
+        d_cs,
+        d_ssim,
+    }
+}
+
+/// Valid separable blur of one `h` x `w` plane: horizontal into `[h][wv]`, then vertical into
+/// `[hv][wv]` (the kernels do the same through workgroup memory).
+fn blur_valid(src: &[f64], d: LevelDims, gauss: &[f64; WIN]) -> Vec<f64> {
+    let (w, hv, wv) = (d.w, d.hv(), d.wv());
+    let mut hb = vec![0.0; d.h * wv];
+    for row in 0..d.h {
+        for col in 0..wv {
+            let mut acc = 0.0;
+            for k in 0..WIN {
+                acc += gauss[k] * src[row * w + col + k];
+            }
+            hb[row * wv + col] = acc;
+        }
+    }
+    let mut out = vec![0.0; hv * wv];
+    for row in 0..hv {
+        for col in 0..wv {
+            let mut acc = 0.0;
+            for k in 0..WIN {
+                acc += gauss[k] * hb[(row + k) * wv + col];
+            }
+            out[row * wv + col] = acc;
+        }
+    }
+    out
+}
+
+/// The transpose of [`blur_valid`]: spreads a `[hv][wv]` map back onto the `[h][w]` plane,
+/// out[p] = sum_k g[k] map[p - k] (kernel `msssim_grad.wgsl`).
+fn blur_transposed(map: &[f64], d: LevelDims, gauss: &[f64; WIN]) -> Vec<f64> {
+    let (h, w, hv, wv) = (d.h, d.w, d.hv(), d.wv());
+    let mut vt = vec![0.0; h * wv];
+    for row in 0..h {
+        for col in 0..wv {
+            let mut acc = 0.0;
+            for k in 0..WIN {
+                if row >= k && row - k < hv {
+                    acc += gauss[k] * map[(row - k) * wv + col];
+                }
+            }
+            vt[row * wv + col] = acc;
+        }
+    }
+    let mut out = vec![0.0; h * w];
+    for row in 0..h {
+        for col in 0..w {
+            let mut acc = 0.0;
+            for k in 0..WIN {
+                if col >= k && col - k < wv {
+                    acc += gauss[k] * vt[row * wv + col - k];
+                }
+            }
+            out[row * w + col] = acc;
+        }
+    }
+    out
+}
+
+/// 2x2 average pooling of all channels with padding (h%2, w%2) counted as zeros (`msssim_pool.wgsl`).
+fn pool(src: &[f64], d: LevelDims) -> Vec<f64> {
+    let n = d.pooled();
+    let (ph, pw) = (d.h % 2, d.w % 2);
+    let mut dst = vec![0.0; CHANNELS * n.h * n.w];
+    for c in 0..CHANNELS {
+        for row in 0..n.h {
+            for col in 0..n.w {
+                let mut sum = 0.0;
+                for a in 0..2 {
+                    for b in 0..2 {
+                        // Padded coordinates 2row+a, 2col+b; the image starts at (ph, pw).
+                        let (r, q) = (2 * row + a, 2 * col + b);
+                        if r >= ph && r - ph < d.h && q >= pw && q - pw < d.w {
+                            sum += src[(c * d.h + r - ph) * d.w + q - pw];
+                        }
+                    }
+                }
+                dst[(c * n.h + row) * n.w + col] = 0.25 * sum;
+            }
+        }
+    }
+    dst
+}
+
+/// The pooled cell a pixel of a level falls into, as an index into the next level's plane
+/// (the adjoint of [`pool`] gives every pixel a quarter of its cell's gradient).
+fn pool_parent(row: usize, col: usize, d: LevelDims) -> usize {
+    let n = d.pooled();
+    ((row + d.h % 2) / 2) * n.w + (col + d.w % 2) / 2
+}
+
+/// The per-level means and the dV/dmean they give, for both variants (`msssim_combine.wgsl`).
+/// `means[l][c]` is the mean cs (l < 4) or ssim (l = 4) of channel c. Returns the value and
+/// `coef[l][c]` = d(value)/d(means[l][c]).
+fn combine(
+    variant: Variant,
+    means: &[[f64; CHANNELS]; LEVELS],
+) -> (f64, [[f64; CHANNELS]; LEVELS]) {
+    let exponents = variant.exponents();
+    let mut coef = [[0.0; CHANNELS]; LEVELS];
+    match variant {
+        Variant::Standard => {
+            let mut value = 0.0;
+            for c in 0..CHANNELS {
+                let mut prod = 1.0;
+                for l in 0..LEVELS {
+                    prod *= relu_pow(means[l][c], exponents[l]);
+                }
+                for l in 0..LEVELS {
+                    let v = means[l][c];
+                    if v > 0.0 {
+                        coef[l][c] = prod * exponents[l] / v / CHANNELS as f64;
+                    }
+                }
+                value += prod / CHANNELS as f64;
+            }
+            (value, coef)
+        }
+        Variant::Paper => {
+            let mut mapped = [0.0; LEVELS];
+            let mut value = 1.0;
+            for l in 0..LEVELS {
+                let mut m = 0.0;
+                for c in 0..CHANNELS {
+                    m += means[l][c] / CHANNELS as f64;
+                }
+                mapped[l] = 0.5 * (m + 1.0);
+                value *= relu_pow(mapped[l], exponents[l]);
+            }
+            for l in 0..LEVELS {
+                if mapped[l] > 0.0 {
+                    for c in 0..CHANNELS {
+                        coef[l][c] = value * exponents[l] / mapped[l] * 0.5 / CHANNELS as f64;
+                    }
+                }
+            }
+            (value, coef)
+        }
+    }
+}
+
+/// max(v, 0)^e with 0^e = 0 (e > 0).
+fn relu_pow(v: f64, e: f64) -> f64 {
+    if v > 0.0 {
+        v.powf(e)
+    } else {
+        0.0
+    }
+}
+
+/// A rendered image's pyramid and per-level means.
+struct Forward {
+    /// `xs[l]` is `[3][h_l][w_l]`.
+    xs: Vec<Vec<f64>>,
+    means: [[f64; CHANNELS]; LEVELS],
+}
+
+/// Blurred moments of one channel of x against the target at one level: (mu_x, e_xx, e_xy).
+fn moments(x: &[f64], y: &[f64], d: LevelDims, gauss: &[f64; WIN]) -> [Vec<f64>; 3] {
+    let xx: Vec<f64> = x.iter().map(|v| v * v).collect();
+    let xy: Vec<f64> = x.iter().zip(y).map(|(a, b)| a * b).collect();
+    [
+        blur_valid(x, d, gauss),
+        blur_valid(&xx, d, gauss),
+        blur_valid(&xy, d, gauss),
+    ]
+}
+
+impl Target {
+    /// Prepares a `[3][height][width]` target.
+    pub fn new(y: &[f32], height: usize, width: usize) -> Result<Self, MsSsimError> {
+        let dims = pyramid(height, width)?;
+        let gauss = gaussian();
+        let mut ys = vec![to_f64(y, height, width)?];
+        for l in 1..LEVELS {
+            ys.push(pool(&ys[l - 1], dims[l - 1]));
+        }
+        let levels = ys
+            .into_iter()
+            .zip(dims)
+            .map(|(y, d)| {
+                let plane = d.h * d.w;
+                let mut mu_y = Vec::with_capacity(CHANNELS * d.hv() * d.wv());
+                let mut sigma_yy = Vec::with_capacity(CHANNELS * d.hv() * d.wv());
+                for c in 0..CHANNELS {
+                    let yc = &y[c * plane..(c + 1) * plane];
+                    let yy: Vec<f64> = yc.iter().map(|v| v * v).collect();
+                    let mu = blur_valid(yc, d, &gauss);
+                    let e_yy = blur_valid(&yy, d, &gauss);
+                    sigma_yy.extend(mu.iter().zip(&e_yy).map(|(m, e)| e - m * m));
+                    mu_y.extend(mu);
+                }
+                TargetLevel { y, mu_y, sigma_yy }
+            })
+            .collect();
+        Ok(Self {
+            dims,
+            gauss,
+            levels,
+        })
+    }
+
+    /// Sizes of the 5 levels.
+    pub fn dims(&self) -> &[LevelDims; LEVELS] {
+        &self.dims
+    }
+
+    /// MS-SSIM of a `[3][h][w]` rendered image against this target.
+    pub fn ms_ssim(&self, x: &[f32], variant: Variant) -> Result<f64, MsSsimError> {
+        let fwd = self.forward(x)?;
+        Ok(combine(variant, &fwd.means).0)
+    }
+
+    /// MS-SSIM and its gradient d(ms_ssim)/dx, `[3][h][w]`.
+    pub fn ms_ssim_grad(
+        &self,
+        x: &[f32],
+        variant: Variant,
+    ) -> Result<(f64, Vec<f64>), MsSsimError> {
+        let fwd = self.forward(x)?;
+        let (value, coef) = combine(variant, &fwd.means);
+        // From the coarsest level down: each level adds its own term to the unpooled gradient of
+        // the level below it (kernels `level_grad` then `grad`, level 4 first).
+        let mut dx_coarse: Vec<f64> = Vec::new();
+        for l in (0..LEVELS).rev() {
+            let d = self.dims[l];
+            let t = &self.levels[l];
+            let (plane, vplane) = (d.h * d.w, d.hv() * d.wv());
+            let coarse_plane = d.pooled().h * d.pooled().w;
+            let mut dx = vec![0.0; CHANNELS * plane];
+            for c in 0..CHANNELS {
+                let x = &fwd.xs[l][c * plane..(c + 1) * plane];
+                let y = &t.y[c * plane..(c + 1) * plane];
+                let [mu_x, e_xx, e_xy] = moments(x, y, d, &self.gauss);
+                let scale = coef[l][c] / vplane as f64;
+                let mut gmap = [vec![0.0; vplane], vec![0.0; vplane], vec![0.0; vplane]];
+                for i in 0..vplane {
+                    let p = pixel_terms(
+                        mu_x[i],
+                        e_xx[i],
+                        e_xy[i],
+                        t.mu_y[c * vplane + i],
+                        t.sigma_yy[c * vplane + i],
+                    );
+                    let d_term = if l == LEVELS - 1 { p.d_ssim } else { p.d_cs };
+                    for q in 0..3 {
+                        gmap[q][i] = scale * d_term[q];
+                    }
+                }
+                let [g_mu, g_xx, g_xy] = gmap.map(|m| blur_transposed(&m, d, &self.gauss));
+                for row in 0..d.h {
+                    for col in 0..d.w {
+                        let i = row * d.w + col;
+                        let mut v = g_mu[i] + 2.0 * x[i] * g_xx[i] + y[i] * g_xy[i];
+                        if l + 1 < LEVELS {
+                            v += 0.25 * dx_coarse[c * coarse_plane + pool_parent(row, col, d)];
+                        }
+                        dx[c * plane + i] = v;
+                    }
+                }
+            }
+            dx_coarse = dx;
+        }
+        Ok((value, dx_coarse))
+    }
+
+    /// The target's data for the GPU: per level `y`, `mu_y`, `sigma_yy` at [`packed_offsets`].
+    pub fn packed(&self) -> Vec<f32> {
+        let (_, len) = packed_offsets(&self.dims);
+        let mut out = Vec::with_capacity(len);
+        for t in &self.levels {
+            for v in t.y.iter().chain(&t.mu_y).chain(&t.sigma_yy) {
+                out.push(*v as f32);
+            }
+        }
+        out
+    }
+
+    fn forward(&self, x: &[f32]) -> Result<Forward, MsSsimError> {
+        let d0 = self.dims[0];
+        let mut xs = vec![to_f64(x, d0.h, d0.w)?];
+        for l in 1..LEVELS {
+            xs.push(pool(&xs[l - 1], self.dims[l - 1]));
+        }
+        let mut means = [[0.0; CHANNELS]; LEVELS];
+        for (l, d) in self.dims.iter().copied().enumerate() {
+            let t = &self.levels[l];
+            let (plane, vplane) = (d.h * d.w, d.hv() * d.wv());
+            for c in 0..CHANNELS {
+                let x = &xs[l][c * plane..(c + 1) * plane];
+                let y = &t.y[c * plane..(c + 1) * plane];
+                let [mu_x, e_xx, e_xy] = moments(x, y, d, &self.gauss);
+                let mut sum = 0.0;
+                for i in 0..vplane {
+                    let p = pixel_terms(
+                        mu_x[i],
+                        e_xx[i],
+                        e_xy[i],
+                        t.mu_y[c * vplane + i],
+                        t.sigma_yy[c * vplane + i],
+                    );
+                    sum += if l == LEVELS - 1 { p.ssim } else { p.cs };
+                }
+                means[l][c] = sum / vplane as f64;
+            }
+        }
+        Ok(Forward { xs, means })
+    }
+}
+
+/// Checks the length of a `[3][height][width]` image and widens it.
+fn to_f64(img: &[f32], height: usize, width: usize) -> Result<Vec<f64>, MsSsimError> {
+    let expected = CHANNELS * height * width;
+    if img.len() != expected {
+        return Err(MsSsimError::Length {
+            expected,
+            got: img.len(),
+            height,
+            width,
+        });
+    }
+    Ok(img.iter().map(|&v| f64::from(v)).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pyramid_sizes_follow_the_padded_pooling() {
+        let dims = pyramid(161, 171).expect("large enough");
+        let hw: Vec<(usize, usize)> = dims.iter().map(|d| (d.h, d.w)).collect();
+        assert_eq!(hw, [(161, 171), (81, 86), (41, 43), (21, 22), (11, 11)]);
+        assert_eq!(MIN_SIZE, 161);
+        assert_eq!(
+            pyramid(160, 400),
+            Err(MsSsimError::TooSmall {
+                height: 160,
+                width: 400
+            })
+        );
+    }
+
+    #[test]
+    fn gaussian_is_normalised_and_symmetric() {
+        let g = gaussian();
+        assert!((g.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+        for k in 0..WIN {
+            assert_eq!(g[k], g[WIN - 1 - k]);
+        }
+    }
+
+    #[test]
+    fn variants_parse_and_print() {
+        for v in Variant::ALL {
+            assert_eq!(v.name().parse::<Variant>(), Ok(v));
+        }
+        assert!("ssim".parse::<Variant>().is_err());
+    }
+}
