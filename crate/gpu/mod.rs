@@ -2,6 +2,7 @@
 
 pub mod atlas;
 pub mod context;
+pub mod msssim;
 pub mod readback;
 
 pub use atlas::AtlasLayout;

@@ -1,0 +1,143 @@
+//! The MS-SSIM shader modules and compute pipelines. Every kernel shares one pipeline layout
+//! (`msssim_common.wgsl`): group 0 holds the driver's own buffers, with the level's parameters at a
+//! dynamic offset; group 1 holds what changes per call (the chunk's parameters at a dynamic
+//! offset, the caller's atlas and output buffer).
+
+use std::fmt::Write;
+use std::num::NonZeroU64;
+
+use super::plan::{ChunkUniform, LevelUniform};
+use crate::cpu::msssim::{gaussian, Variant, C1, C2, LEVELS};
+
+const COMMON: &str = include_str!("../../../shaders/msssim_common.wgsl");
+const GATHER: &str = include_str!("../../../shaders/msssim_gather.wgsl");
+const POOL: &str = include_str!("../../../shaders/msssim_pool.wgsl");
+const LEVEL: &str = include_str!("../../../shaders/msssim_level.wgsl");
+const COMBINE: &str = include_str!("../../../shaders/msssim_combine.wgsl");
+const GRAD: &str = include_str!("../../../shaders/msssim_grad.wgsl");
+
+/// The bind group layouts and one pipeline per kernel entry point.
+pub(super) struct Kernels {
+    pub(super) own: wgpu::BindGroupLayout,
+    pub(super) call: wgpu::BindGroupLayout,
+    pub(super) gather: wgpu::ComputePipeline,
+    pub(super) pool: wgpu::ComputePipeline,
+    pub(super) level_sums: wgpu::ComputePipeline,
+    pub(super) level_grad: wgpu::ComputePipeline,
+    pub(super) combine: wgpu::ComputePipeline,
+    pub(super) grad_level: wgpu::ComputePipeline,
+}
+
+/// The constants that come from the CPU twin, in WGSL: the window, the level exponents of the
+/// variant, the stabilisers.
+fn prelude(variant: Variant) -> String {
+    let list = |values: &[f64]| {
+        values
+            .iter()
+            .map(|v| format!("{:e}", *v as f32))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let mut s = String::new();
+    let g = gaussian();
+    let e = variant.exponents();
+    // Writing into a String cannot fail.
+    let _ = writeln!(s, "const GAUSS = array<f32, {}>({});", g.len(), list(&g));
+    let _ = writeln!(s, "const EXPONENTS = array<f32, {LEVELS}>({});", list(&e));
+    let _ = writeln!(s, "const PAPER: bool = {};", variant == Variant::Paper);
+    let _ = writeln!(
+        s,
+        "const C1: f32 = {:e};\nconst C2: f32 = {:e};",
+        C1 as f32, C2 as f32
+    );
+    s
+}
+
+fn buffer_entry(
+    binding: u32,
+    ty: wgpu::BufferBindingType,
+    dynamic: bool,
+    min: u64,
+) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty,
+            has_dynamic_offset: dynamic,
+            min_binding_size: NonZeroU64::new(min),
+        },
+        count: None,
+    }
+}
+
+impl Kernels {
+    pub(super) fn new(device: &wgpu::Device, variant: Variant) -> Self {
+        use wgpu::BufferBindingType::{Storage, Uniform};
+        let rw = Storage { read_only: false };
+        let level_size = std::mem::size_of::<LevelUniform>() as u64;
+        let own = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("msssim own"),
+            entries: &[
+                buffer_entry(0, Uniform, true, level_size),
+                buffer_entry(1, rw, false, 4),
+                buffer_entry(2, Storage { read_only: true }, false, 4),
+                buffer_entry(3, rw, false, 4),
+                buffer_entry(4, rw, false, 4),
+                buffer_entry(5, rw, false, 4),
+                buffer_entry(6, rw, false, 4),
+                buffer_entry(7, Uniform, false, super::plan::SLOT * LEVELS as u64),
+            ],
+        });
+        let call = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("msssim call"),
+            entries: &[
+                buffer_entry(0, Uniform, true, std::mem::size_of::<ChunkUniform>() as u64),
+                wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+                buffer_entry(2, rw, false, 4),
+            ],
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("msssim"),
+            bind_group_layouts: &[Some(&own), Some(&call)],
+            immediate_size: 0,
+        });
+        let head = prelude(variant);
+        let module = |label: &str, body: &str| {
+            device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(label),
+                source: wgpu::ShaderSource::Wgsl(format!("{head}{COMMON}{body}").into()),
+            })
+        };
+        let pipeline = |module: &wgpu::ShaderModule, entry: &str| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&layout),
+                module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        let level = module("msssim_level", LEVEL);
+        Self {
+            gather: pipeline(&module("msssim_gather", GATHER), "gather"),
+            pool: pipeline(&module("msssim_pool", POOL), "pool"),
+            level_sums: pipeline(&level, "level_sums"),
+            level_grad: pipeline(&level, "level_grad"),
+            combine: pipeline(&module("msssim_combine", COMBINE), "combine"),
+            grad_level: pipeline(&module("msssim_grad", GRAD), "grad_level"),
+            own,
+            call,
+        }
+    }
+}
