@@ -424,17 +424,13 @@ fn gpu_rejects_bad_requests_with_errors() {
         first: 0,
         count: 1,
     };
-    let before_target = pollster::block_on(ms.score(ctx, &batch))
-        .err()
-        .expect("no target yet");
+    let before_target = pollster::block_on(ms.score(ctx, &batch)).expect_err("no target yet");
     assert!(
         before_target.to_string().contains("set_target"),
         "{before_target}"
     );
     ms.set_target(ctx, &synthetic(161, 161, 1))
         .unwrap_or_else(|e| panic!("{e}"));
-    let wrong_size = pollster::block_on(ms.score(ctx, &batch))
-        .err()
-        .expect("tile size mismatch");
+    let wrong_size = pollster::block_on(ms.score(ctx, &batch)).expect_err("tile size mismatch");
     assert!(wrong_size.to_string().contains("161x171"), "{wrong_size}");
 }

@@ -363,18 +363,13 @@ fn combine(
             let mut mapped = [0.0; LEVELS];
             let mut value = 1.0;
             for l in 0..LEVELS {
-                let mut m = 0.0;
-                for c in 0..CHANNELS {
-                    m += means[l][c] / CHANNELS as f64;
-                }
+                let m = means[l].iter().sum::<f64>() / CHANNELS as f64;
                 mapped[l] = 0.5 * (m + 1.0);
                 value *= relu_pow(mapped[l], exponents[l]);
             }
             for l in 0..LEVELS {
                 if mapped[l] > 0.0 {
-                    for c in 0..CHANNELS {
-                        coef[l][c] = value * exponents[l] / mapped[l] * 0.5 / CHANNELS as f64;
-                    }
+                    coef[l] = [value * exponents[l] / mapped[l] * 0.5 / CHANNELS as f64; CHANNELS];
                 }
             }
             (value, coef)
