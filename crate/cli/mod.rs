@@ -1,7 +1,9 @@
 //! Subcommands. Each lives in its own file; this one only parses and dispatches.
 
+mod bench_msssim;
 mod bench_render;
 mod demo;
+mod msssim;
 mod pair_args;
 mod render;
 
@@ -32,20 +34,29 @@ enum Command {
         #[command(subcommand)]
         target: BenchTarget,
     },
+    /// MS-SSIM of a rendering X against a reference Y, as one line of JSON.
+    Msssim {
+        #[command(flatten)]
+        args: msssim::MsssimArgs,
+    },
 }
 
 #[derive(Subcommand)]
 enum BenchTarget {
     /// Renders per second of an LM-O mesh, batched and unbatched.
     Render(bench_render::BenchRenderArgs),
+    /// MS-SSIM image pairs per second, GPU and CPU twin.
+    Msssim(bench_msssim::BenchMsssimArgs),
 }
 
 pub(crate) fn run(cli: Cli) -> CliResult {
     match cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Render(a) => render::run(a),
+        Command::Msssim { args } => msssim::run(args),
         Command::Bench { target } => match target {
             BenchTarget::Render(a) => bench_render::run(a),
+            BenchTarget::Msssim(args) => bench_msssim::run(args),
         },
     }
 }
