@@ -14,6 +14,9 @@ pub enum Error {
     /// Building the mesh.
     #[error(transparent)]
     Mesh(#[from] crate::mesh::MeshError),
+    /// The loss.
+    #[error(transparent)]
+    MsSsim(#[from] crate::cpu::msssim::MsSsimError),
     /// A configuration that cannot run.
     #[error("{0}")]
     Config(String),

@@ -4,6 +4,7 @@
 //! The modules follow the data: capture -> crops/features/mesh -> render -> loss -> search/refine -> report.
 
 pub mod capture;
+pub mod clock;
 pub mod cpu;
 pub mod crop;
 mod error;
@@ -13,6 +14,7 @@ pub mod mesh;
 pub mod picture;
 pub mod protocol;
 pub mod render;
+pub mod solve;
 
 pub use error::Error;
 

@@ -20,6 +20,8 @@ pub struct PaperPair {
     pub reference_gt: Pose,
     /// Query GT model-to-camera pose.
     pub query_gt: Pose,
+    /// How the mesh was built.
+    pub mesh_options: MeshOptions,
 }
 
 impl PaperPair {
@@ -43,7 +45,17 @@ impl PaperPair {
             query: query_crops,
             reference_gt: r.gt,
             query_gt: q.gt,
+            mesh_options: *mesh,
         })
+    }
+
+    /// The reference mesh rebuilt with another pixel stride (same filter, same frame, same attributes).
+    pub fn mesh_at_stride(&self, stride: u32) -> Result<Mesh, Error> {
+        let opts = MeshOptions {
+            stride,
+            ..self.mesh_options
+        };
+        Ok(Mesh::build(&self.reference.crop1, &opts)?.transformed(&self.reference_gt.inverse()))
     }
 
     /// Intrinsics of the loss image (query crop 2).

@@ -3,6 +3,7 @@
 mod bench_msssim;
 mod bench_render;
 mod demo;
+mod estimate;
 mod msssim;
 mod pair_args;
 mod render;
@@ -29,6 +30,8 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Render a reference mesh at another image's ground-truth pose, beside that image's crop.
     Render(render::RenderArgs),
+    /// Estimate the rotation of a BOP query relative to a BOP reference (paper protocol).
+    Estimate(estimate::EstimateArgs),
     /// Benchmarks (renders or loss evaluations per second).
     Bench {
         #[command(subcommand)]
@@ -53,6 +56,7 @@ pub(crate) fn run(cli: Cli) -> CliResult {
     match cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Render(a) => render::run(a),
+        Command::Estimate(a) => estimate::run(a),
         Command::Msssim { args } => msssim::run(args),
         Command::Bench { target } => match target {
             BenchTarget::Render(a) => bench_render::run(a),

@@ -32,13 +32,14 @@ impl Intrinsics {
         DVec3::new((u - self.cx) * z / self.fx, (v - self.cy) * z / self.fy, z)
     }
 
-    /// The intrinsics of the same view resampled to `factor` times the size (pixel centres stay centres).
+    /// The intrinsics of the same view resampled to `factor` times the size (pixel centres stay centres;
+    /// a partial trailing pixel is dropped, as 2x2 pooling does).
     pub fn scaled(&self, factor: f64) -> Self {
         let a = Affine2 {
             scale: DVec2::splat(factor),
             offset: DVec2::splat(0.5 * factor - 0.5),
         };
-        let size = |n: u32| (n as f64 * factor).round() as u32;
+        let size = |n: u32| (n as f64 * factor + 1e-9).floor() as u32;
         self.warped(&a, size(self.width), size(self.height))
     }
 

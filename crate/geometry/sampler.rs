@@ -35,7 +35,8 @@ pub fn neighbourhood(centre: &DMat3, axes: usize, radius_deg: f64) -> Vec<DMat3>
         .iter()
         .flat_map(|f| {
             let angle = (f * radius_deg).to_radians();
-            axes.iter().map(move |a| DMat3::from_axis_angle(*a, angle) * *centre)
+            axes.iter()
+                .map(move |a| DMat3::from_axis_angle(*a, angle) * *centre)
         })
         .collect()
 }

@@ -1,6 +1,8 @@
 //! Search and refinement of the rotation.
 
 pub mod config;
+pub mod estimate;
+pub mod score;
 pub mod search;
 pub mod target;
 

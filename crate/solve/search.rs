@@ -1,7 +1,7 @@
 //! The initial search (DESIGN.md §1 step 7): score candidate rotations without gradients, optionally
 //! coarse-to-fine, and keep the best hypotheses.
 
-use super::config::{SearchConfig, Sampler};
+use super::config::{Sampler, SearchConfig};
 use crate::clock::now_s;
 use crate::geometry::rotation::geodesic_deg;
 use crate::geometry::sampler::{neighbourhood, paper_candidates, uniform_grid};
@@ -131,8 +131,8 @@ pub async fn search<C: Scorer, F: Scorer>(
         ranked.sort_by(|a, b| a.loss.total_cmp(&b.loss));
     }
     let top = distinct_modes(&ranked, cfg.top_k.max(1));
-    let best = *top
-        .first()
-        .ok_or_else(|| Error::Config("the search has no candidate rotation: use a sampler with count > 0".into()))?;
+    let best = *top.first().ok_or_else(|| {
+        Error::Config("the search has no candidate rotation: use a sampler with count > 0".into())
+    })?;
     Ok(SearchResult { best, top, stages })
 }

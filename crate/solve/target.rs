@@ -15,11 +15,11 @@ pub struct LossTarget {
     pub sem: Option<Vec<f32>>,
 }
 
-/// An interleaved RGB plane as planar `[3][h][w]`.
-pub fn planar(img: &Rgb) -> Vec<f32> {
-    let n = img.data.len();
+/// The first 3 channels of interleaved pixels as planar `[3][h][w]`.
+pub fn planar<const N: usize>(pixels: &[[f32; N]]) -> Vec<f32> {
+    let n = pixels.len();
     let mut out = vec![0.0; 3 * n];
-    for (i, p) in img.data.iter().enumerate() {
+    for (i, p) in pixels.iter().enumerate() {
         for c in 0..3 {
             out[c * n + i] = p[c];
         }
@@ -37,8 +37,11 @@ fn half(src: &[f32], width: u32, height: u32) -> Vec<f32> {
         for y in 0..hh {
             for x in 0..hw {
                 let at = |yy: usize, xx: usize| src[c * w * h + yy * w + xx];
-                out[c * hw * hh + y * hw + x] =
-                    0.25 * (at(2 * y, 2 * x) + at(2 * y, 2 * x + 1) + at(2 * y + 1, 2 * x) + at(2 * y + 1, 2 * x + 1));
+                out[c * hw * hh + y * hw + x] = 0.25
+                    * (at(2 * y, 2 * x)
+                        + at(2 * y, 2 * x + 1)
+                        + at(2 * y + 1, 2 * x)
+                        + at(2 * y + 1, 2 * x + 1));
             }
         }
     }
@@ -51,8 +54,8 @@ impl LossTarget {
         Self {
             width: rgb.width,
             height: rgb.height,
-            rgb: planar(rgb),
-            sem: sem.map(planar),
+            rgb: planar(&rgb.data),
+            sem: sem.map(|s| planar(&s.data)),
         }
     }
 

@@ -1,0 +1,103 @@
+//! `refpose estimate`: the rotation of a BOP query relative to a BOP reference, under the paper protocol
+//! (GT masks, GT query translation), with the error against the GT relative rotation.
+
+use super::pair_args::PairArgs;
+use super::render::Device;
+use super::CliResult;
+use clap::Args;
+use refpose::clock::now_s;
+use refpose::geometry::geodesic_deg;
+use refpose::gpu::GpuContext;
+use refpose::solve::estimate::{estimate_rotation, Backend};
+use refpose::solve::SearchConfig;
+use serde_json::json;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub(crate) struct EstimateArgs {
+    #[command(flatten)]
+    pair: PairArgs,
+    /// Reference image id (RGB-D).
+    #[arg(long = "ref")]
+    reference: u32,
+    /// Query image id (RGB).
+    #[arg(long)]
+    query: u32,
+    /// Search configuration: paper (4200 candidates at 360x480) or fast (coarse-to-fine).
+    #[arg(long, default_value = "fast")]
+    config: String,
+    /// Rasterizer and loss: gpu or cpu (the CPU twins; slow).
+    #[arg(long, value_enum, default_value = "gpu")]
+    device: Device,
+    /// Also write the full result as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// A rotation as row-major rows.
+fn rows(m: &glam::DMat3) -> [[f64; 3]; 3] {
+    [0, 1, 2].map(|i| m.row(i).to_array())
+}
+
+pub(crate) fn run(a: EstimateArgs) -> CliResult {
+    let cfg = SearchConfig::named(&a.config)?;
+    let t0 = now_s();
+    let pair = a.pair.load(a.reference, a.query)?;
+    let prepare = now_s() - t0;
+    let ctx = match a.device {
+        Device::Gpu => Some(GpuContext::new_blocking()?),
+        Device::Cpu => None,
+    };
+    let backend = ctx.as_ref().map_or(Backend::Cpu, Backend::Gpu);
+    let result = pollster::block_on(estimate_rotation(backend, &pair, &cfg))?;
+    let r_ref_t = pair.reference_gt.r.transpose();
+    let err = |r: &glam::DMat3| geodesic_deg(r, &pair.query_gt.r);
+    let top: Vec<_> = result
+        .top
+        .iter()
+        .map(|h| json!({"relative_rotation": rows(&(h.rotation * r_ref_t)), "loss": h.loss, "error_deg": err(&h.rotation)}))
+        .collect();
+    let out = json!({
+        "pair": {"bop": a.pair.bop, "scene": a.pair.scene, "obj": a.pair.obj, "ref": a.reference, "query": a.query,
+                 "depth_dir": a.pair.depth_dir, "protocol": "paper"},
+        "config": cfg,
+        "device": ctx.as_ref().map_or("cpu".to_string(), GpuContext::describe),
+        "relative_rotation": rows(&(result.best.rotation * r_ref_t)),
+        "loss": result.best.loss,
+        "error_deg": err(&result.best.rotation),
+        "gt_angle_deg": geodesic_deg(&pair.reference_gt.r, &pair.query_gt.r),
+        "top_k": top,
+        "seconds": {"prepare": prepare, "stages": result.stages},
+    });
+    println!(
+        "object {} {} -> {}: error {:.2} deg (GT rotation {:.1} deg), loss {:.4}, config {}",
+        a.pair.obj,
+        a.reference,
+        a.query,
+        err(&result.best.rotation),
+        geodesic_deg(&pair.reference_gt.r, &pair.query_gt.r),
+        result.best.loss,
+        cfg.name
+    );
+    for (i, h) in result.top.iter().enumerate() {
+        println!(
+            "  top {}: loss {:.4}, error {:.2} deg",
+            i + 1,
+            h.loss,
+            err(&h.rotation)
+        );
+    }
+    print!("  seconds: prepare {prepare:.2}");
+    for s in &result.stages {
+        print!(
+            ", {} {:.2} ({} rotations)",
+            s.stage, s.seconds, s.candidates
+        );
+    }
+    println!();
+    if let Some(path) = &a.json {
+        std::fs::write(path, serde_json::to_string_pretty(&out)?)
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    Ok(())
+}

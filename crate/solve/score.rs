@@ -1,0 +1,213 @@
+//! Scorers: render rotations of the mesh and compare them with the query, L = w_rgb (1 - MS-SSIM(rgb)) +
+//! w_sem (1 - MS-SSIM(sem)). The GPU scorer renders a batch into an atlas and runs the loss kernels on it in
+//! the same submission, reading back only the scores; the CPU scorer is its twin.
+
+use super::config::SearchConfig;
+use super::search::Scorer;
+use super::target::{planar, LossTarget};
+use crate::cpu::msssim::{Target, Variant};
+use crate::geometry::{Intrinsics, Pose};
+use crate::gpu::msssim::{AtlasBatch, MsSsim, OutSlot};
+use crate::gpu::raster::{GpuMesh, Rasterizer, RenderTargets};
+use crate::gpu::readback::read_f32;
+use crate::gpu::{GpuContext, GpuError};
+use crate::mesh::Mesh;
+use crate::render::{CameraUniform, Culling, PoseUniform, Rendered};
+use crate::Error;
+use glam::{DMat3, DVec3};
+
+/// Bytes of one atlas texture a batch may use: keeps a batch's render targets well inside what a browser
+/// tab (and lavapipe) can allocate.
+const ATLAS_BUDGET: u64 = 128 << 20;
+
+/// What a scorer needs besides the device: mesh, camera, translation, target and loss weights.
+#[derive(Debug, Clone)]
+pub struct ScoreSetup<'a> {
+    /// The mesh to render.
+    pub mesh: &'a Mesh,
+    /// Intrinsics at the target's size.
+    pub k: Intrinsics,
+    /// Translation of the mesh frame in the query camera (metres).
+    pub t: DVec3,
+    /// The query images.
+    pub target: &'a LossTarget,
+    /// Loss variant and weights, culling rule.
+    pub config: &'a SearchConfig,
+}
+
+impl ScoreSetup<'_> {
+    fn weights(&self) -> (f32, Option<f32>) {
+        let sem = self.target.sem.as_ref().map(|_| self.config.w_sem);
+        (self.config.w_rgb, sem)
+    }
+
+    fn loss(&self, ms_rgb: f32, ms_sem: Option<f32>) -> f32 {
+        let (w_rgb, w_sem) = self.weights();
+        w_rgb * (1.0 - ms_rgb) + w_sem.zip(ms_sem).map_or(0.0, |(w, m)| w * (1.0 - m))
+    }
+}
+
+/// Scores on the GPU.
+pub struct GpuScorer<'a> {
+    ctx: &'a GpuContext,
+    setup: ScoreSetup<'a>,
+    raster: Rasterizer,
+    mesh: GpuMesh,
+    targets: RenderTargets,
+    rgb: MsSsim,
+    sem: Option<MsSsim>,
+    values: wgpu::Buffer,
+}
+
+impl<'a> GpuScorer<'a> {
+    /// Uploads the mesh and the target and builds the pipelines.
+    pub fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
+        let (w, h) = (setup.target.width, setup.target.height);
+        if (setup.k.width, setup.k.height) != (w, h) {
+            return Err(Error::Config(format!(
+                "intrinsics are for {}x{} but the loss target is {w}x{h}",
+                setup.k.width, setup.k.height
+            )));
+        }
+        let batch = (ATLAS_BUDGET / (u64::from(w) * u64::from(h) * 16)).clamp(1, 1024) as u32;
+        let targets = RenderTargets::new(ctx, w, h, batch)?;
+        let variant = setup.config.variant;
+        let group = |target: &[f32]| -> Result<MsSsim, GpuError> {
+            let mut m = MsSsim::new(ctx, variant, h, w)?;
+            m.set_target(ctx, target)?;
+            Ok(m)
+        };
+        let rgb = group(&setup.target.rgb)?;
+        let sem = setup.target.sem.as_deref().map(group).transpose()?;
+        let values = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("scores"),
+            size: 8 * u64::from(targets.layout.capacity),
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        Ok(Self {
+            ctx,
+            raster: Rasterizer::new(ctx, setup.config.culling),
+            mesh: GpuMesh::new(ctx, setup.mesh),
+            setup,
+            targets,
+            rgb,
+            sem,
+            values,
+        })
+    }
+
+    /// Renders one batch (at most the atlas capacity) and runs the loss on it in one submission.
+    async fn batch(&self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
+        let ctx = self.ctx;
+        let poses: Vec<Pose> = rotations
+            .iter()
+            .map(|&r| Pose { r, t: self.setup.t })
+            .collect();
+        let cap = self.targets.layout.capacity;
+        let count = poses.len() as u32;
+        let rgb_view = self.targets.rgb.create_view(&Default::default());
+        let sem_view = self.targets.sem.create_view(&Default::default());
+        ctx.scoped(|| -> Result<(), GpuError> {
+            let mut enc = ctx.device.create_command_encoder(&Default::default());
+            self.raster.encode(
+                ctx,
+                &mut enc,
+                &self.mesh,
+                &self.setup.k,
+                &poses,
+                &self.targets,
+            )?;
+            let batch = |view| AtlasBatch {
+                view,
+                layout: self.targets.layout,
+                first: 0,
+                count,
+            };
+            let slot = |offset_elems| OutSlot {
+                buffer: &self.values,
+                offset_elems,
+            };
+            self.rgb.encode(ctx, &mut enc, &batch(&rgb_view), slot(0))?;
+            if let Some(sem) = &self.sem {
+                sem.encode(ctx, &mut enc, &batch(&sem_view), slot(cap))?;
+            }
+            ctx.queue.submit([enc.finish()]);
+            Ok(())
+        })
+        .await??;
+        let v = read_f32(ctx, &self.values, 2 * cap as usize).await?;
+        let sem = self.sem.as_ref().map(|_| &v[cap as usize..]);
+        Ok((0..count as usize)
+            .map(|i| self.setup.loss(v[i], sem.map(|s| s[i])))
+            .collect())
+    }
+}
+
+impl Scorer for GpuScorer<'_> {
+    async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
+        let mut out = Vec::with_capacity(rotations.len());
+        for chunk in rotations.chunks(self.targets.layout.capacity as usize) {
+            out.extend(self.batch(chunk).await?);
+        }
+        Ok(out)
+    }
+}
+
+/// The CPU twin of `GpuScorer`: the CPU rasterizer and the CPU MS-SSIM.
+pub struct CpuScorer<'a> {
+    setup: ScoreSetup<'a>,
+    rgb: Target,
+    sem: Option<Target>,
+}
+
+impl<'a> CpuScorer<'a> {
+    /// Precomputes the target statistics.
+    pub fn new(setup: ScoreSetup<'a>) -> Result<Self, Error> {
+        let (w, h) = (setup.target.width as usize, setup.target.height as usize);
+        Ok(Self {
+            rgb: Target::new(&setup.target.rgb, h, w)?,
+            sem: setup
+                .target
+                .sem
+                .as_deref()
+                .map(|t| Target::new(t, h, w))
+                .transpose()?,
+            setup,
+        })
+    }
+
+    fn render(&self, r: DMat3) -> Rendered {
+        let culling: Culling = self.setup.config.culling;
+        let pose = Pose { r, t: self.setup.t };
+        crate::cpu::raster::render(
+            self.setup.mesh,
+            &CameraUniform::new(&self.setup.k, culling),
+            &PoseUniform::from(&pose),
+            culling,
+        )
+    }
+
+    fn ms_ssim(target: &Target, pixels: &[[f32; 4]], variant: Variant) -> Result<f32, Error> {
+        Ok(target.ms_ssim(&planar(pixels), variant)? as f32)
+    }
+}
+
+impl Scorer for CpuScorer<'_> {
+    async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
+        let variant = self.setup.config.variant;
+        rotations
+            .iter()
+            .map(|&r| {
+                let img = self.render(r);
+                let rgb = Self::ms_ssim(&self.rgb, &img.rgb, variant)?;
+                let sem = self
+                    .sem
+                    .as_ref()
+                    .map(|t| Self::ms_ssim(t, &img.sem, variant))
+                    .transpose()?;
+                Ok(self.setup.loss(rgb, sem))
+            })
+            .collect()
+    }
+}
