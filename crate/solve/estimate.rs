@@ -27,7 +27,7 @@ struct CoarseInputs {
 
 /// The scorer of a backend.
 enum AnyScorer<'a> {
-    Gpu(GpuScorer<'a>),
+    Gpu(Box<GpuScorer<'a>>),
     Cpu(CpuScorer<'a>),
 }
 
@@ -42,7 +42,7 @@ impl Scorer for AnyScorer<'_> {
 
 fn scorer<'a>(backend: Backend<'a>, setup: ScoreSetup<'a>) -> Result<AnyScorer<'a>, Error> {
     Ok(match backend {
-        Backend::Gpu(ctx) => AnyScorer::Gpu(GpuScorer::new(ctx, setup)?),
+        Backend::Gpu(ctx) => AnyScorer::Gpu(Box::new(GpuScorer::new(ctx, setup)?)),
         Backend::Cpu => AnyScorer::Cpu(CpuScorer::new(setup)?),
     })
 }
