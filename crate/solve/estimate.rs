@@ -26,8 +26,9 @@ struct CoarseInputs {
 }
 
 /// The scorer of a backend.
+#[allow(clippy::large_enum_variant)] // one per search stage, never moved in a loop
 enum AnyScorer<'a> {
-    Gpu(Box<GpuScorer<'a>>),
+    Gpu(GpuScorer<'a>),
     Cpu(CpuScorer<'a>),
 }
 
@@ -42,7 +43,7 @@ impl Scorer for AnyScorer<'_> {
 
 fn scorer<'a>(backend: Backend<'a>, setup: ScoreSetup<'a>) -> Result<AnyScorer<'a>, Error> {
     Ok(match backend {
-        Backend::Gpu(ctx) => AnyScorer::Gpu(Box::new(GpuScorer::new(ctx, setup)?)),
+        Backend::Gpu(ctx) => AnyScorer::Gpu(GpuScorer::new(ctx, setup)?),
         Backend::Cpu => AnyScorer::Cpu(CpuScorer::new(setup)?),
     })
 }
