@@ -8,6 +8,7 @@ pub mod clock;
 pub mod cpu;
 pub mod crop;
 mod error;
+pub mod eval;
 pub mod geometry;
 pub mod gpu;
 pub mod mesh;

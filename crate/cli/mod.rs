@@ -4,6 +4,7 @@ mod bench_msssim;
 mod bench_render;
 mod demo;
 mod estimate;
+mod eval;
 mod msssim;
 mod pair_args;
 mod render;
@@ -32,6 +33,10 @@ enum Command {
     Render(render::RenderArgs),
     /// Estimate the rotation of a BOP query relative to a BOP reference (paper protocol).
     Estimate(estimate::EstimateArgs),
+    /// Evaluate on BOP pairs under the paper protocol: table, JSON, CSV.
+    Eval(eval::EvalArgs),
+    /// Join the JSON reports of `eval --shard` runs.
+    EvalMerge(eval::EvalMergeArgs),
     /// Benchmarks (renders or loss evaluations per second).
     Bench {
         #[command(subcommand)]
@@ -57,6 +62,8 @@ pub(crate) fn run(cli: Cli) -> CliResult {
         Command::Demo(a) => demo::run(a),
         Command::Render(a) => render::run(a),
         Command::Estimate(a) => estimate::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::EvalMerge(a) => eval::merge(a),
         Command::Msssim { args } => msssim::run(args),
         Command::Bench { target } => match target {
             BenchTarget::Render(a) => bench_render::run(a),

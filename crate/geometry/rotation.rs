@@ -19,10 +19,11 @@ impl Pose {
         t: DVec3::ZERO,
     };
 
-    /// Builds a pose from a row-major 3x3 rotation (as BOP stores it) and a translation.
+    /// Builds a pose from a row-major 3x3 rotation (as BOP stores it) and a translation. The matrix is
+    /// projected onto the nearest rotation: stored ones are rounded (BOP's have determinants up to 1.014).
     pub fn from_row_major(r: [f64; 9], t: DVec3) -> Self {
         Self {
-            r: DMat3::from_cols_array(&r).transpose(),
+            r: nearest_rotation(&DMat3::from_cols_array(&r).transpose()),
             t,
         }
     }
@@ -48,6 +49,20 @@ impl Pose {
             t: self.r * first.t + self.t,
         }
     }
+}
+
+/// The rotation nearest to `m` (its polar factor), by the iteration M <- (M + M^-T) / 2.
+pub fn nearest_rotation(m: &DMat3) -> DMat3 {
+    let mut r = *m;
+    for _ in 0..20 {
+        let next = (r + r.inverse().transpose()) * 0.5;
+        let done = (next - r).abs().to_cols_array().iter().all(|d| *d < 1e-15);
+        r = next;
+        if done {
+            break;
+        }
+    }
+    r
 }
 
 /// Geodesic angle between two rotations in degrees: acos(clamp((tr(A^T B) - 1) / 2)).
@@ -104,6 +119,14 @@ pub fn random_rotations(n: usize, seed: u64) -> Vec<DMat3> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn nearest_rotation_fixes_scaled_matrices() {
+        let m = DMat3::from_rotation_x(0.3) * 1.013;
+        let r = nearest_rotation(&m);
+        assert!((r.determinant() - 1.0).abs() < 1e-12);
+        assert!(geodesic_deg(&r, &DMat3::from_rotation_x(0.3)) < 1e-6);
+    }
 
     #[test]
     fn row_major_and_geodesic() {

@@ -1,0 +1,226 @@
+//! Per-pair records and the report built from them: per object and overall, init-only and refined, plain
+//! and symmetry-aware; as JSON (the shape `eval-merge` reads back), a table and CSV.
+
+use super::metrics::Stats;
+use super::pairs::PairSpec;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+/// Errors of one stage's estimate, in degrees.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StageErrors {
+    /// Plain geodesic error (what the paper reports).
+    pub plain: f64,
+    /// Minimum over the object's symmetries (equal to `plain` for objects without symmetries).
+    pub symmetric: f64,
+}
+
+/// Seconds spent on one pair.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Seconds {
+    /// Loading, crops and mesh.
+    pub prepare: f64,
+    /// Semantic maps.
+    pub features: f64,
+    /// Initial search.
+    pub init: f64,
+    /// Refinement.
+    pub refine: f64,
+    /// Everything.
+    pub total: f64,
+}
+
+/// The outcome of one pair.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PairRecord {
+    /// Which pair.
+    pub pair: PairSpec,
+    /// GT rotation angle between the two views.
+    pub gt_angle_deg: f64,
+    /// Init-only errors.
+    pub init: StageErrors,
+    /// Errors after refinement (None when refinement did not run).
+    pub refined: Option<StageErrors>,
+    /// Final loss.
+    pub loss: f32,
+    /// Timings.
+    pub seconds: Seconds,
+}
+
+/// Stats of a group of records.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroupStats {
+    /// Pairs in the group.
+    pub n: usize,
+    /// Init-only, plain error.
+    pub init: Stats,
+    /// Refined, plain error.
+    pub refined: Option<Stats>,
+    /// Init-only, symmetry-aware error.
+    pub init_symmetric: Stats,
+    /// Refined, symmetry-aware error.
+    pub refined_symmetric: Option<Stats>,
+}
+
+impl GroupStats {
+    fn of(records: &[&PairRecord]) -> Option<Self> {
+        let errs = |f: &dyn Fn(&PairRecord) -> Option<f64>| -> Option<Stats> {
+            let v: Option<Vec<f64>> = records.iter().map(|r| f(r)).collect();
+            Stats::of(&v?)
+        };
+        Some(Self {
+            n: records.len(),
+            init: errs(&|r| Some(r.init.plain))?,
+            refined: errs(&|r| r.refined.map(|e| e.plain)),
+            init_symmetric: errs(&|r| Some(r.init.symmetric))?,
+            refined_symmetric: errs(&|r| r.refined.map(|e| e.symmetric)),
+        })
+    }
+}
+
+/// The evaluation report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// Everything needed to rerun it.
+    pub config: serde_json::Value,
+    /// Per object id.
+    pub objects: BTreeMap<String, GroupStats>,
+    /// All pairs.
+    pub overall: Option<GroupStats>,
+    /// Mean seconds per pair by stage.
+    pub seconds_per_pair: Seconds,
+    /// Objects whose symmetry-aware error differs from the plain one by definition.
+    pub symmetric_objects: Vec<u32>,
+    /// Every pair's record (what `eval-merge` joins).
+    pub pairs: Vec<PairRecord>,
+}
+
+impl Report {
+    /// Builds the report of `pairs`.
+    pub fn new(
+        config: serde_json::Value,
+        mut pairs: Vec<PairRecord>,
+        symmetric_objects: Vec<u32>,
+    ) -> Self {
+        pairs.sort_by_key(|r| (r.pair.obj, r.pair.reference, r.pair.query));
+        let mut by_obj: BTreeMap<u32, Vec<&PairRecord>> = BTreeMap::new();
+        for r in &pairs {
+            by_obj.entry(r.pair.obj).or_default().push(r);
+        }
+        let objects = by_obj
+            .iter()
+            .filter_map(|(o, rs)| Some((o.to_string(), GroupStats::of(rs)?)))
+            .collect();
+        let all: Vec<&PairRecord> = pairs.iter().collect();
+        let n = pairs.len().max(1) as f64;
+        let mean = |f: fn(&Seconds) -> f64| pairs.iter().map(|r| f(&r.seconds)).sum::<f64>() / n;
+        let seconds_per_pair = Seconds {
+            prepare: mean(|s| s.prepare),
+            features: mean(|s| s.features),
+            init: mean(|s| s.init),
+            refine: mean(|s| s.refine),
+            total: mean(|s| s.total),
+        };
+        Self {
+            config,
+            objects,
+            overall: GroupStats::of(&all),
+            seconds_per_pair,
+            symmetric_objects,
+            pairs,
+        }
+    }
+
+    /// Joins shard reports of the same configuration (`shard` may differ).
+    pub fn merge(reports: Vec<Report>) -> Result<Self, String> {
+        let strip = |c: &serde_json::Value| {
+            let mut c = c.clone();
+            if let Some(m) = c.as_object_mut() {
+                m.remove("shard");
+            }
+            c
+        };
+        let first = reports.first().ok_or("nothing to merge")?;
+        let config = strip(&first.config);
+        if let Some(bad) = reports.iter().position(|r| strip(&r.config) != config) {
+            return Err(format!(
+                "report {} was made with another configuration than report 1",
+                bad + 1
+            ));
+        }
+        let symmetric = first.symmetric_objects.clone();
+        let pairs = reports.into_iter().flat_map(|r| r.pairs).collect();
+        Ok(Self::new(config, pairs, symmetric))
+    }
+
+    /// The table printed after a run.
+    pub fn table(&self) -> String {
+        let mut s = String::new();
+        let row = |s: &mut String, name: &str, label: &str, st: &Stats| {
+            let _ = writeln!(
+                s,
+                "{name:<9} {label:<17} {:>4} {:>8.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2}",
+                st.n, st.mean_err, st.acc["30"], st.acc["15"], st.acc["10"], st.acc["5"]
+            );
+        };
+        let _ = writeln!(
+            s,
+            "{:<9} {:<17} {:>4} {:>8} {:>7} {:>7} {:>7} {:>7}",
+            "object", "stage", "n", "mean", "@30", "@15", "@10", "@5"
+        );
+        let groups = self
+            .objects
+            .iter()
+            .map(|(k, g)| (k.clone(), g))
+            .chain(self.overall.iter().map(|g| ("overall".to_string(), g)));
+        for (name, g) in groups {
+            row(&mut s, &name, "init", &g.init);
+            if let Some(r) = &g.refined {
+                row(&mut s, &name, "refined", r);
+            }
+            let symmetric =
+                name == "overall" || self.symmetric_objects.iter().any(|o| o.to_string() == name);
+            if symmetric && !self.symmetric_objects.is_empty() {
+                row(&mut s, &name, "init (sym-aware)", &g.init_symmetric);
+                if let Some(r) = &g.refined_symmetric {
+                    row(&mut s, &name, "refined (sym-aw.)", r);
+                }
+            }
+        }
+        let t = &self.seconds_per_pair;
+        let _ = writeln!(
+            s,
+            "seconds per pair: prepare {:.2}, features {:.2}, init {:.2}, refine {:.2}, total {:.2}",
+            t.prepare, t.features, t.init, t.refine, t.total
+        );
+        s
+    }
+
+    /// One CSV row per pair.
+    pub fn csv(&self) -> String {
+        let mut s = String::from(
+            "obj,ref,query,gt_angle_deg,init_err,init_err_sym,refined_err,refined_err_sym,loss,seconds_total\n",
+        );
+        for r in &self.pairs {
+            let refined = r.refined.map_or((String::new(), String::new()), |e| {
+                (format!("{:.4}", e.plain), format!("{:.4}", e.symmetric))
+            });
+            let _ = writeln!(
+                s,
+                "{},{},{},{:.4},{:.4},{:.4},{},{},{:.6},{:.3}",
+                r.pair.obj,
+                r.pair.reference,
+                r.pair.query,
+                r.gt_angle_deg,
+                r.init.plain,
+                r.init.symmetric,
+                refined.0,
+                refined.1,
+                r.loss,
+                r.seconds.total
+            );
+        }
+        s
+    }
+}

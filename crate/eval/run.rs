@@ -1,0 +1,65 @@
+//! Runs the paper protocol on one pair and records its errors and timings.
+
+use super::metrics::Symmetries;
+use super::pairs::PairSpec;
+use super::report::{PairRecord, Seconds, StageErrors};
+use crate::capture::bop::{BopScene, DepthDir};
+use crate::clock::now_s;
+use crate::geometry::geodesic_deg;
+use crate::mesh::MeshOptions;
+use crate::protocol::PaperPair;
+use crate::solve::estimate::{estimate_rotation, Backend};
+use crate::solve::SearchConfig;
+use crate::Error;
+
+/// How each pair is run.
+#[derive(Debug, Clone)]
+pub struct EvalSettings {
+    /// The search.
+    pub search: SearchConfig,
+    /// Reference depth folder.
+    pub depth_dir: DepthDir,
+    /// Mesh construction.
+    pub mesh: MeshOptions,
+}
+
+/// Estimates one pair under the paper protocol and scores it against the ground truth.
+pub async fn evaluate_pair(
+    backend: Backend<'_>,
+    scene: &BopScene,
+    spec: PairSpec,
+    settings: &EvalSettings,
+    symmetries: &Symmetries,
+) -> Result<PairRecord, Error> {
+    let t0 = now_s();
+    let pair = PaperPair::load(
+        scene,
+        spec.reference,
+        spec.query,
+        spec.obj,
+        settings.depth_dir,
+        &settings.mesh,
+    )?;
+    let t1 = now_s();
+    let result = estimate_rotation(backend, &pair, &settings.search).await?;
+    let t2 = now_s();
+    let gt = &pair.query_gt.r;
+    let errors = |r: &glam::DMat3| StageErrors {
+        plain: geodesic_deg(r, gt),
+        symmetric: symmetries.error_deg(spec.obj, r, gt),
+    };
+    Ok(PairRecord {
+        pair: spec,
+        gt_angle_deg: geodesic_deg(&pair.reference_gt.r, gt),
+        init: errors(&result.best.rotation),
+        refined: None,
+        loss: result.best.loss,
+        seconds: Seconds {
+            prepare: t1 - t0,
+            features: 0.0,
+            init: t2 - t1,
+            refine: 0.0,
+            total: t2 - t0,
+        },
+    })
+}

@@ -1,0 +1,178 @@
+//! Evaluation: the pair generator's criterion, shards that merge into the whole report, and a
+//! deterministic end-to-end pair on the GPU.
+
+mod common;
+
+use refpose::capture::bop::{BopScene, DepthDir};
+use refpose::eval::metrics::Symmetries;
+use refpose::eval::pairs::{generate, read_pairs_file, shard, without_in_plane, PairSpec};
+use refpose::eval::report::{PairRecord, Report, Seconds, StageErrors};
+use refpose::eval::run::{evaluate_pair, EvalSettings};
+use refpose::geometry::geodesic_deg;
+use refpose::mesh::MeshOptions;
+use refpose::solve::config::Sampler;
+use refpose::solve::estimate::Backend;
+use refpose::solve::SearchConfig;
+
+#[test]
+fn generator_angle_matches_the_paper_pairs_file() {
+    let Some(lmo) = common::shared_lmo() else {
+        return;
+    };
+    let scene = BopScene::open(&lmo, 2).expect("scene");
+    let text = std::fs::read_to_string(lmo.join("paper_pairs.json")).expect("read");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let mut checked = 0;
+    for (obj, list) in v["pairs"].as_object().expect("pairs") {
+        for p in list.as_array().expect("list") {
+            let obj: u32 = obj.parse().expect("id");
+            let r = scene
+                .instance(p["ref"].as_u64().expect("ref") as u32, obj)
+                .expect("ref")
+                .1;
+            let q = scene
+                .instance(p["query"].as_u64().expect("q") as u32, obj)
+                .expect("q")
+                .1;
+            let ours = geodesic_deg(&without_in_plane(&r.r), &without_in_plane(&q.r));
+            let theirs = p["angle_no_inplane"].as_f64().expect("angle");
+            // We project BOP's rounded matrices (determinants up to 1.014) onto rotations first; the file used
+            // them raw, which moves the angle by up to ~0.1 degree. A wrong criterion would be off by degrees.
+            assert!(
+                (ours - theirs).abs() < 0.5,
+                "object {obj} {p}: {ours} vs {theirs}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked > 100);
+    assert_eq!(
+        read_pairs_file(&lmo.join("paper_pairs.json"))
+            .expect("pairs")
+            .len(),
+        checked
+    );
+
+    let a = generate(&scene, &[5, 12], 20, 7).expect("generate");
+    assert_eq!(
+        a,
+        generate(&scene, &[5, 12], 20, 7).expect("again"),
+        "same seed, same pairs"
+    );
+    assert_ne!(a, generate(&scene, &[5, 12], 20, 8).expect("other seed"));
+    assert_eq!(a.len(), 40);
+    for p in &a {
+        let r = scene.instance(p.reference, p.obj).expect("r").1;
+        let q = scene.instance(p.query, p.obj).expect("q").1;
+        assert!(p.reference != p.query);
+        assert!(geodesic_deg(&without_in_plane(&r.r), &without_in_plane(&q.r)) < 90.0);
+    }
+}
+
+fn record(obj: u32, i: u32, err: f64) -> PairRecord {
+    PairRecord {
+        pair: PairSpec {
+            obj,
+            reference: i,
+            query: i + 100,
+        },
+        gt_angle_deg: 30.0,
+        init: StageErrors {
+            plain: err,
+            symmetric: err.min(5.0),
+        },
+        refined: None,
+        loss: 0.1,
+        seconds: Seconds {
+            total: 1.0,
+            init: 0.5,
+            ..Default::default()
+        },
+    }
+}
+
+#[test]
+fn shard_reports_merge_into_the_whole() {
+    let records: Vec<PairRecord> = (0..12)
+        .map(|i| record(1 + i % 2, i, 2.5 * i as f64))
+        .collect();
+    let config = serde_json::json!({"config": "test", "shard": null});
+    let whole = Report::new(config.clone(), records.clone(), vec![2]);
+    let parts: Vec<Report> = (0..3)
+        .map(|k| {
+            let mut c = config.clone();
+            c["shard"] = serde_json::json!(format!("{k}/3"));
+            let idx: Vec<usize> = shard(
+                (0..12)
+                    .map(|i| PairSpec {
+                        obj: 0,
+                        reference: i,
+                        query: 0,
+                    })
+                    .collect(),
+                k,
+                3,
+            )
+            .iter()
+            .map(|p| p.reference as usize)
+            .collect();
+            Report::new(
+                c,
+                idx.iter().map(|&i| records[i].clone()).collect(),
+                vec![2],
+            )
+        })
+        .collect();
+    let merged = Report::merge(parts).expect("merge");
+    assert_eq!(merged.overall, whole.overall);
+    assert_eq!(merged.objects, whole.objects);
+    assert_eq!(merged.pairs, whole.pairs);
+    let overall = whole.overall.clone().expect("overall");
+    assert_eq!(overall.n, 12);
+    assert!((overall.init.acc["10"] - 100.0 * 4.0 / 12.0).abs() < 1e-9);
+    assert!(whole.table().contains("overall"));
+    assert_eq!(whole.csv().lines().count(), 13);
+    let mut other = Report::new(
+        serde_json::json!({"config": "other"}),
+        vec![record(1, 0, 1.0)],
+        vec![],
+    );
+    other.config["x"] = serde_json::json!(1);
+    assert!(Report::merge(vec![whole.clone(), other]).is_err());
+}
+
+#[test]
+fn a_sample_pair_evaluates_deterministically_on_the_gpu() {
+    let ctx = common::gpu();
+    let scene = BopScene::open(&common::sample(), 2).expect("sample");
+    let mut search = SearchConfig::fast();
+    search.sampler = Sampler::Uniform { count: 24 };
+    search.coarse.as_mut().expect("coarse").keep = 6;
+    search.local.as_mut().expect("local").axes = 4;
+    let settings = EvalSettings {
+        search,
+        depth_dir: DepthDir::DepthRender,
+        mesh: MeshOptions::default(),
+    };
+    let spec = PairSpec {
+        obj: 5,
+        reference: 1107,
+        query: 79,
+    };
+    let run = || {
+        pollster::block_on(evaluate_pair(
+            Backend::Gpu(&ctx),
+            &scene,
+            spec,
+            &settings,
+            &Symmetries::default(),
+        ))
+        .expect("evaluate")
+    };
+    let a = run();
+    let b = run();
+    assert_eq!(a.init, b.init);
+    assert_eq!(a.loss, b.loss);
+    assert!(a.init.plain.is_finite() && a.init.plain <= 180.0);
+    assert!((a.gt_angle_deg - 23.58).abs() < 0.05, "{}", a.gt_angle_deg);
+}
