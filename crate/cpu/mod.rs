@@ -3,3 +3,4 @@
 
 pub mod msssim;
 pub mod raster;
+pub mod raster_backward;

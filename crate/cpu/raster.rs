@@ -60,6 +60,16 @@ pub fn render(
     pose: &PoseUniform,
     culling: Culling,
 ) -> Rendered {
+    render_with_ids(mesh, camera, pose, culling).0
+}
+
+/// As `render`, plus per pixel the shaded triangle's index + 1 (0 where background), as `fs_ids` writes.
+pub fn render_with_ids(
+    mesh: &Mesh,
+    camera: &CameraUniform,
+    pose: &PoseUniform,
+    culling: Culling,
+) -> (Rendered, Vec<u32>) {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let mut out = Rendered {
         width: w as u32,
@@ -67,13 +77,14 @@ pub fn render(
         rgb: vec![[0.0; 4]; w * h],
         sem: vec![[0.0; 4]; w * h],
     };
+    let mut ids = vec![0u32; w * h];
     let mut depth_buffer = vec![1.0f32; w * h];
     let clips: Vec<Vec4> = mesh
         .positions
         .iter()
         .map(|&p| vs_main(camera, pose, Vec3::from(p)))
         .collect();
-    for tri in &mesh.triangles {
+    for (t, tri) in mesh.triangles.iter().enumerate() {
         let c = tri.map(|i| clips[i as usize]);
         if c.iter().any(|c| c.w <= camera.near) {
             continue;
@@ -140,10 +151,11 @@ pub fn render(
                 }
                 depth_buffer[i] = z;
                 (out.rgb[i], out.sem[i]) = fs_main(camera, mesh, tri, b, front);
+                ids[i] = if out.rgb[i][3] > 0.0 { t as u32 + 1 } else { 0 };
             }
         }
     }
-    out
+    (out, ids)
 }
 
 /// As `fs_main`: affine (screen-space) interpolation of the attributes; background where back-facing.

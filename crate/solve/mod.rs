@@ -2,6 +2,7 @@
 
 pub mod config;
 pub mod estimate;
+pub mod refine;
 pub mod score;
 pub mod search;
 pub mod target;

@@ -3,9 +3,11 @@
 //! the same submission, reading back only the scores; the CPU scorer is its twin.
 
 use super::config::SearchConfig;
+use super::refine::GradientScorer;
 use super::search::Scorer;
 use super::target::{planar, LossTarget};
 use crate::cpu::msssim::{Target, Variant};
+use crate::cpu::raster_backward::PoseGradient;
 use crate::geometry::{Intrinsics, Pose};
 use crate::gpu::msssim::{AtlasBatch, MsSsim, OutSlot};
 use crate::gpu::raster::{GpuMesh, Rasterizer, RenderTargets};
@@ -190,6 +192,40 @@ impl<'a> CpuScorer<'a> {
 
     fn ms_ssim(target: &Target, pixels: &[[f32; 4]], variant: Variant) -> Result<f32, Error> {
         Ok(target.ms_ssim(&planar(pixels), variant)? as f32)
+    }
+}
+
+impl GradientScorer for CpuScorer<'_> {
+    async fn loss_and_gradient(&mut self, pose: &Pose) -> Result<(f32, PoseGradient), Error> {
+        let culling = self.setup.config.culling;
+        let camera = CameraUniform::new(&self.setup.k, culling);
+        let pose_u = PoseUniform::from(pose);
+        let (img, ids) =
+            crate::cpu::raster::render_with_ids(self.setup.mesh, &camera, &pose_u, culling);
+        let variant = self.setup.config.variant;
+        let (w_rgb, w_sem) = self.setup.weights();
+        let plane = img.rgb.len();
+        let mut d_attr = vec![0.0f32; 6 * plane];
+        let (ms_rgb, g_rgb) = self.rgb.ms_ssim_grad(&planar(&img.rgb), variant)?;
+        for (d, g) in d_attr[..3 * plane].iter_mut().zip(&g_rgb) {
+            *d = -w_rgb * *g as f32;
+        }
+        let mut ms_sem = None;
+        if let (Some(t), Some(w)) = (&self.sem, w_sem) {
+            let (m, g) = t.ms_ssim_grad(&planar(&img.sem), variant)?;
+            for (d, g) in d_attr[3 * plane..].iter_mut().zip(&g) {
+                *d = -w * *g as f32;
+            }
+            ms_sem = Some(m as f32);
+        }
+        let grad = crate::cpu::raster_backward::pose_gradient(
+            &camera,
+            &pose_u,
+            self.setup.mesh,
+            &ids,
+            &d_attr,
+        );
+        Ok((self.setup.loss(ms_rgb as f32, ms_sem), grad))
     }
 }
 

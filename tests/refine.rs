@@ -1,0 +1,193 @@
+//! Refinement: analytic pose gradients against central finite differences of the full loss, and
+//! refinement from perturbed poses on real pairs.
+
+mod common;
+
+use glam::{DMat3, DVec3};
+use refpose::geometry::{geodesic_deg, Pose};
+use refpose::protocol::PaperPair;
+use refpose::solve::refine::{quaternion_gradient, quaternion_of, rotation_of, GradientScorer};
+use refpose::solve::score::{CpuScorer, ScoreSetup};
+use refpose::solve::search::Scorer;
+use refpose::solve::target::LossTarget;
+use refpose::solve::SearchConfig;
+
+fn perturbed(pair: &PaperPair, axis: DVec3, deg: f64) -> Pose {
+    Pose {
+        r: DMat3::from_axis_angle(axis.normalize(), deg.to_radians()) * pair.query_gt.r,
+        t: pair.query_gt.t,
+    }
+}
+
+fn rel_err(a: &[f64], b: &[f64]) -> f64 {
+    let d: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt();
+    d / b.iter().map(|y| y * y).sum::<f64>().sqrt()
+}
+
+/// Central differences (step `h`) of `f` along each quaternion component, projected on the tangent of the
+/// unit sphere (the loss does not change along q).
+fn fd_quaternion(q: [f64; 4], h: f64, mut f: impl FnMut([f64; 4]) -> f64) -> Vec<f64> {
+    let mut fd = [0.0; 4];
+    for i in 0..4 {
+        let (mut qp, mut qm) = (q, q);
+        qp[i] += h;
+        qm[i] -= h;
+        fd[i] = (f(qp) - f(qm)) / (2.0 * h);
+    }
+    let radial: f64 = (0..4).map(|i| fd[i] * q[i]).sum();
+    (0..4).map(|i| fd[i] - radial * q[i]).collect()
+}
+
+/// The full chain (MS-SSIM backward, rasterizer backward, quaternion) against central differences of the
+/// full loss with the visibility of the start pose held fixed, which is the function the gradient
+/// differentiates. Differences of the true loss are printed beside it: they also contain the silhouette
+/// jumps that this gradient, like the paper's, leaves out.
+fn check_full_chain(pair: &PaperPair, cases: &[(DVec3, f64)]) -> Vec<f64> {
+    use refpose::cpu::msssim::Target;
+    use refpose::cpu::raster::render_with_ids;
+    use refpose::cpu::raster_backward::interpolate_fixed;
+    use refpose::render::{CameraUniform, PoseUniform};
+    use refpose::solve::target::planar;
+    let target = LossTarget::new(&pair.query.crop2.rgb, None);
+    let cfg = SearchConfig::paper();
+    let k = pair.loss_k();
+    let setup = ScoreSetup {
+        mesh: &pair.mesh,
+        k,
+        t: pair.query_gt.t,
+        target: &target,
+        config: &cfg,
+    };
+    let mut scorer = CpuScorer::new(setup).expect("scorer");
+    let camera = CameraUniform::new(&k, cfg.culling);
+    let y = Target::new(&target.rgb, k.height as usize, k.width as usize).expect("target");
+    let mut errors = Vec::new();
+    for &(axis, deg) in cases {
+        let pose = perturbed(pair, axis, deg);
+        let (loss, grad) = pollster::block_on(scorer.loss_and_gradient(&pose)).expect("grad");
+        let q = quaternion_of(&pose.r);
+        let analytic = quaternion_gradient(q, &grad.d_r);
+        let (_, ids) = render_with_ids(&pair.mesh, &camera, &PoseUniform::from(&pose), cfg.culling);
+        let at = |qq: [f64; 4]| {
+            PoseUniform::from(&Pose {
+                r: rotation_of(qq),
+                t: pose.t,
+            })
+        };
+        let frozen = fd_quaternion(q, 1e-4, |qq| {
+            let img = interpolate_fixed(&camera, &at(qq), &pair.mesh, &ids);
+            1.0 - y.ms_ssim(&planar(&img.rgb), cfg.variant).expect("ms-ssim")
+        });
+        let full = fd_quaternion(q, 2e-3, |qq| {
+            pollster::block_on(scorer.losses(&[rotation_of(qq)])).expect("loss")[0] as f64
+        });
+        let err = rel_err(&analytic, &frozen);
+        println!(
+            "axis {axis} {deg} deg: loss {loss:.5}\n  analytic     {analytic:?}\n  fd (frozen)  {frozen:?}  rel err {err:.4}\n  \
+             fd (true)    {full:?}  rel err {:.4}",
+            rel_err(&analytic, &full)
+        );
+        assert!(geodesic_deg(&pose.r, &pair.query_gt.r) > 5.0);
+        errors.push(err);
+    }
+    errors
+}
+
+#[test]
+fn full_gradient_matches_finite_differences_on_the_sample() {
+    let pair = common::sample_pair();
+    for err in check_full_chain(
+        &pair,
+        &[
+            (DVec3::new(1.0, 0.3, 0.0), 6.0),
+            (DVec3::new(-0.2, 1.0, 0.5), 8.0),
+        ],
+    ) {
+        assert!(err <= 0.05, "relative error {err}");
+    }
+}
+
+/// The rasterizer's backward pass alone: L = sum_p g_p . A(p) over pixels whose triangle does not change
+/// between the +h and -h renders, so the finite difference sees interpolation only (no silhouette jumps).
+#[test]
+fn raster_backward_matches_finite_differences_of_interpolation() {
+    use refpose::cpu::raster::render_with_ids;
+    use refpose::cpu::raster_backward::pose_gradient;
+    use refpose::render::{CameraUniform, Culling, PoseUniform};
+    let pair = common::sample_pair();
+    let k = pair.loss_k();
+    let camera = CameraUniform::new(&k, Culling::Paper);
+    let pose = perturbed(&pair, DVec3::new(1.0, 0.3, 0.0), 6.0);
+    let (_, ids0) = render_with_ids(
+        &pair.mesh,
+        &camera,
+        &PoseUniform::from(&pose),
+        Culling::Paper,
+    );
+    let plane = ids0.len();
+    // A fixed pseudo-random weight per pixel and channel.
+    let g: Vec<f32> = (0..6 * plane)
+        .map(|i| ((i * 7919 % 1000) as f32 / 1000.0) - 0.5)
+        .collect();
+    let q = quaternion_of(&pose.r);
+    let h = 1e-4;
+    let render = |qq: [f64; 4]| {
+        let p = Pose {
+            r: rotation_of(qq),
+            t: pose.t,
+        };
+        render_with_ids(&pair.mesh, &camera, &PoseUniform::from(&p), Culling::Paper)
+    };
+    let renders: Vec<_> = (0..4)
+        .map(|i| {
+            let (mut qp, mut qm) = (q, q);
+            qp[i] += h;
+            qm[i] -= h;
+            (render(qp), render(qm))
+        })
+        .collect();
+    // Pixels whose triangle is the same in every render.
+    let stable: Vec<bool> = (0..plane)
+        .map(|p| {
+            ids0[p] != 0
+                && renders
+                    .iter()
+                    .all(|((_, a), (_, b))| a[p] == ids0[p] && b[p] == ids0[p])
+        })
+        .collect();
+    let mut fd = [0.0; 4];
+    for (i, ((ip, _), (im, _))) in renders.iter().enumerate() {
+        let mut diff = 0.0f64;
+        for p in (0..plane).filter(|&p| stable[p]) {
+            for c in 0..3 {
+                diff += g[c * plane + p] as f64 * (ip.rgb[p][c] - im.rgb[p][c]) as f64;
+                diff += g[(3 + c) * plane + p] as f64 * (ip.sem[p][c] - im.sem[p][c]) as f64;
+            }
+        }
+        fd[i] = diff / (2.0 * h);
+    }
+    let mut masked = g.clone();
+    for p in (0..plane).filter(|&p| !stable[p]) {
+        for c in 0..6 {
+            masked[c * plane + p] = 0.0;
+        }
+    }
+    let grad = pose_gradient(
+        &camera,
+        &PoseUniform::from(&pose),
+        &pair.mesh,
+        &ids0,
+        &masked,
+    );
+    let analytic = quaternion_gradient(q, &grad.d_r);
+    let radial: f64 = (0..4).map(|i| fd[i] * q[i]).sum();
+    let fd_t: Vec<f64> = (0..4).map(|i| fd[i] - radial * q[i]).collect();
+    let err = rel_err(&analytic, &fd_t);
+    println!("analytic {analytic:?}\nfd       {fd_t:?}\nrel err {err:.5}");
+    assert!(err < 0.02, "{err}");
+}
