@@ -57,6 +57,10 @@ fn to_clip(p: vec3f) -> vec4f {
 
 @vertex
 fn vs_main(in: VertexIn, @builtin(instance_index) pose_index: u32) -> VertexOut {
+    return shade_vertex(in, pose_index);
+}
+
+fn shade_vertex(in: VertexIn, pose_index: u32) -> VertexOut {
     let pose = poses[pose_index];
     let p = vec3f(dot(pose.r0.xyz, in.position), dot(pose.r1.xyz, in.position), dot(pose.r2.xyz, in.position))
         + pose.t.xyz;
@@ -75,13 +79,57 @@ struct FragmentOut {
 
 @fragment
 fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> FragmentOut {
+    return shade_fragment(in.rgb, in.sem, front);
+}
+
+fn shade_fragment(rgb: vec3f, sem: vec3f, front: bool) -> FragmentOut {
     var out: FragmentOut;
     if (front || camera.shade_back == 1u) {
-        out.rgb = vec4f(in.rgb, 1.0);
-        out.sem = vec4f(in.sem, 1.0);
+        out.rgb = vec4f(rgb, 1.0);
+        out.sem = vec4f(sem, 1.0);
     } else {
         out.rgb = vec4f(0.0);
         out.sem = vec4f(0.0);
     }
+    return out;
+}
+
+// ---- The same rasterization with triangle ids, for refinement: the vertex stage pulls corners from the
+// mesh buffers, so `vertex_index / 3` is the triangle. One pose (index 0).
+
+@group(1) @binding(0) var<storage, read> mesh_vertices: array<f32>;
+@group(1) @binding(1) var<storage, read> mesh_indices: array<u32>;
+
+const VERTEX_FLOATS: u32 = 9u;
+
+struct IdVertexOut {
+    @builtin(position) clip: vec4f,
+    @location(0) @interpolate(linear) rgb: vec3f,
+    @location(1) @interpolate(linear) sem: vec3f,
+    @location(2) @interpolate(flat) tri: u32,
+}
+
+@vertex
+fn vs_ids(@builtin(vertex_index) corner: u32) -> IdVertexOut {
+    let v = mesh_indices[corner] * VERTEX_FLOATS;
+    var in: VertexIn;
+    in.position = vec3f(mesh_vertices[v], mesh_vertices[v + 1u], mesh_vertices[v + 2u]);
+    in.rgb = vec3f(mesh_vertices[v + 3u], mesh_vertices[v + 4u], mesh_vertices[v + 5u]);
+    in.sem = vec3f(mesh_vertices[v + 6u], mesh_vertices[v + 7u], mesh_vertices[v + 8u]);
+    let base = shade_vertex(in, 0u);
+    var out: IdVertexOut;
+    out.clip = base.clip;
+    out.rgb = base.rgb;
+    out.sem = base.sem;
+    out.tri = corner / 3u;
+    return out;
+}
+
+// Two Rgba32Float targets already use WebGPU's 32 bytes per sample, so the triangle index + 1 (0 where
+// background) replaces the coverage in `sem.a`: exact as f32 below 2^24 triangles.
+@fragment
+fn fs_ids(in: IdVertexOut, @builtin(front_facing) front: bool) -> FragmentOut {
+    var out = shade_fragment(in.rgb, in.sem, front);
+    out.sem.a = select(0.0, f32(in.tri + 1u), out.rgb.a > 0.0);
     return out;
 }

@@ -191,3 +191,74 @@ fn raster_backward_matches_finite_differences_of_interpolation() {
     println!("analytic {analytic:?}\nfd       {fd_t:?}\nrel err {err:.5}");
     assert!(err < 0.02, "{err}");
 }
+
+#[test]
+fn gpu_gradient_matches_the_cpu_twin() {
+    use refpose::solve::score::GpuGradientScorer;
+    let ctx = common::gpu();
+    let pair = common::sample_pair();
+    let target = LossTarget::new(&pair.query.crop2.rgb, None);
+    let cfg = SearchConfig::paper();
+    let setup = ScoreSetup {
+        mesh: &pair.mesh,
+        k: pair.loss_k(),
+        t: pair.query_gt.t,
+        target: &target,
+        config: &cfg,
+    };
+    let mut cpu = CpuScorer::new(setup.clone()).expect("cpu");
+    let mut gpu = GpuGradientScorer::new(&ctx, setup).expect("gpu");
+    for (axis, deg) in [
+        (DVec3::new(1.0, 0.3, 0.0), 6.0),
+        (DVec3::new(0.0, -1.0, 0.4), 9.0),
+    ] {
+        let pose = perturbed(&pair, axis, deg);
+        let (lc, gc) = pollster::block_on(cpu.loss_and_gradient(&pose)).expect("cpu grad");
+        let (lg, gg) = pollster::block_on(gpu.loss_and_gradient(&pose)).expect("gpu grad");
+        let q = quaternion_of(&pose.r);
+        let (qc, qg) = (
+            quaternion_gradient(q, &gc.d_r),
+            quaternion_gradient(q, &gg.d_r),
+        );
+        let err = rel_err(&qg, &qc);
+        let flat = |g: &refpose::cpu::raster_backward::PoseGradient| -> Vec<f64> {
+            g.d_r.iter().flatten().chain(&g.d_t).copied().collect()
+        };
+        let err_all = rel_err(&flat(&gg), &flat(&gc));
+        println!("loss cpu {lc} gpu {lg}; dL/dq rel err {err:.5}; dL/d(R, t) rel err {err_all:.5}");
+        assert!((lc - lg).abs() < 1e-4, "{lc} vs {lg}");
+        assert!(err < 0.02 && err_all < 0.02, "{err} {err_all}");
+    }
+}
+
+#[test]
+fn gpu_id_render_matches_the_cpu_twin() {
+    use refpose::cpu::raster::render_with_ids;
+    use refpose::gpu::raster::{GpuMesh, Rasterizer};
+    use refpose::render::{CameraUniform, Culling, PoseUniform};
+    let ctx = common::gpu();
+    let pair = common::sample_pair();
+    let k = pair.loss_k();
+    let pose = perturbed(&pair, DVec3::new(0.3, 1.0, 0.0), 7.0);
+    let raster = Rasterizer::new(&ctx, Culling::Paper);
+    let mesh = GpuMesh::new(&ctx, &pair.mesh);
+    let (img, ids) =
+        pollster::block_on(raster.render_ids(&ctx, &mesh, &k, &pose)).expect("gpu ids");
+    let (cimg, cids) = render_with_ids(
+        &pair.mesh,
+        &CameraUniform::new(&k, Culling::Paper),
+        &PoseUniform::from(&pose),
+        Culling::Paper,
+    );
+    let same = ids.iter().zip(&cids).filter(|(a, b)| a == b).count() as f64 / ids.len() as f64;
+    let covered = ids.iter().filter(|&&i| i > 0).count();
+    println!("ids agree on {same:.5} of pixels ({covered} covered)");
+    assert!(same > 0.999 && covered > 10_000);
+    let rgb_same = img
+        .rgb
+        .iter()
+        .zip(&cimg.rgb)
+        .filter(|(a, b)| (0..4).all(|c| (a[c] - b[c]).abs() < 2e-3))
+        .count();
+    assert!(rgb_same as f64 / img.rgb.len() as f64 > 0.999);
+}

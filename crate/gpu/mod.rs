@@ -8,3 +8,4 @@ pub mod readback;
 pub use atlas::AtlasLayout;
 pub use context::{GpuContext, GpuError};
 pub mod raster;
+pub mod raster_backward;

@@ -13,15 +13,18 @@ use wgpu::util::DeviceExt;
 pub const MAX_POSES: u32 = 1024;
 /// Colour format of both attribute targets (renderable and readable as unfilterable float everywhere).
 pub const ATTRIBUTE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
+/// Triangles an id render can name exactly (ids travel as f32 in `sem.a`).
+pub const MAX_ID_TRIANGLES: u32 = 1 << 24;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// Floats per vertex: position, RGB, semantic.
 const VERTEX_FLOATS: usize = 9;
 
-/// A mesh uploaded to the GPU.
+/// A mesh uploaded to the GPU: interleaved vertices (position, RGB, semantic) and triangle indices, bound as
+/// vertex/index buffers for rendering and as storage for the id pipeline and the backward pass.
 #[derive(Debug)]
 pub struct GpuMesh {
-    vertices: wgpu::Buffer,
-    indices: wgpu::Buffer,
+    pub(crate) vertices: wgpu::Buffer,
+    pub(crate) indices: wgpu::Buffer,
     index_count: u32,
 }
 
@@ -38,14 +41,14 @@ impl GpuMesh {
             .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some("mesh vertices"),
                 contents: bytemuck::cast_slice(&data),
-                usage: wgpu::BufferUsages::VERTEX,
+                usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::STORAGE,
             });
         let indices = ctx
             .device
             .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some("mesh indices"),
                 contents: bytemuck::cast_slice(&mesh.triangles),
-                usage: wgpu::BufferUsages::INDEX,
+                usage: wgpu::BufferUsages::INDEX | wgpu::BufferUsages::STORAGE,
             });
         Self {
             vertices,
@@ -111,50 +114,83 @@ impl RenderTargets {
     }
 }
 
-/// The raster pipeline for one culling rule.
+/// The raster pipelines for one culling rule: batched (one draw per pose into atlas tiles) and with
+/// triangle ids (one pose, corners pulled from storage).
 #[derive(Debug)]
 pub struct Rasterizer {
     pipeline: wgpu::RenderPipeline,
+    id_pipeline: wgpu::RenderPipeline,
     bind_group: wgpu::BindGroup,
+    mesh_layout: wgpu::BindGroupLayout,
     camera: wgpu::Buffer,
     poses: wgpu::Buffer,
     culling: Culling,
 }
 
+fn layout_entry(
+    binding: u32,
+    visibility: wgpu::ShaderStages,
+    ty: wgpu::BufferBindingType,
+) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility,
+        ty: wgpu::BindingType::Buffer {
+            ty,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+fn uniform_buffer(ctx: &GpuContext, label: &str, size: usize) -> wgpu::Buffer {
+    ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: size as u64,
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}
+
+/// The two pipelines differ in their vertex input, entry points and id target.
+struct PipelineKind<'a> {
+    label: &'a str,
+    vertex_entry: &'a str,
+    fragment_entry: &'a str,
+    buffers: &'a [Option<wgpu::VertexBufferLayout<'a>>],
+}
+
 impl Rasterizer {
-    /// Builds the pipeline.
+    /// Builds the pipelines.
     pub fn new(ctx: &GpuContext, culling: Culling) -> Self {
         let device = &ctx.device;
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("raster.wgsl"),
             source: wgpu::ShaderSource::Wgsl(include_str!("../../shaders/raster.wgsl").into()),
         });
-        let uniform = |binding| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Uniform,
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
+        let uniform = wgpu::BufferBindingType::Uniform;
+        let storage = wgpu::BufferBindingType::Storage { read_only: true };
         let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("raster"),
-            entries: &[uniform(0), uniform(1)],
+            entries: &[
+                layout_entry(0, wgpu::ShaderStages::VERTEX_FRAGMENT, uniform),
+                layout_entry(1, wgpu::ShaderStages::VERTEX_FRAGMENT, uniform),
+            ],
         });
-        let camera = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("raster camera"),
-            size: std::mem::size_of::<CameraUniform>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
+        let mesh_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("raster mesh"),
+            entries: &[
+                layout_entry(0, wgpu::ShaderStages::VERTEX, storage),
+                layout_entry(1, wgpu::ShaderStages::VERTEX, storage),
+            ],
         });
-        let poses = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("raster poses"),
-            size: (std::mem::size_of::<PoseUniform>() as u32 * MAX_POSES) as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let camera = uniform_buffer(ctx, "raster camera", std::mem::size_of::<CameraUniform>());
+        let poses = uniform_buffer(
+            ctx,
+            "raster poses",
+            std::mem::size_of::<PoseUniform>() * MAX_POSES as usize,
+        );
         let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("raster"),
             layout: &bgl,
@@ -169,69 +205,82 @@ impl Rasterizer {
                 },
             ],
         });
-        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("raster"),
-            bind_group_layouts: &[Some(&bgl)],
-            immediate_size: 0,
+        let make = |kind: PipelineKind<'_>| {
+            let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(kind.label),
+                bind_group_layouts: &[Some(&bgl), Some(&mesh_layout)],
+                immediate_size: 0,
+            });
+            let attribute = Some(wgpu::ColorTargetState {
+                format: ATTRIBUTE_FORMAT,
+                blend: None,
+                write_mask: wgpu::ColorWrites::ALL,
+            });
+            let targets = [attribute.clone(), attribute];
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(kind.label),
+                layout: Some(&layout),
+                vertex: wgpu::VertexState {
+                    module: &module,
+                    entry_point: Some(kind.vertex_entry),
+                    compilation_options: Default::default(),
+                    buffers: kind.buffers,
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleList,
+                    // Mesh triangles have (b-a) x (c-a) > 0 in y-down pixels: clockwise in y-up NDC.
+                    front_face: wgpu::FrontFace::Cw,
+                    cull_mode: (culling == Culling::True).then_some(wgpu::Face::Back),
+                    ..Default::default()
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: DEPTH_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &module,
+                    entry_point: Some(kind.fragment_entry),
+                    compilation_options: Default::default(),
+                    targets: &targets,
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let pipeline = make(PipelineKind {
+            label: "raster",
+            vertex_entry: "vs_main",
+            fragment_entry: "fs_main",
+            buffers: &[Some(wgpu::VertexBufferLayout {
+                array_stride: (VERTEX_FLOATS * 4) as u64,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x3],
+            })],
         });
-        let target = Some(wgpu::ColorTargetState {
-            format: ATTRIBUTE_FORMAT,
-            blend: None,
-            write_mask: wgpu::ColorWrites::ALL,
-        });
-        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("raster"),
-            layout: Some(&layout),
-            vertex: wgpu::VertexState {
-                module: &module,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: (VERTEX_FLOATS * 4) as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x3],
-                })],
-            },
-            primitive: wgpu::PrimitiveState {
-                topology: wgpu::PrimitiveTopology::TriangleList,
-                // Mesh triangles have (b-a) x (c-a) > 0 in y-down pixels: clockwise in y-up NDC.
-                front_face: wgpu::FrontFace::Cw,
-                cull_mode: (culling == Culling::True).then_some(wgpu::Face::Back),
-                ..Default::default()
-            },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: DEPTH_FORMAT,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Less),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &module,
-                entry_point: Some("fs_main"),
-                compilation_options: Default::default(),
-                targets: &[target.clone(), target],
-            }),
-            multiview_mask: None,
-            cache: None,
+        let id_pipeline = make(PipelineKind {
+            label: "raster ids",
+            vertex_entry: "vs_ids",
+            fragment_entry: "fs_ids",
+            buffers: &[],
         });
         Self {
             pipeline,
+            id_pipeline,
             bind_group,
+            mesh_layout,
             camera,
             poses,
             culling,
         }
     }
 
-    /// Records the render of `poses` (at most `targets.layout.capacity`) into `encoder`. The pose and camera
-    /// uniforms are written through the queue, so submit before the next `encode` on this rasterizer.
-    pub fn encode(
+    fn write_uniforms(
         &self,
         ctx: &GpuContext,
-        encoder: &mut wgpu::CommandEncoder,
-        mesh: &GpuMesh,
         k: &Intrinsics,
         poses: &[Pose],
         targets: &RenderTargets,
@@ -258,39 +307,28 @@ impl Rasterizer {
         );
         ctx.queue
             .write_buffer(&self.poses, 0, bytemuck::cast_slice(&uniforms));
-        let rgb = targets.rgb.create_view(&Default::default());
-        let sem = targets.sem.create_view(&Default::default());
-        let depth = targets.depth.create_view(&Default::default());
-        let clear = |view| {
-            Some(wgpu::RenderPassColorAttachment {
-                view,
-                depth_slice: None,
-                resolve_target: None,
-                ops: wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
-                    store: wgpu::StoreOp::Store,
-                },
-            })
-        };
-        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-            label: Some("raster"),
-            color_attachments: &[clear(&rgb), clear(&sem)],
-            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                view: &depth,
-                depth_ops: Some(wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(1.0),
-                    store: wgpu::StoreOp::Discard,
-                }),
-                stencil_ops: None,
-            }),
-            timestamp_writes: None,
-            occlusion_query_set: None,
-            multiview_mask: None,
-        });
+        Ok(())
+    }
+
+    /// Records the render of `poses` (at most `targets.layout.capacity`) into `encoder`. The pose and camera
+    /// uniforms are written through the queue, so submit before the next `encode` on this rasterizer.
+    pub fn encode(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        mesh: &GpuMesh,
+        k: &Intrinsics,
+        poses: &[Pose],
+        targets: &RenderTargets,
+    ) -> Result<(), GpuError> {
+        self.write_uniforms(ctx, k, poses, targets)?;
+        let mut pass = begin_pass(encoder, targets);
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.set_bind_group(1, &self.mesh_group(ctx, mesh), &[]);
         pass.set_vertex_buffer(0, mesh.vertices.slice(..));
         pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
+        let layout = targets.layout;
         for i in 0..poses.len() as u32 {
             let (x, y) = layout.origin(i);
             let (w, h) = (layout.tile_width, layout.tile_height);
@@ -299,6 +337,49 @@ impl Rasterizer {
             pass.draw_indexed(0..mesh.index_count, 0, i..i + 1);
         }
         Ok(())
+    }
+
+    /// Records the render of one pose into tile 0 of `targets`, with the triangle index + 1 in `sem.a`
+    /// (0 where background).
+    pub fn encode_ids(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        mesh: &GpuMesh,
+        k: &Intrinsics,
+        pose: &Pose,
+        targets: &RenderTargets,
+    ) -> Result<(), GpuError> {
+        if mesh.index_count / 3 >= MAX_ID_TRIANGLES {
+            return Err(GpuError::Limits(format!(
+                "{} triangles are more than an id render can name ({MAX_ID_TRIANGLES}): use a mesh stride",
+                mesh.index_count / 3
+            )));
+        }
+        self.write_uniforms(ctx, k, std::slice::from_ref(pose), targets)?;
+        let mut pass = begin_pass(encoder, targets);
+        pass.set_pipeline(&self.id_pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.set_bind_group(1, &self.mesh_group(ctx, mesh), &[]);
+        pass.draw(0..mesh.index_count, 0..1);
+        Ok(())
+    }
+
+    fn mesh_group(&self, ctx: &GpuContext, mesh: &GpuMesh) -> wgpu::BindGroup {
+        ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("raster mesh"),
+            layout: &self.mesh_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: mesh.vertices.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: mesh.indices.as_entire_binding(),
+                },
+            ],
+        })
     }
 
     /// Renders `poses` and reads the images back (tests, the CLI and pictures; the search never reads back).
@@ -316,8 +397,8 @@ impl Rasterizer {
             ctx.scoped(|| self.encode(ctx, &mut enc, mesh, k, chunk, &targets))
                 .await??;
             ctx.queue.submit([enc.finish()]);
-            let rgb = read_texture(ctx, &targets.rgb).await?;
-            let sem = read_texture(ctx, &targets.sem).await?;
+            let rgb = read_texture::<[f32; 4]>(ctx, &targets.rgb).await?;
+            let sem = read_texture::<[f32; 4]>(ctx, &targets.sem).await?;
             let (aw, _) = targets.layout.size();
             for i in 0..chunk.len() as u32 {
                 let (x0, y0) = targets.layout.origin(i);
@@ -339,15 +420,82 @@ impl Rasterizer {
         }
         Ok(out)
     }
+
+    /// Renders one pose with triangle ids and reads both back (tests).
+    pub async fn render_ids(
+        &self,
+        ctx: &GpuContext,
+        mesh: &GpuMesh,
+        k: &Intrinsics,
+        pose: &Pose,
+    ) -> Result<(Rendered, Vec<u32>), GpuError> {
+        let targets = RenderTargets::new(ctx, k.width, k.height, 1)?;
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        ctx.scoped(|| self.encode_ids(ctx, &mut enc, mesh, k, pose, &targets))
+            .await??;
+        ctx.queue.submit([enc.finish()]);
+        let mut rendered = Rendered {
+            width: k.width,
+            height: k.height,
+            rgb: read_texture(ctx, &targets.rgb).await?,
+            sem: read_texture(ctx, &targets.sem).await?,
+        };
+        let ids = rendered.sem.iter().map(|p| p[3] as u32).collect();
+        for p in &mut rendered.sem {
+            p[3] = if p[3] > 0.0 { 1.0 } else { 0.0 };
+        }
+        Ok((rendered, ids))
+    }
 }
 
-/// Reads a whole `ATTRIBUTE_FORMAT` texture back, rows unpadded.
-pub async fn read_texture(
+fn begin_pass<'e>(
+    encoder: &'e mut wgpu::CommandEncoder,
+    targets: &RenderTargets,
+) -> wgpu::RenderPass<'e> {
+    let views: Vec<wgpu::TextureView> = [&targets.rgb, &targets.sem]
+        .into_iter()
+        .map(|t| t.create_view(&Default::default()))
+        .collect();
+    let clear = |view| {
+        Some(wgpu::RenderPassColorAttachment {
+            view,
+            depth_slice: None,
+            resolve_target: None,
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                store: wgpu::StoreOp::Store,
+            },
+        })
+    };
+    let colour: Vec<_> = views.iter().map(clear).collect();
+    let depth = targets.depth.create_view(&Default::default());
+    encoder
+        .begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("raster"),
+            color_attachments: &colour,
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &depth,
+                depth_ops: Some(wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(1.0),
+                    store: wgpu::StoreOp::Discard,
+                }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        })
+        .forget_lifetime()
+}
+
+/// Reads a whole texture back, rows unpadded, as texels of type `T` (`[f32; 4]` for `ATTRIBUTE_FORMAT`,
+/// `u32` for single-channel u32 formats).
+pub async fn read_texture<T: bytemuck::Pod>(
     ctx: &GpuContext,
     tex: &wgpu::Texture,
-) -> Result<Vec<[f32; 4]>, GpuError> {
+) -> Result<Vec<T>, GpuError> {
     let (w, h) = (tex.width(), tex.height());
-    let row_bytes = w * 16;
+    let row_bytes = w * std::mem::size_of::<T>() as u32;
     let padded =
         row_bytes.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
     let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
@@ -374,7 +522,7 @@ pub async fn read_texture(
     let mut out = Vec::with_capacity((w * h) as usize);
     for y in 0..h as usize {
         let row = &bytes[y * padded as usize..y * padded as usize + row_bytes as usize];
-        out.extend(bytemuck::cast_slice::<u8, [f32; 4]>(row).iter().copied());
+        out.extend(bytemuck::pod_collect_to_vec::<u8, T>(row));
     }
     Ok(out)
 }

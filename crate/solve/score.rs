@@ -11,6 +11,7 @@ use crate::cpu::raster_backward::PoseGradient;
 use crate::geometry::{Intrinsics, Pose};
 use crate::gpu::msssim::{AtlasBatch, MsSsim, OutSlot};
 use crate::gpu::raster::{GpuMesh, Rasterizer, RenderTargets};
+use crate::gpu::raster_backward::{RasterBackward, TERMS};
 use crate::gpu::readback::read_f32;
 use crate::gpu::{GpuContext, GpuError};
 use crate::mesh::Mesh;
@@ -49,6 +50,34 @@ impl ScoreSetup<'_> {
     }
 }
 
+/// The MS-SSIM kernels of the RGB group and, when the target has one, the semantic group.
+fn loss_groups(
+    ctx: &GpuContext,
+    setup: &ScoreSetup<'_>,
+) -> Result<(MsSsim, Option<MsSsim>), GpuError> {
+    let (w, h) = (setup.target.width, setup.target.height);
+    let group = |target: &[f32]| -> Result<MsSsim, GpuError> {
+        let mut m = MsSsim::new(ctx, setup.config.variant, h, w)?;
+        m.set_target(ctx, target)?;
+        Ok(m)
+    };
+    Ok((
+        group(&setup.target.rgb)?,
+        setup.target.sem.as_deref().map(group).transpose()?,
+    ))
+}
+
+fn check_size(setup: &ScoreSetup<'_>) -> Result<(), Error> {
+    let (w, h) = (setup.target.width, setup.target.height);
+    if (setup.k.width, setup.k.height) != (w, h) {
+        return Err(Error::Config(format!(
+            "intrinsics are for {}x{} but the loss target is {w}x{h}",
+            setup.k.width, setup.k.height
+        )));
+    }
+    Ok(())
+}
+
 /// Scores on the GPU.
 pub struct GpuScorer<'a> {
     ctx: &'a GpuContext,
@@ -64,23 +93,11 @@ pub struct GpuScorer<'a> {
 impl<'a> GpuScorer<'a> {
     /// Uploads the mesh and the target and builds the pipelines.
     pub fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
+        check_size(&setup)?;
         let (w, h) = (setup.target.width, setup.target.height);
-        if (setup.k.width, setup.k.height) != (w, h) {
-            return Err(Error::Config(format!(
-                "intrinsics are for {}x{} but the loss target is {w}x{h}",
-                setup.k.width, setup.k.height
-            )));
-        }
         let batch = (ATLAS_BUDGET / (u64::from(w) * u64::from(h) * 16)).clamp(1, 1024) as u32;
         let targets = RenderTargets::new(ctx, w, h, batch)?;
-        let variant = setup.config.variant;
-        let group = |target: &[f32]| -> Result<MsSsim, GpuError> {
-            let mut m = MsSsim::new(ctx, variant, h, w)?;
-            m.set_target(ctx, target)?;
-            Ok(m)
-        };
-        let rgb = group(&setup.target.rgb)?;
-        let sem = setup.target.sem.as_deref().map(group).transpose()?;
+        let (rgb, sem) = loss_groups(ctx, &setup)?;
         let values = ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("scores"),
             size: 8 * u64::from(targets.layout.capacity),
@@ -153,6 +170,127 @@ impl Scorer for GpuScorer<'_> {
             out.extend(self.batch(chunk).await?);
         }
         Ok(out)
+    }
+}
+
+/// Loss and pose gradient on the GPU: id render, MS-SSIM backward, rasterizer backward, one submission,
+/// 14 floats read back.
+pub struct GpuGradientScorer<'a> {
+    ctx: &'a GpuContext,
+    setup: ScoreSetup<'a>,
+    raster: Rasterizer,
+    mesh: GpuMesh,
+    targets: RenderTargets,
+    rgb: MsSsim,
+    sem: Option<MsSsim>,
+    values: wgpu::Buffer,
+    grads: wgpu::Buffer,
+    backward: RasterBackward,
+}
+
+impl<'a> GpuGradientScorer<'a> {
+    /// Uploads the mesh and the target and builds the pipelines.
+    pub fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
+        check_size(&setup)?;
+        let (w, h) = (setup.target.width, setup.target.height);
+        let (rgb, sem) = loss_groups(ctx, &setup)?;
+        let buffer = |label, size, usage| {
+            ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        let storage = wgpu::BufferUsages::STORAGE;
+        Ok(Self {
+            ctx,
+            raster: Rasterizer::new(ctx, setup.config.culling),
+            mesh: GpuMesh::new(ctx, setup.mesh),
+            targets: RenderTargets::new(ctx, w, h, 1)?,
+            rgb,
+            sem,
+            values: buffer("gradient values", 8, storage | wgpu::BufferUsages::COPY_SRC),
+            grads: buffer(
+                "attribute gradients",
+                24 * u64::from(w * h),
+                storage | wgpu::BufferUsages::COPY_DST,
+            ),
+            backward: RasterBackward::new(ctx, w, h),
+            setup,
+        })
+    }
+}
+
+impl GradientScorer for GpuGradientScorer<'_> {
+    async fn loss_and_gradient(&mut self, pose: &Pose) -> Result<(f32, PoseGradient), Error> {
+        let ctx = self.ctx;
+        let plane = self.setup.target.width * self.setup.target.height;
+        let (w_rgb, w_sem) = self.setup.weights();
+        let rgb_view = self.targets.rgb.create_view(&Default::default());
+        let sem_view = self.targets.sem.create_view(&Default::default());
+        ctx.scoped(|| -> Result<(), GpuError> {
+            let mut enc = ctx.device.create_command_encoder(&Default::default());
+            self.raster.encode_ids(
+                ctx,
+                &mut enc,
+                &self.mesh,
+                &self.setup.k,
+                pose,
+                &self.targets,
+            )?;
+            let batch = |view| AtlasBatch {
+                view,
+                layout: self.targets.layout,
+                first: 0,
+                count: 1,
+            };
+            let slot = |buffer, offset_elems| OutSlot {
+                buffer,
+                offset_elems,
+            };
+            self.rgb.encode_grad(
+                ctx,
+                &mut enc,
+                &batch(&rgb_view),
+                slot(&self.values, 0),
+                slot(&self.grads, 0),
+            )?;
+            if let Some(sem) = &self.sem {
+                sem.encode_grad(
+                    ctx,
+                    &mut enc,
+                    &batch(&sem_view),
+                    slot(&self.values, 1),
+                    slot(&self.grads, 3 * plane),
+                )?;
+            }
+            let scale = [-w_rgb, -w_sem.unwrap_or(0.0)];
+            self.backward.encode(
+                ctx,
+                &mut enc,
+                &self.mesh,
+                &self.setup.k,
+                pose,
+                &self.targets,
+                &self.grads,
+                scale,
+            )?;
+            ctx.queue.submit([enc.finish()]);
+            Ok(())
+        })
+        .await??;
+        let v = read_f32(ctx, &self.values, 2).await?;
+        let g = read_f32(ctx, &self.backward.total, TERMS).await?;
+        let loss = self.setup.loss(v[0], self.sem.as_ref().map(|_| v[1]));
+        let mut grad = PoseGradient::default();
+        for i in 0..3 {
+            for j in 0..3 {
+                grad.d_r[i][j] = g[3 * i + j] as f64;
+            }
+            grad.d_t[i] = g[9 + i] as f64;
+        }
+        Ok((loss, grad))
     }
 }
 
