@@ -8,7 +8,7 @@ use clap::Args;
 use refpose::clock::now_s;
 use refpose::geometry::geodesic_deg;
 use refpose::gpu::GpuContext;
-use refpose::solve::estimate::{estimate_rotation, Backend};
+use refpose::solve::estimate::{estimate, Backend};
 use refpose::solve::SearchConfig;
 use serde_json::json;
 use std::path::PathBuf;
@@ -29,6 +29,9 @@ pub(crate) struct EstimateArgs {
     /// Rasterizer and loss: gpu or cpu (the CPU twins; slow).
     #[arg(long, value_enum, default_value = "gpu")]
     device: Device,
+    /// Skip the gradient refinement (init only).
+    #[arg(long)]
+    no_refine: bool,
     /// Also write the full result as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -40,7 +43,10 @@ fn rows(m: &glam::DMat3) -> [[f64; 3]; 3] {
 }
 
 pub(crate) fn run(a: EstimateArgs) -> CliResult {
-    let cfg = SearchConfig::named(&a.config)?;
+    let mut cfg = SearchConfig::named(&a.config)?;
+    if a.no_refine {
+        cfg.refine = None;
+    }
     let t0 = now_s();
     let pair = a.pair.load(a.reference, a.query)?;
     let prepare = now_s() - t0;
@@ -49,7 +55,8 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
         Device::Cpu => None,
     };
     let backend = ctx.as_ref().map_or(Backend::Cpu, Backend::Gpu);
-    let result = pollster::block_on(estimate_rotation(backend, &pair, &cfg))?;
+    let est = pollster::block_on(estimate(backend, &pair, &cfg))?;
+    let result = &est.search;
     let r_ref_t = pair.reference_gt.r.transpose();
     let err = |r: &glam::DMat3| geodesic_deg(r, &pair.query_gt.r);
     let top: Vec<_> = result
@@ -62,23 +69,35 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
                  "depth_dir": a.pair.depth_dir, "protocol": "paper"},
         "config": cfg,
         "device": ctx.as_ref().map_or("cpu".to_string(), GpuContext::describe),
-        "relative_rotation": rows(&(result.best.rotation * r_ref_t)),
-        "loss": result.best.loss,
-        "error_deg": err(&result.best.rotation),
+        "relative_rotation": rows(&(est.rotation() * r_ref_t)),
+        "loss": est.loss(),
+        "error_deg": err(&est.rotation()),
+        "init": {"relative_rotation": rows(&(result.best.rotation * r_ref_t)), "loss": result.best.loss,
+                 "error_deg": err(&result.best.rotation)},
+        "refine_history": est.refined.as_ref().map(|r| &r.history),
         "gt_angle_deg": geodesic_deg(&pair.reference_gt.r, &pair.query_gt.r),
         "top_k": top,
-        "seconds": {"prepare": prepare, "stages": result.stages},
+        "seconds": {"prepare": prepare, "stages": result.stages, "refine": est.refine_seconds},
     });
     println!(
         "object {} {} -> {}: error {:.2} deg (GT rotation {:.1} deg), loss {:.4}, config {}",
         a.pair.obj,
         a.reference,
         a.query,
-        err(&result.best.rotation),
+        err(&est.rotation()),
         geodesic_deg(&pair.reference_gt.r, &pair.query_gt.r),
-        result.best.loss,
+        est.loss(),
         cfg.name
     );
+    if est.refined.is_some() {
+        println!(
+            "  init: error {:.2} deg, loss {:.4}; refined: error {:.2} deg, loss {:.4}",
+            err(&result.best.rotation),
+            result.best.loss,
+            err(&est.rotation()),
+            est.loss()
+        );
+    }
     for (i, h) in result.top.iter().enumerate() {
         println!(
             "  top {}: loss {:.4}, error {:.2} deg",

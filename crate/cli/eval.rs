@@ -49,6 +49,9 @@ pub(crate) struct EvalArgs {
     /// Reference depth folder.
     #[arg(long, default_value = "depth_render")]
     depth_dir: DepthDir,
+    /// Skip the gradient refinement (init only).
+    #[arg(long)]
+    no_refine: bool,
     /// Drop the semantic term of the loss.
     #[arg(long)]
     no_semantic: bool,
@@ -158,6 +161,9 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
     }
     let mut search = SearchConfig::named(&a.config)?;
     search.culling = a.culling;
+    if a.no_refine {
+        search.refine = None;
+    }
     if a.no_rgb {
         search.w_rgb = 0.0;
     }
@@ -186,7 +192,7 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
         "bop": a.bop, "scene": a.scene, "pairs": a.pairs, "objects": a.objects, "limit": a.limit, "seed": a.seed,
         "protocol": a.protocol, "depth_dir": a.depth_dir, "search": search, "mesh": settings.mesh,
         // Semantic maps are not built yet (the features issue): the loss is the RGB term alone.
-        "semantic": false, "rgb": !a.no_rgb, "refine": false, "shard": a.shard,
+        "semantic": false, "rgb": !a.no_rgb, "refine": search.refine.is_some(), "shard": a.shard,
         "device": ctx.as_ref().map_or("cpu".to_string(), GpuContext::describe),
     });
     let mut records = Vec::with_capacity(pairs.len());

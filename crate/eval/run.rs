@@ -8,7 +8,7 @@ use crate::clock::now_s;
 use crate::geometry::geodesic_deg;
 use crate::mesh::MeshOptions;
 use crate::protocol::PaperPair;
-use crate::solve::estimate::{estimate_rotation, Backend};
+use crate::solve::estimate::{estimate, Backend};
 use crate::solve::SearchConfig;
 use crate::Error;
 
@@ -41,7 +41,7 @@ pub async fn evaluate_pair(
         &settings.mesh,
     )?;
     let t1 = now_s();
-    let result = estimate_rotation(backend, &pair, &settings.search).await?;
+    let est = estimate(backend, &pair, &settings.search).await?;
     let t2 = now_s();
     let gt = &pair.query_gt.r;
     let errors = |r: &glam::DMat3| StageErrors {
@@ -51,14 +51,14 @@ pub async fn evaluate_pair(
     Ok(PairRecord {
         pair: spec,
         gt_angle_deg: geodesic_deg(&pair.reference_gt.r, gt),
-        init: errors(&result.best.rotation),
-        refined: None,
-        loss: result.best.loss,
+        init: errors(&est.search.best.rotation),
+        refined: est.refined.as_ref().map(|r| errors(&r.pose.r)),
+        loss: est.loss(),
         seconds: Seconds {
             prepare: t1 - t0,
             features: 0.0,
-            init: t2 - t1,
-            refine: 0.0,
+            init: t2 - t1 - est.refine_seconds,
+            refine: est.refine_seconds,
             total: t2 - t0,
         },
     })

@@ -1,6 +1,7 @@
 //! Configuration of the search as data: printed with every result, so a result can be reproduced from its
 //! JSON alone.
 
+use super::refine::RefineConfig;
 use crate::cpu::msssim::Variant;
 use crate::render::Culling;
 use serde::{Deserialize, Serialize};
@@ -62,6 +63,8 @@ pub struct SearchConfig {
     pub top_k: usize,
     /// Back-face rule of the renderer.
     pub culling: Culling,
+    /// Gradient refinement after the search (None: init only).
+    pub refine: Option<RefineConfig>,
 }
 
 impl SearchConfig {
@@ -77,6 +80,7 @@ impl SearchConfig {
             w_sem: 1.0,
             top_k: 5,
             culling: Culling::Paper,
+            refine: Some(RefineConfig::default()),
         }
     }
 

@@ -1,9 +1,12 @@
 //! One pair, end to end: loss targets, scorers for each stage, the search.
 
 use super::config::SearchConfig;
-use super::score::{CpuScorer, GpuScorer, ScoreSetup};
+use super::refine::{refine, RefineConfig, Refined};
+use super::score::{CpuScorer, GpuGradientScorer, GpuScorer, ScoreSetup};
 use super::search::{search, Scorer, SearchResult};
 use super::target::LossTarget;
+use crate::clock::now_s;
+use crate::geometry::Pose;
 use crate::gpu::GpuContext;
 use crate::mesh::Mesh;
 use crate::protocol::PaperPair;
@@ -45,6 +48,72 @@ fn scorer<'a>(backend: Backend<'a>, setup: ScoreSetup<'a>) -> Result<AnyScorer<'
     Ok(match backend {
         Backend::Gpu(ctx) => AnyScorer::Gpu(GpuScorer::new(ctx, setup)?),
         Backend::Cpu => AnyScorer::Cpu(CpuScorer::new(setup)?),
+    })
+}
+
+/// The search's result and, when the config asks for it, the refined pose.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Estimate {
+    /// Initial search.
+    pub search: SearchResult,
+    /// Refinement from the search's best hypothesis.
+    pub refined: Option<Refined>,
+    /// Seconds of the refinement.
+    pub refine_seconds: f64,
+}
+
+impl Estimate {
+    /// The final rotation: refined if refinement ran, else the search's best.
+    pub fn rotation(&self) -> glam::DMat3 {
+        self.refined.as_ref().map_or(self.search.best.rotation, |r| r.pose.r)
+    }
+
+    /// The final loss.
+    pub fn loss(&self) -> f32 {
+        self.refined.as_ref().map_or(self.search.best.loss, |r| r.loss)
+    }
+}
+
+/// Refines `start` for a paper-protocol pair at the loss resolution.
+pub async fn refine_rotation(
+    backend: Backend<'_>,
+    pair: &PaperPair,
+    cfg: &SearchConfig,
+    refine_cfg: &RefineConfig,
+    start: &Pose,
+) -> Result<Refined, Error> {
+    let target = LossTarget::new(&pair.query.crop2.rgb, None);
+    let setup = ScoreSetup {
+        mesh: &pair.mesh,
+        k: pair.loss_k(),
+        t: pair.query_gt.t,
+        target: &target,
+        config: cfg,
+    };
+    match backend {
+        Backend::Gpu(ctx) => refine(&mut GpuGradientScorer::new(ctx, setup)?, start, refine_cfg).await,
+        Backend::Cpu => refine(&mut CpuScorer::new(setup)?, start, refine_cfg).await,
+    }
+}
+
+/// Search, then refinement if configured, for a paper-protocol pair (GT query translation).
+pub async fn estimate(backend: Backend<'_>, pair: &PaperPair, cfg: &SearchConfig) -> Result<Estimate, Error> {
+    let search = estimate_rotation(backend, pair, cfg).await?;
+    let t0 = now_s();
+    let refined = match &cfg.refine {
+        Some(r) => {
+            let start = Pose {
+                r: search.best.rotation,
+                t: pair.query_gt.t,
+            };
+            Some(refine_rotation(backend, pair, cfg, r, &start).await?)
+        }
+        None => None,
+    };
+    Ok(Estimate {
+        search,
+        refined,
+        refine_seconds: now_s() - t0,
     })
 }
 
