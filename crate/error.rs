@@ -14,6 +14,9 @@ pub enum Error {
     /// Building the mesh.
     #[error(transparent)]
     Mesh(#[from] crate::mesh::MeshError),
+    /// Semantic maps.
+    #[error(transparent)]
+    Features(#[from] crate::features::FeaturesError),
     /// GPU work.
     #[error(transparent)]
     Gpu(#[from] crate::gpu::GpuError),

@@ -7,6 +7,7 @@ pub mod capture;
 pub mod cpu;
 pub mod crop;
 mod error;
+pub mod features;
 pub mod geometry;
 pub mod gpu;
 pub mod mesh;

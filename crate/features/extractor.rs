@@ -1,0 +1,454 @@
+//! The dense feature extractor: an ONNX model, run by tract, on the masked crop resized to a fixed working
+//! size. One interface, two kinds of model:
+//!
+//! - *CNN* (the default `www/models/efficientnet-lite0-dense.onnx`): outputs `f16` [1, C16, H/16, W/16] and
+//!   `f32` [1, C32, H/32, W/32]; `f32` is bilinearly upsampled to the `f16` grid, each is L2-normalised per
+//!   cell, and the two are concatenated (112 + 320 = 432 channels for the default model).
+//! - *ViT* (e.g. a DINOv2 ViT-S/14 or ViT-L/14 export): one output of tokens [1, T, C], leading tokens (CLS,
+//!   and registers if any) first, then the (H/14)·(W/14) patch tokens in row-major order; the leading
+//!   tokens are dropped and the patch tokens used as they are (the paper's choice).
+
+use super::grid::FeatureGrid;
+use super::{FeaturesError, COMPONENTS};
+use crate::crop::Rgb;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use tract_onnx::prelude::*;
+
+/// The working side when the model does not fix one: a multiple of both 32 (CNN) and 14 (ViT patches).
+/// For the default CNN it gives a 28 x 28 grid (crop 1's object then spans about 14 x 14 cells); see
+/// BENCHMARKS.md "Feature extractor" for the cost of 224 and 448.
+pub const DEFAULT_INPUT_SIZE: u32 = 448;
+/// The stride of a CNN's coarsest output: its input side must be a multiple of it.
+const CNN_STRIDE: usize = 32;
+
+/// Which kind of model the extractor runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// Convolutional feature maps `f16` and `f32` (the default model).
+    Cnn,
+    /// Transformer tokens [1, T, C] with the CLS token first (a DINOv2 export).
+    Vit,
+}
+
+impl std::fmt::Display for ModelKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Cnn => "cnn",
+            Self::Vit => "vit",
+        })
+    }
+}
+
+impl std::str::FromStr for ModelKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "cnn" => Ok(Self::Cnn),
+            "vit" => Ok(Self::Vit),
+            _ => Err(format!("unknown model kind {s:?}: use cnn or vit")),
+        }
+    }
+}
+
+/// Per-channel input normalisation applied before the model: (x - mean) / std, x in [0, 1].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Normalization {
+    /// Mean per RGB channel.
+    pub mean: [f32; 3],
+    /// Standard deviation per RGB channel.
+    pub std: [f32; 3],
+}
+
+impl Normalization {
+    /// None: for models that normalise inside the graph (the default CNN).
+    pub const NONE: Self = Self {
+        mean: [0.0; 3],
+        std: [1.0; 3],
+    };
+    /// The paper's for DINOv2: mean 0.5, std 0.2.
+    pub const PAPER: Self = Self {
+        mean: [0.5; 3],
+        std: [0.2; 3],
+    };
+}
+
+/// How to load a model.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ExtractorOptions {
+    /// The model kind; `None` detects it from the outputs (`f16` and `f32` -> CNN, tokens [1, T, C] -> ViT).
+    pub kind: Option<ModelKind>,
+    /// Side of the square working image; `None`: the model's own if its input is fixed, else
+    /// [`DEFAULT_INPUT_SIZE`]. A multiple of 32 for a CNN and of `patch` for a ViT.
+    pub input_size: Option<u32>,
+    /// Input normalisation; `None`: [`Normalization::NONE`] for a CNN, [`Normalization::PAPER`] for a ViT.
+    pub normalization: Option<Normalization>,
+    /// A ViT's patch side in pixels (14 for DINOv2).
+    pub patch: u32,
+}
+
+impl Default for ExtractorOptions {
+    fn default() -> Self {
+        Self {
+            kind: None,
+            input_size: None,
+            normalization: None,
+            patch: 14,
+        }
+    }
+}
+
+/// One output tensor of the model as it came out (float32, row-major).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawOutput {
+    /// The ONNX output name.
+    pub name: String,
+    /// Its shape.
+    pub shape: Vec<usize>,
+    /// Its values.
+    pub data: Vec<f32>,
+}
+
+/// Where the features are among the (selected) outputs.
+#[derive(Debug, Clone, Copy)]
+enum Head {
+    /// Outputs 0 and 1 are `f16` and `f32`.
+    Cnn,
+    /// Output 0 holds `skip` leading tokens then `side` x `side` patch tokens.
+    Vit { skip: usize, side: usize },
+}
+
+/// An output as tract declares it after typing: name and concrete shape (None if not concrete).
+struct OutputInfo {
+    name: String,
+    shape: Option<Vec<usize>>,
+}
+
+fn describe(outputs: &[OutputInfo]) -> String {
+    outputs
+        .iter()
+        .map(|o| match &o.shape {
+            Some(s) => format!("{} {s:?}", o.name),
+            None => format!("{} [unknown shape]", o.name),
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// A loaded, optimised model ready to turn crops into feature grids.
+pub struct FeatureExtractor {
+    plan: Arc<TypedRunnableModel>,
+    head: Head,
+    kind: ModelKind,
+    side: u32,
+    normalization: Normalization,
+    output_names: Vec<String>,
+}
+
+impl std::fmt::Debug for FeatureExtractor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FeatureExtractor")
+            .field("kind", &self.kind)
+            .field("input_size", &self.side)
+            .field("normalization", &self.normalization)
+            .field("outputs", &self.output_names)
+            .finish()
+    }
+}
+
+fn tract_message(e: &TractError) -> String {
+    format!("{e:#}")
+}
+
+/// The input's fixed (height, width) if the model declares them, after checking what it does declare.
+fn declared_input(model: &InferenceModel) -> Result<Option<(u32, u32)>, FeaturesError> {
+    let inputs = model.input_outlets().map_err(|e| tract_message(&e));
+    let count = inputs.map_err(FeaturesError::Input)?.len();
+    if count != 1 {
+        return Err(FeaturesError::Input(format!(
+            "the model has {count} inputs; a feature extractor takes one image [1, 3, H, W]"
+        )));
+    }
+    let fact = model
+        .input_fact(0)
+        .map_err(|e| FeaturesError::Input(tract_message(&e)))?;
+    let dim = |i: usize| {
+        fact.shape
+            .dim(i)
+            .and_then(|d| d.concretize())
+            .and_then(|d| d.to_usize().ok())
+    };
+    let rank = fact.shape.rank().concretize();
+    if rank.is_some_and(|r| r != 4) || dim(1).is_some_and(|c| c != 3) {
+        return Err(FeaturesError::Input(format!(
+            "the model's input is {}; a feature extractor takes one RGB image [1, 3, H, W]",
+            fact.format_dt_shape()
+        )));
+    }
+    Ok(match (dim(2), dim(3)) {
+        (Some(h), Some(w)) => Some((h as u32, w as u32)),
+        _ => None,
+    })
+}
+
+fn working_side(requested: Option<u32>, declared: Option<(u32, u32)>) -> Result<u32, FeaturesError> {
+    match (requested, declared) {
+        (_, Some((h, w))) if h != w => Err(FeaturesError::Input(format!(
+            "the model's input is fixed at {h}x{w}; the extractor needs a square input (export the model \
+             with a square or dynamic input)"
+        ))),
+        (Some(s), Some((h, _))) if s != h => Err(FeaturesError::Input(format!(
+            "the model's input is fixed at {h}x{h} but the working size is {s}: use {h}, or export the \
+             model with dynamic height and width"
+        ))),
+        (Some(0), _) => Err(FeaturesError::Input(
+            "the working size must be positive".into(),
+        )),
+        (Some(s), _) => Ok(s),
+        (None, Some((h, _))) => Ok(h),
+        (None, None) => Ok(DEFAULT_INPUT_SIZE),
+    }
+}
+
+/// The kind the outputs suggest: `f16` and `f32` -> CNN, else one rank-3 output -> ViT.
+fn detect_kind(outputs: &[OutputInfo]) -> Option<ModelKind> {
+    let named = |n: &str| outputs.iter().any(|o| o.name == n);
+    if named("f16") && named("f32") {
+        Some(ModelKind::Cnn)
+    } else if outputs
+        .iter()
+        .any(|o| o.shape.as_ref().is_some_and(|s| s.len() == 3))
+    {
+        Some(ModelKind::Vit)
+    } else {
+        None
+    }
+}
+
+/// Picks the outputs a kind needs (their indices) and checks their shapes at working side `side`.
+fn head_for(
+    kind: ModelKind,
+    outputs: &[OutputInfo],
+    side: usize,
+    patch: usize,
+) -> Result<(Head, Vec<usize>), FeaturesError> {
+    let unsupported = || FeaturesError::UnsupportedOutputs {
+        kind,
+        found: describe(outputs),
+    };
+    match kind {
+        ModelKind::Cnn => {
+            if side % CNN_STRIDE != 0 {
+                return Err(FeaturesError::Input(format!(
+                    "a CNN's working size must be a multiple of {CNN_STRIDE}, not {side} (e.g. 224 or 448)"
+                )));
+            }
+            let find = |name: &str, stride: usize| -> Result<usize, FeaturesError> {
+                let i = outputs
+                    .iter()
+                    .position(|o| o.name == name)
+                    .ok_or_else(unsupported)?;
+                match &outputs[i].shape {
+                    Some(s) if s.len() == 4 && s[0] == 1 && s[2..] == [side / stride; 2] => Ok(i),
+                    _ => Err(FeaturesError::OutputShape(format!(
+                        "output {name} is {} but a stride-{stride} map at input {side} is [1, C, {n}, {n}]",
+                        describe(&outputs[i..=i]),
+                        n = side / stride
+                    ))),
+                }
+            };
+            Ok((Head::Cnn, vec![find("f16", 16)?, find("f32", 32)?]))
+        }
+        ModelKind::Vit => {
+            if patch == 0 || side % patch != 0 {
+                return Err(FeaturesError::Input(format!(
+                    "a ViT's working size must be a multiple of its patch {patch}, not {side} (e.g. 224, \
+                     448 or 518 for patch 14)"
+                )));
+            }
+            let i = outputs
+                .iter()
+                .position(|o| o.shape.as_ref().is_some_and(|s| s.len() == 3))
+                .ok_or_else(unsupported)?;
+            let grid = side / patch;
+            match outputs[i].shape.as_deref() {
+                Some(&[1, t, c]) if t >= grid * grid && c >= COMPONENTS => Ok((
+                    Head::Vit {
+                        skip: t - grid * grid,
+                        side: grid,
+                    },
+                    vec![i],
+                )),
+                _ => Err(FeaturesError::OutputShape(format!(
+                    "output {} does not fit: at input {side} with patch {patch} a ViT gives [1, T, C] \
+                     with T = 1 + {grid}x{grid} (CLS, then the patch tokens) and C >= {COMPONENTS}; check \
+                     the patch size",
+                    describe(&outputs[i..=i]),
+                ))),
+            }
+        }
+    }
+}
+
+/// An NCHW tensor [1, C, H, W] as a grid of H x W cells with C values each.
+fn grid_from_nchw(out: &RawOutput) -> FeatureGrid {
+    let (c, h, w) = (out.shape[1], out.shape[2], out.shape[3]);
+    let mut data = vec![0.0; c * h * w];
+    for (ch, plane) in out.data.chunks_exact(h * w).enumerate() {
+        for (i, &v) in plane.iter().enumerate() {
+            data[i * c + ch] = v;
+        }
+    }
+    FeatureGrid { h, w, c, data }
+}
+
+impl FeatureExtractor {
+    /// Loads an ONNX model from its bytes (a file natively, a fetched buffer on the web) and optimises it
+    /// for the working size.
+    pub fn from_bytes(bytes: &[u8], opts: &ExtractorOptions) -> Result<Self, FeaturesError> {
+        let model = tract_onnx::onnx()
+            .model_for_read(&mut &*bytes)
+            .map_err(|e| FeaturesError::Unreadable(tract_message(&e)))?;
+        let side = working_side(opts.input_size, declared_input(&model)?)?;
+        let s = side as usize;
+        let mut typed = model
+            .with_input_fact(0, f32::fact([1, 3, s, s]).into())
+            .and_then(|m| m.into_typed())
+            .map_err(|e| {
+                FeaturesError::Input(format!(
+                    "the model does not accept a float32 [1, 3, {side}, {side}] image: {}",
+                    tract_message(&e)
+                ))
+            })?;
+        let outlets = typed
+            .output_outlets()
+            .map_err(|e| FeaturesError::Inference(tract_message(&e)))?
+            .to_vec();
+        let outputs: Vec<OutputInfo> = outlets
+            .iter()
+            .map(|&o| OutputInfo {
+                name: typed
+                    .outlet_label(o)
+                    .unwrap_or(&typed.node(o.node).name)
+                    .to_string(),
+                shape: typed
+                    .outlet_fact(o)
+                    .ok()
+                    .and_then(|f| f.shape.as_concrete().map(<[usize]>::to_vec)),
+            })
+            .collect();
+        let kind = match opts.kind {
+            Some(k) => k,
+            None => detect_kind(&outputs).ok_or_else(|| FeaturesError::UnknownKind {
+                found: describe(&outputs),
+            })?,
+        };
+        let (head, used) = head_for(kind, &outputs, s, opts.patch as usize)?;
+        let selected: Vec<OutletId> = used.iter().map(|&i| outlets[i]).collect();
+        let plan = typed
+            .select_output_outlets(&selected)
+            .and_then(|()| typed.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .map_err(|e| FeaturesError::Inference(tract_message(&e)))?;
+        Ok(Self {
+            plan,
+            head,
+            kind,
+            side,
+            normalization: opts.normalization.unwrap_or(match kind {
+                ModelKind::Cnn => Normalization::NONE,
+                ModelKind::Vit => Normalization::PAPER,
+            }),
+            output_names: used.iter().map(|&i| outputs[i].name.clone()).collect(),
+        })
+    }
+
+    /// Reads and loads an ONNX file (native code; the web passes fetched bytes to [`Self::from_bytes`]).
+    pub fn from_file(path: &std::path::Path, opts: &ExtractorOptions) -> Result<Self, FeaturesError> {
+        let bytes = std::fs::read(path).map_err(|source| FeaturesError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_bytes(&bytes, opts)
+    }
+
+    /// The model kind in use.
+    pub fn kind(&self) -> ModelKind {
+        self.kind
+    }
+
+    /// Side of the square working image.
+    pub fn input_size(&self) -> u32 {
+        self.side
+    }
+
+    /// The input normalisation in use.
+    pub fn normalization(&self) -> Normalization {
+        self.normalization
+    }
+
+    /// The model's outputs, as they come out, for `rgb` resized to the working size.
+    pub fn raw_outputs(&self, rgb: &Rgb) -> Result<Vec<RawOutput>, FeaturesError> {
+        if rgb.width == 0 || rgb.height == 0 {
+            return Err(FeaturesError::BadCrop(
+                "the image is empty (0 pixels)".into(),
+            ));
+        }
+        let s = self.side as usize;
+        let resized = FeatureGrid::from_rgb(rgb).resized(s, s);
+        let Normalization { mean, std } = self.normalization;
+        let mut chw = vec![0.0f32; 3 * s * s];
+        for (i, px) in resized.data.chunks_exact(3).enumerate() {
+            for c in 0..3 {
+                chw[c * s * s + i] = (px[c] - mean[c]) / std[c];
+            }
+        }
+        let input = Tensor::from_shape(&[1, 3, s, s], &chw)
+            .map_err(|e| FeaturesError::Inference(tract_message(&e)))?;
+        let outputs = self
+            .plan
+            .run(tvec!(input.into()))
+            .map_err(|e| FeaturesError::Inference(tract_message(&e)))?;
+        outputs
+            .iter()
+            .zip(&self.output_names)
+            .map(|(t, name)| {
+                let view = t.to_plain_array_view::<f32>().map_err(|e| {
+                    FeaturesError::OutputShape(format!(
+                        "output {name} is not float32: {}",
+                        tract_message(&e)
+                    ))
+                })?;
+                Ok(RawOutput {
+                    name: name.clone(),
+                    shape: view.shape().to_vec(),
+                    data: view.iter().copied().collect(),
+                })
+            })
+            .collect()
+    }
+
+    /// The feature grid of `rgb` (the masked crop), which the extractor resizes to its working size.
+    pub fn extract(&self, rgb: &Rgb) -> Result<FeatureGrid, FeaturesError> {
+        let raw = self.raw_outputs(rgb)?;
+        Ok(match self.head {
+            Head::Cnn => {
+                let mut f16 = grid_from_nchw(&raw[0]);
+                let mut f32 = grid_from_nchw(&raw[1]).resized(f16.h, f16.w);
+                f16.l2_normalise_cells();
+                f32.l2_normalise_cells();
+                f16.concat_channels(&f32)
+            }
+            Head::Vit { skip, side } => {
+                let c = raw[0].shape[2];
+                FeatureGrid {
+                    h: side,
+                    w: side,
+                    c,
+                    data: raw[0].data[skip * c..].to_vec(),
+                }
+            }
+        })
+    }
+}

@@ -1,0 +1,193 @@
+//! Semantic maps (DESIGN.md §1 step 3): a dense feature extractor on each masked crop 1, PCA to 3 channels
+//! fitted on the reference's foreground cells, each image min-max normalised over its own foreground,
+//! bilinearly upsampled to its crop and masked.
+//!
+//! The reference's map is at its crop-1 resolution, for [`crate::mesh::Mesh::set_semantic`]. The query's is
+//! wanted at the loss resolution (crop 2, 480 x 360). It is computed on the query's crop 1, exactly as the
+//! reference's (same working size for the same object scale, same grid, same upsampling), and then warped
+//! to crop 2 by the crop-2 affine and masked with the crop-2 mask, as crop 2's RGB is made from crop 1's.
+//! Running the extractor on crop 2 instead would feed the model a different framing and aspect ratio
+//! (480 x 360 squeezed into a square) than the reference got, so the two maps would no longer be made the
+//! same way.
+
+mod extractor;
+mod grid;
+mod pca;
+
+pub use extractor::{
+    ExtractorOptions, FeatureExtractor, ModelKind, Normalization, RawOutput, DEFAULT_INPUT_SIZE,
+};
+pub use grid::{FeatureGrid, Foreground, MIN_FOREGROUND_CELLS};
+pub use pca::{Pca, COMPONENTS};
+
+use crate::capture::Mask;
+use crate::crop::{warp_rgb, Crop, PaperCrops, Rgb};
+use crate::geometry::Affine2;
+use thiserror::Error;
+
+/// Why no semantic map could be made.
+#[derive(Debug, Error)]
+pub enum FeaturesError {
+    /// The model file could not be read.
+    #[error("cannot read the feature model {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The bytes are not an ONNX model tract can load.
+    #[error(
+        "the feature model is not a readable ONNX model ({0}); check that the file is a complete .onnx \
+         (not truncated, not a Git LFS pointer)"
+    )]
+    Unreadable(String),
+    /// The model's input, or the working size, does not fit.
+    #[error("feature model input: {0}")]
+    Input(String),
+    /// The outputs are neither a CNN's nor a ViT's and no kind was given.
+    #[error(
+        "cannot tell the feature model's kind from its outputs ({found}): a CNN has outputs f16 \
+         [1, C, H/16, W/16] and f32 [1, C, H/32, W/32], a ViT one output of tokens [1, 1 + N, C]; \
+         re-export the model with those outputs"
+    )]
+    UnknownKind {
+        /// The outputs, with their shapes.
+        found: String,
+    },
+    /// The chosen kind's outputs are missing.
+    #[error(
+        "the feature model's outputs ({found}) lack what a {kind} model needs (cnn: f16 and f32 maps; vit: \
+         one output of tokens [1, 1 + N, C]); choose the other kind or re-export the model"
+    )]
+    UnsupportedOutputs {
+        /// The kind in use.
+        kind: ModelKind,
+        /// The outputs, with their shapes.
+        found: String,
+    },
+    /// An output has the wrong shape or type.
+    #[error("feature model output: {0}")]
+    OutputShape(String),
+    /// tract failed while preparing or running the model.
+    #[error("running the feature model failed: {0}")]
+    Inference(String),
+    /// The crop cannot be used.
+    #[error("cannot compute features of this crop: {0}")]
+    BadCrop(String),
+    /// Too few foreground cells on the feature grid.
+    #[error(
+        "the {what} mask covers {cells} cell(s) of the {}x{} feature grid but at least {} are needed; a \
+         cell is {cell_pixels:.1} crop pixels wide, so the object must cover at least 2 x 2 cells (about \
+         {:.0} x {:.0} crop pixels): give a mask of the whole object, or a larger working size",
+        grid.0, grid.1, MIN_FOREGROUND_CELLS, 2.0 * cell_pixels, 2.0 * cell_pixels
+    )]
+    TooFewCells {
+        /// Which image.
+        what: String,
+        /// Foreground cells found.
+        cells: usize,
+        /// Grid width and height.
+        grid: (usize, usize),
+        /// Crop pixels per cell side.
+        cell_pixels: f64,
+    },
+}
+
+/// One crop's features and which of its cells are foreground.
+#[derive(Debug, Clone)]
+pub struct CropFeatures {
+    /// The feature grid over the whole crop.
+    pub grid: FeatureGrid,
+    /// Cells the crop's mask covers.
+    pub foreground: Foreground,
+}
+
+fn masked(mut rgb: Rgb, mask: &Mask) -> Rgb {
+    for (p, &m) in rgb.data.iter_mut().zip(&mask.data) {
+        if !m {
+            *p = [0.0; 3];
+        }
+    }
+    rgb
+}
+
+impl CropFeatures {
+    /// Runs the extractor on a masked crop; `what` names the image in errors.
+    pub fn extract(
+        extractor: &FeatureExtractor,
+        crop: &Crop,
+        what: &str,
+    ) -> Result<Self, FeaturesError> {
+        if (crop.rgb.width, crop.rgb.height) != (crop.mask.width, crop.mask.height) {
+            return Err(FeaturesError::BadCrop(format!(
+                "the {what} crop is {}x{} but its mask {}x{}",
+                crop.rgb.width, crop.rgb.height, crop.mask.width, crop.mask.height
+            )));
+        }
+        let grid = extractor.extract(&crop.rgb)?;
+        let foreground = grid.foreground(&crop.mask, what)?;
+        Ok(Self { grid, foreground })
+    }
+
+    /// The semantic map of this crop under `pca`: cells projected and min-max normalised over this crop's
+    /// foreground, bilinearly upsampled to the crop, masked with the crop's mask.
+    pub fn semantic_map(&self, pca: &Pca, crop: &Crop) -> Rgb {
+        let cells = pca.map_cells(&self.grid, &self.foreground);
+        let up = cells.resized(crop.mask.height as usize, crop.mask.width as usize);
+        masked(up.to_rgb(), &crop.mask)
+    }
+}
+
+/// The crop-1 -> crop-2 affine of a paper crop chain (both crops know their map from the frame).
+fn crop1_to_crop2(crops: &PaperCrops) -> Affine2 {
+    let (a1, a2) = (crops.crop1.from_frame, crops.crop2.from_frame);
+    let scale = a2.scale / a1.scale;
+    Affine2 {
+        scale,
+        offset: a2.offset - scale * a1.offset,
+    }
+}
+
+/// The reference's and the query's semantic maps.
+#[derive(Debug, Clone)]
+pub struct SemanticMaps {
+    /// At the reference crop 1's resolution (for the mesh).
+    pub reference: Rgb,
+    /// At the query crop 2's resolution (for the loss).
+    pub query: Rgb,
+    /// The PCA fitted on the reference.
+    pub pca: Pca,
+}
+
+impl SemanticMaps {
+    /// The maps of a reference crop 1 and a query's paper crops, PCA fitted on the reference.
+    pub fn compute(
+        extractor: &FeatureExtractor,
+        reference: &Crop,
+        query: &PaperCrops,
+    ) -> Result<Self, FeaturesError> {
+        let r = CropFeatures::extract(extractor, reference, "reference")?;
+        let q = CropFeatures::extract(extractor, &query.crop1, "query")?;
+        let pca = Pca::fit(&r.grid, &r.foreground);
+        let query1 = q.semantic_map(&pca, &query.crop1);
+        let crop2 = &query.crop2;
+        let warped = warp_rgb(
+            &query1,
+            &crop1_to_crop2(query),
+            crop2.mask.width,
+            crop2.mask.height,
+        );
+        Ok(Self {
+            reference: r.semantic_map(&pca, reference),
+            query: masked(warped, &crop2.mask),
+            pca,
+        })
+    }
+}
+
+/// The semantic map of one crop with the PCA fitted on itself (for looking at a single image).
+pub fn self_map(extractor: &FeatureExtractor, crop: &Crop) -> Result<Rgb, FeaturesError> {
+    let f = CropFeatures::extract(extractor, crop, "image")?;
+    Ok(f.semantic_map(&Pca::fit(&f.grid, &f.foreground), crop))
+}

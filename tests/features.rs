@@ -1,0 +1,377 @@
+//! Semantic maps: tract against onnxruntime on the bundled model, the ViT path on a tiny made-up export,
+//! PCA properties, reference/query agreement on real LM-O pairs, and the error messages.
+
+mod common;
+
+use glam::DVec3;
+use refpose::capture::bop::{BopScene, DepthDir};
+use refpose::capture::Mask;
+use refpose::crop::Rgb;
+use refpose::features::{
+    CropFeatures, ExtractorOptions, FeatureExtractor, FeaturesError, ModelKind, Normalization, Pca,
+    SemanticMaps,
+};
+use refpose::geometry::rotation::SplitMix64;
+use refpose::mesh::MeshOptions;
+use refpose::protocol::PaperPair;
+use serde_json::Value;
+use std::path::PathBuf;
+
+fn repo(path: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+fn default_model(size: Option<u32>) -> FeatureExtractor {
+    let opts = ExtractorOptions {
+        input_size: size,
+        ..ExtractorOptions::default()
+    };
+    FeatureExtractor::from_file(&repo("www/models/efficientnet-lite0-dense.onnx"), &opts)
+        .unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn json(path: &str) -> Value {
+    let text = std::fs::read_to_string(repo(path)).unwrap_or_else(|e| panic!("{path}: {e}"));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().expect("a number")
+}
+
+fn index(v: &Value) -> Vec<usize> {
+    v.as_array()
+        .expect("an index")
+        .iter()
+        .map(|i| i.as_u64().expect("an integer") as usize)
+        .collect()
+}
+
+/// The test image of `tests/models/make_tiny_vit.py`: channel c of pixel (x, y) is
+/// ((7x + 13y + 29c) mod 37) / 36.
+fn pattern(side: u32) -> Rgb {
+    let mut img = Rgb::new(side, side);
+    for y in 0..side {
+        for x in 0..side {
+            let v = |c: u32| ((7 * x + 13 * y + 29 * c) % 37) as f32 / 36.0;
+            img.set(x, y, [v(0), v(1), v(2)]);
+        }
+    }
+    img
+}
+
+/// Relative-plus-absolute closeness; returns the error in units of the tolerance.
+fn misfit(got: f64, want: f64, abs: f64, rel: f64) -> f64 {
+    (got - want).abs() / (abs + rel * want.abs())
+}
+
+#[test]
+fn default_model_matches_onnxruntime() {
+    let reference = json("tests/models/efficientnet_reference.json");
+    let side = reference["side"].as_u64().expect("side") as u32;
+    let ex = default_model(Some(side));
+    assert_eq!(ex.kind(), ModelKind::Cnn);
+    assert_eq!(ex.normalization(), Normalization::NONE);
+    let img = pattern(side);
+    let raw = ex.raw_outputs(&img).unwrap_or_else(|e| panic!("{e}"));
+    let mut worst: f64 = 0.0;
+    for out in &raw {
+        let want = &reference[out.name.as_str()];
+        assert_eq!(out.shape, index(&want["shape"]), "{}", out.name);
+        let (h, w) = (out.shape[2], out.shape[3]);
+        for e in want["entries"].as_array().expect("entries") {
+            let i = index(&e["index"]);
+            let got = out.data[(i[0] * h + i[1]) * w + i[2]] as f64;
+            worst = worst.max(misfit(got, f(&e["value"]), 1e-4, 1e-3));
+        }
+        let sum: f64 = out.data.iter().map(|&v| v as f64).sum();
+        let abs_sum: f64 = out.data.iter().map(|&v| v.abs() as f64).sum();
+        let abs_want = f(&want["abs_sum"]);
+        // The sum cancels: judge its error against the sum of magnitudes.
+        worst = worst.max((sum - f(&want["sum"])).abs() / (1e-4 * abs_want));
+        worst = worst.max(misfit(abs_sum, abs_want, 0.0, 1e-4));
+    }
+    let grid = ex.extract(&img).unwrap_or_else(|e| panic!("{e}"));
+    let want = &reference["grid"];
+    assert_eq!(
+        vec![grid.c, grid.h, grid.w],
+        index(&want["shape"]),
+        "grid [C, H, W]"
+    );
+    for e in want["entries"].as_array().expect("entries") {
+        let i = index(&e["index"]);
+        let got = grid.cell(i[1] * grid.w + i[2])[i[0]] as f64;
+        worst = worst.max(misfit(got, f(&e["value"]), 1e-5, 1e-3));
+    }
+    println!("tract vs onnxruntime: worst error {worst:.3} of the tolerance");
+    assert!(worst <= 1.0, "worst error {worst} tolerances");
+}
+
+fn tiny_vit(opts: &ExtractorOptions) -> Result<FeatureExtractor, FeaturesError> {
+    FeatureExtractor::from_file(&repo("tests/models/tiny_vit.onnx"), opts)
+}
+
+#[test]
+fn tiny_vit_runs_through_the_same_interface() {
+    let want = json("tests/models/tiny_vit_expected.json");
+    let side = want["side"].as_u64().expect("side") as u32;
+    let grid_side = want["grid"].as_u64().expect("grid") as usize;
+    let channels = want["channels"].as_u64().expect("channels") as usize;
+    for kind in [None, Some(ModelKind::Vit)] {
+        let ex = tiny_vit(&ExtractorOptions {
+            kind,
+            ..ExtractorOptions::default()
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(ex.kind(), ModelKind::Vit);
+        assert_eq!(ex.input_size(), side, "the model's fixed input size is used");
+        assert_eq!(ex.normalization(), Normalization::PAPER);
+        let raw = ex.raw_outputs(&pattern(side)).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(raw[0].shape, vec![1, 1 + grid_side * grid_side, channels]);
+        let g = ex.extract(&pattern(side)).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((g.h, g.w, g.c), (grid_side, grid_side, channels));
+        // The CLS token (0) is dropped: cell i is token i + 1.
+        let cls: Vec<f64> = want["cls"].as_array().expect("cls").iter().map(f).collect();
+        for (k, &v) in cls.iter().enumerate() {
+            assert!((raw[0].data[k] as f64 - v).abs() < 1e-4, "CLS entry {k}");
+            assert!((g.cell(0)[k] as f64 - v).abs() > 0.1, "cell 0 is not CLS");
+        }
+        for e in want["entries"].as_array().expect("entries") {
+            let token = e["token"].as_u64().expect("token") as usize;
+            let ch = e["channel"].as_u64().expect("channel") as usize;
+            let got = g.cell(token - 1)[ch] as f64;
+            assert!(
+                misfit(got, f(&e["value"]), 1e-4, 1e-4) <= 1.0,
+                "token {token} channel {ch}: {got} vs {}",
+                e["value"]
+            );
+        }
+        let sum: f64 = g.data.iter().map(|&v| v as f64).sum();
+        assert!(misfit(sum, f(&want["patch_token_sum"]), 1e-3, 1e-4) <= 1.0);
+    }
+    // A CNN override finds no f16/f32; a working size other than the fixed one is refused.
+    let cnn = tiny_vit(&ExtractorOptions {
+        kind: Some(ModelKind::Cnn),
+        ..ExtractorOptions::default()
+    });
+    assert!(matches!(cnn, Err(FeaturesError::UnsupportedOutputs { .. })));
+    let resized = tiny_vit(&ExtractorOptions {
+        input_size: Some(56),
+        ..ExtractorOptions::default()
+    });
+    let message = resized.expect_err("fixed input").to_string();
+    assert!(message.contains("fixed at 42x42"), "{message}");
+}
+
+/// Pearson correlation.
+fn pearson(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = a.iter().map(|x| (x - ma).powi(2)).sum();
+    let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
+    cov / (va * vb).sqrt()
+}
+
+/// Per channel: (correlation of corresponding values, correlation with the query values shuffled), over
+/// the mesh vertices whose GT projection lands inside the query's crop-2 mask.
+fn correspondence(pair: &PaperPair, ex: &FeatureExtractor) -> ([f64; 3], [f64; 3], usize) {
+    let maps = SemanticMaps::compute(ex, &pair.reference.crop1, &pair.query)
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut mesh = pair.mesh.clone();
+    mesh.set_semantic(&maps.reference);
+    let k = pair.query.crop2.k;
+    let mask = &pair.query.crop2.mask;
+    let (mut refs, mut queries) = (Vec::new(), Vec::new());
+    for (p, a) in mesh.positions.iter().zip(&mesh.attributes) {
+        let uv = k.project(pair.query_gt.apply(DVec3::from(p.map(f64::from))));
+        let (u, v) = (uv.x.round(), uv.y.round());
+        if u < 0.0 || v < 0.0 || u >= mask.width as f64 || v >= mask.height as f64 {
+            continue;
+        }
+        if mask.get(u as u32, v as u32) {
+            refs.push([a[3], a[4], a[5]].map(f64::from));
+            queries.push(maps.query.get(u as u32, v as u32).map(f64::from));
+        }
+    }
+    let mut shuffled = queries.clone();
+    let mut rng = SplitMix64::new(5);
+    for i in (1..shuffled.len()).rev() {
+        shuffled.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
+    }
+    let channel = |v: &[[f64; 3]], c: usize| v.iter().map(|x| x[c]).collect::<Vec<_>>();
+    let corr = |q: &[[f64; 3]]| {
+        std::array::from_fn(|c| pearson(&channel(&refs, c), &channel(q, c)))
+    };
+    (corr(&queries), corr(&shuffled), refs.len())
+}
+
+#[test]
+fn reference_and_query_maps_agree_on_corresponding_pixels() {
+    let mut pairs = vec![("sample can 1107->79".to_string(), common::sample_pair())];
+    if let Some(lmo) = common::shared_lmo() {
+        let scene = BopScene::open(&lmo, 2).unwrap_or_else(|e| panic!("{e}"));
+        let listed = json("../shared/data/lmo-scene2/lmo/paper_pairs.json");
+        for obj in ["1", "12"] {
+            let p = &listed["pairs"][obj][0];
+            let (r, q) = (p["ref"].as_u64().expect("ref"), p["query"].as_u64().expect("q"));
+            let id = obj.parse().expect("object id");
+            let pair = PaperPair::load(
+                &scene,
+                r as u32,
+                q as u32,
+                id,
+                DepthDir::DepthRender,
+                &MeshOptions::default(),
+            )
+            .unwrap_or_else(|e| panic!("{e}"));
+            pairs.push((format!("LM-O obj {obj} {r}->{q}"), pair));
+        }
+    }
+    for size in [224, 448] {
+        let ex = default_model(Some(size));
+        for (name, pair) in &pairs {
+            let (corr, shuffled, n) = correspondence(pair, &ex);
+            println!(
+                "size {size}, {name}: {n} vertices; corresponding r = {corr:.3?}, shuffled r = \
+                 {shuffled:.3?}"
+            );
+            let mean = |v: [f64; 3]| v.iter().sum::<f64>() / 3.0;
+            assert!(n > 1000, "{name}: only {n} correspondences");
+            assert!(
+                mean(corr) > mean(shuffled) + 0.3,
+                "{name} at {size}: {corr:?} vs shuffled {shuffled:?}"
+            );
+            assert!(corr.iter().all(|&r| r > 0.2), "{name} at {size}: {corr:?}");
+        }
+    }
+}
+
+#[test]
+fn pca_is_deterministic_orthonormal_and_normalised() {
+    let pair = common::sample_pair();
+    let ex = default_model(None);
+    let crop = &pair.reference.crop1;
+    let r = CropFeatures::extract(&ex, crop, "reference").unwrap_or_else(|e| panic!("{e}"));
+    let start = std::time::Instant::now();
+    let pca = Pca::fit(&r.grid, &r.foreground);
+    println!(
+        "PCA fit: {:.1} ms on {} cells x {} channels (test profile)",
+        start.elapsed().as_secs_f64() * 1e3,
+        r.foreground.indices().count(),
+        r.grid.c
+    );
+    assert_eq!(pca, Pca::fit(&r.grid, &r.foreground), "deterministic");
+    let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x * y) as f64).sum::<f64>();
+    for (i, a) in pca.components.iter().enumerate() {
+        for (j, b) in pca.components.iter().enumerate() {
+            let want = if i == j { 1.0 } else { 0.0 };
+            assert!((dot(a, b) - want).abs() < 1e-5, "components {i}, {j}");
+        }
+        let largest = a.iter().fold(0.0f32, |m, &x| if x.abs() > m.abs() { x } else { m });
+        assert!(largest > 0.0, "component {i}: largest |entry| is positive");
+    }
+    assert!(pca.variances[0] >= pca.variances[1] && pca.variances[1] >= pca.variances[2]);
+    // Each component is an eigenvector of the foreground covariance: |S v - lambda v| small.
+    let rows: Vec<Vec<f64>> = r
+        .foreground
+        .indices()
+        .map(|i| {
+            r.grid
+                .cell(i)
+                .iter()
+                .zip(&pca.mean)
+                .map(|(v, m)| (v - m) as f64)
+                .collect()
+        })
+        .collect();
+    for (k, v) in pca.components.iter().enumerate() {
+        let mut sv = vec![0.0; v.len()];
+        for x in &rows {
+            let p: f64 = x.iter().zip(v).map(|(a, &b)| a * b as f64).sum();
+            sv.iter_mut().zip(x).for_each(|(o, a)| *o += p * a / (rows.len() - 1) as f64);
+        }
+        let lambda = pca.variances[k] as f64;
+        let residual: f64 = sv
+            .iter()
+            .zip(v)
+            .map(|(s, &b)| (s - lambda * b as f64).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(residual < 1e-3 * lambda, "component {k}: residual {residual}, lambda {lambda}");
+    }
+    // Normalised per channel over the foreground, background exactly 0, before and after upsampling.
+    let cells = pca.map_cells(&r.grid, &r.foreground);
+    for k in 0..3 {
+        let fg: Vec<f32> = r.foreground.indices().map(|i| cells.cell(i)[k]).collect();
+        let lo = fg.iter().copied().fold(f32::INFINITY, f32::min);
+        let hi = fg.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        assert!(lo == 0.0 && (hi - 1.0).abs() < 1e-6, "channel {k}: [{lo}, {hi}]");
+    }
+    for (i, &f) in r.foreground.cells().iter().enumerate() {
+        if !f {
+            assert_eq!(cells.cell(i), &[0.0; 3][..]);
+        }
+    }
+    let map = r.semantic_map(&pca, crop);
+    assert_eq!((map.width, map.height), (crop.mask.width, crop.mask.height));
+    for (p, &m) in map.data.iter().zip(&crop.mask.data) {
+        if m {
+            assert!(p.iter().all(|c| (0.0..=1.0).contains(c)), "{p:?}");
+        } else {
+            assert_eq!(*p, [0.0; 3]);
+        }
+    }
+    // The query map, at the loss size, is black off the crop-2 mask and in [0, 1] on it.
+    let maps = SemanticMaps::compute(&ex, crop, &pair.query).unwrap_or_else(|e| panic!("{e}"));
+    let q = &pair.query.crop2;
+    assert_eq!((maps.query.width, maps.query.height), (q.mask.width, q.mask.height));
+    assert_eq!(maps.pca, pca);
+    for (p, &m) in maps.query.data.iter().zip(&q.mask.data) {
+        assert!(if m { p.iter().all(|c| (0.0..=1.0).contains(c)) } else { *p == [0.0; 3] });
+    }
+}
+
+#[test]
+fn bad_models_and_tiny_masks_are_explained() {
+    let garbage = FeatureExtractor::from_bytes(b"not an onnx model", &ExtractorOptions::default());
+    assert!(matches!(garbage, Err(FeaturesError::Unreadable(_))), "{garbage:?}");
+    let bytes = std::fs::read(repo("www/models/efficientnet-lite0-dense.onnx")).expect("model");
+    let truncated = FeatureExtractor::from_bytes(&bytes[..4096], &ExtractorOptions::default());
+    let message = truncated.expect_err("truncated model").to_string();
+    assert!(message.contains("not a readable ONNX model"), "{message}");
+    let missing = FeatureExtractor::from_file(
+        &repo("www/models/no-such-model.onnx"),
+        &ExtractorOptions::default(),
+    );
+    assert!(matches!(missing, Err(FeaturesError::Io { .. })));
+    let odd = FeatureExtractor::from_bytes(
+        &bytes,
+        &ExtractorOptions {
+            input_size: Some(100),
+            ..ExtractorOptions::default()
+        },
+    );
+    let message = odd.expect_err("100 is no multiple of 32").to_string();
+    assert!(message.contains("multiple of 32"), "{message}");
+
+    // A one-pixel mask in a crop covers one cell of the grid (or two to four where it straddles cells).
+    let ex = default_model(Some(224));
+    let pair = common::sample_pair();
+    let mut crop = pair.reference.crop1.clone();
+    let (w, h) = (crop.mask.width, crop.mask.height);
+    crop.mask = Mask::new(w, h);
+    crop.mask.set(w / 2, h / 2, true);
+    let err = CropFeatures::extract(&ex, &crop, "reference").expect_err("tiny mask");
+    let message = err.to_string();
+    println!("{message}");
+    assert!(
+        matches!(err, FeaturesError::TooFewCells { cells, .. } if (1..4).contains(&cells)),
+        "{message}"
+    );
+    assert!(message.contains("at least 4"), "{message}");
+    let mut misaligned = pair.reference.crop1.clone();
+    misaligned.mask = Mask::new(w + 1, h);
+    let err = CropFeatures::extract(&ex, &misaligned, "query").expect_err("misaligned");
+    assert!(matches!(err, FeaturesError::BadCrop(_)), "{err}");
+}
