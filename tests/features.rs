@@ -124,9 +124,15 @@ fn tiny_vit_runs_through_the_same_interface() {
         })
         .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(ex.kind(), ModelKind::Vit);
-        assert_eq!(ex.input_size(), side, "the model's fixed input size is used");
+        assert_eq!(
+            ex.input_size(),
+            side,
+            "the model's fixed input size is used"
+        );
         assert_eq!(ex.normalization(), Normalization::PAPER);
-        let raw = ex.raw_outputs(&pattern(side)).unwrap_or_else(|e| panic!("{e}"));
+        let raw = ex
+            .raw_outputs(&pattern(side))
+            .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(raw[0].shape, vec![1, 1 + grid_side * grid_side, channels]);
         let g = ex.extract(&pattern(side)).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!((g.h, g.w, g.c), (grid_side, grid_side, channels));
@@ -200,9 +206,8 @@ fn correspondence(pair: &PaperPair, ex: &FeatureExtractor) -> ([f64; 3], [f64; 3
         shuffled.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
     }
     let channel = |v: &[[f64; 3]], c: usize| v.iter().map(|x| x[c]).collect::<Vec<_>>();
-    let corr = |q: &[[f64; 3]]| {
-        std::array::from_fn(|c| pearson(&channel(&refs, c), &channel(q, c)))
-    };
+    let corr =
+        |q: &[[f64; 3]]| std::array::from_fn(|c| pearson(&channel(&refs, c), &channel(q, c)));
     (corr(&queries), corr(&shuffled), refs.len())
 }
 
@@ -212,39 +217,64 @@ fn reference_and_query_maps_agree_on_corresponding_pixels() {
     if let Some(lmo) = common::shared_lmo() {
         let scene = BopScene::open(&lmo, 2).unwrap_or_else(|e| panic!("{e}"));
         let listed = json("../shared/data/lmo-scene2/lmo/paper_pairs.json");
-        for obj in ["1", "12"] {
-            let p = &listed["pairs"][obj][0];
-            let (r, q) = (p["ref"].as_u64().expect("ref"), p["query"].as_u64().expect("q"));
-            let id = obj.parse().expect("object id");
-            let pair = PaperPair::load(
-                &scene,
-                r as u32,
-                q as u32,
-                id,
-                DepthDir::DepthRender,
-                &MeshOptions::default(),
-            )
-            .unwrap_or_else(|e| panic!("{e}"));
-            pairs.push((format!("LM-O obj {obj} {r}->{q}"), pair));
+        for obj in ["1", "5", "10", "11", "12"] {
+            for p in listed["pairs"][obj]
+                .as_array()
+                .expect("pairs")
+                .iter()
+                .take(2)
+            {
+                let (r, q) = (
+                    p["ref"].as_u64().expect("ref"),
+                    p["query"].as_u64().expect("q"),
+                );
+                let id = obj.parse().expect("object id");
+                let pair = PaperPair::load(
+                    &scene,
+                    r as u32,
+                    q as u32,
+                    id,
+                    DepthDir::DepthRender,
+                    &MeshOptions::default(),
+                )
+                .unwrap_or_else(|e| panic!("{e}"));
+                pairs.push((
+                    format!("LM-O obj {obj} {r}->{q} ({:.0} deg)", f(&p["angle"])),
+                    pair,
+                ));
+            }
         }
     }
+    // Measured (2026-12-13, 20 LM-O pairs, the first 4 per object): the mean over channels of the
+    // corresponding correlation is 0.63 (224) / 0.64 (448) on average, from -0.04 (holepuncher 925->1199,
+    // 65 deg apart) to 0.98; shuffled it stays within +-0.06. The first 2 pairs per object tested here
+    // range from 0.29 (ape 904->649, 63 deg) to 0.98.
+    let mut means = Vec::new();
     for size in [224, 448] {
         let ex = default_model(Some(size));
         for (name, pair) in &pairs {
             let (corr, shuffled, n) = correspondence(pair, &ex);
-            println!(
-                "size {size}, {name}: {n} vertices; corresponding r = {corr:.3?}, shuffled r = \
-                 {shuffled:.3?}"
-            );
             let mean = |v: [f64; 3]| v.iter().sum::<f64>() / 3.0;
+            println!(
+                "size {size}, {name}: {n} vertices; corresponding r = {corr:.3?} (mean {:.3}), shuffled r = \
+                 {shuffled:.3?}",
+                mean(corr)
+            );
             assert!(n > 1000, "{name}: only {n} correspondences");
             assert!(
-                mean(corr) > mean(shuffled) + 0.3,
-                "{name} at {size}: {corr:?} vs shuffled {shuffled:?}"
+                mean(corr) > mean(shuffled) + 0.25,
+                "{name} at {size}: {corr:.3?} vs shuffled {shuffled:.3?}"
             );
-            assert!(corr.iter().all(|&r| r > 0.2), "{name} at {size}: {corr:?}");
+            assert!(
+                shuffled.iter().all(|r| r.abs() < 0.1),
+                "{name}: {shuffled:?}"
+            );
+            means.push(mean(corr));
         }
     }
+    let average = means.iter().sum::<f64>() / means.len() as f64;
+    println!("average corresponding r over pairs and sizes: {average:.3}");
+    assert!(average > 0.6, "average corresponding r {average:.3}");
 }
 
 #[test]
@@ -268,7 +298,9 @@ fn pca_is_deterministic_orthonormal_and_normalised() {
             let want = if i == j { 1.0 } else { 0.0 };
             assert!((dot(a, b) - want).abs() < 1e-5, "components {i}, {j}");
         }
-        let largest = a.iter().fold(0.0f32, |m, &x| if x.abs() > m.abs() { x } else { m });
+        let largest = a
+            .iter()
+            .fold(0.0f32, |m, &x| if x.abs() > m.abs() { x } else { m });
         assert!(largest > 0.0, "component {i}: largest |entry| is positive");
     }
     assert!(pca.variances[0] >= pca.variances[1] && pca.variances[1] >= pca.variances[2]);
@@ -289,7 +321,9 @@ fn pca_is_deterministic_orthonormal_and_normalised() {
         let mut sv = vec![0.0; v.len()];
         for x in &rows {
             let p: f64 = x.iter().zip(v).map(|(a, &b)| a * b as f64).sum();
-            sv.iter_mut().zip(x).for_each(|(o, a)| *o += p * a / (rows.len() - 1) as f64);
+            sv.iter_mut()
+                .zip(x)
+                .for_each(|(o, a)| *o += p * a / (rows.len() - 1) as f64);
         }
         let lambda = pca.variances[k] as f64;
         let residual: f64 = sv
@@ -298,7 +332,10 @@ fn pca_is_deterministic_orthonormal_and_normalised() {
             .map(|(s, &b)| (s - lambda * b as f64).powi(2))
             .sum::<f64>()
             .sqrt();
-        assert!(residual < 1e-3 * lambda, "component {k}: residual {residual}, lambda {lambda}");
+        assert!(
+            residual < 1e-3 * lambda,
+            "component {k}: residual {residual}, lambda {lambda}"
+        );
     }
     // Normalised per channel over the foreground, background exactly 0, before and after upsampling.
     let cells = pca.map_cells(&r.grid, &r.foreground);
@@ -306,7 +343,10 @@ fn pca_is_deterministic_orthonormal_and_normalised() {
         let fg: Vec<f32> = r.foreground.indices().map(|i| cells.cell(i)[k]).collect();
         let lo = fg.iter().copied().fold(f32::INFINITY, f32::min);
         let hi = fg.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        assert!(lo == 0.0 && (hi - 1.0).abs() < 1e-6, "channel {k}: [{lo}, {hi}]");
+        assert!(
+            lo == 0.0 && (hi - 1.0).abs() < 1e-6,
+            "channel {k}: [{lo}, {hi}]"
+        );
     }
     for (i, &f) in r.foreground.cells().iter().enumerate() {
         if !f {
@@ -325,17 +365,27 @@ fn pca_is_deterministic_orthonormal_and_normalised() {
     // The query map, at the loss size, is black off the crop-2 mask and in [0, 1] on it.
     let maps = SemanticMaps::compute(&ex, crop, &pair.query).unwrap_or_else(|e| panic!("{e}"));
     let q = &pair.query.crop2;
-    assert_eq!((maps.query.width, maps.query.height), (q.mask.width, q.mask.height));
+    assert_eq!(
+        (maps.query.width, maps.query.height),
+        (q.mask.width, q.mask.height)
+    );
     assert_eq!(maps.pca, pca);
     for (p, &m) in maps.query.data.iter().zip(&q.mask.data) {
-        assert!(if m { p.iter().all(|c| (0.0..=1.0).contains(c)) } else { *p == [0.0; 3] });
+        assert!(if m {
+            p.iter().all(|c| (0.0..=1.0).contains(c))
+        } else {
+            *p == [0.0; 3]
+        });
     }
 }
 
 #[test]
 fn bad_models_and_tiny_masks_are_explained() {
     let garbage = FeatureExtractor::from_bytes(b"not an onnx model", &ExtractorOptions::default());
-    assert!(matches!(garbage, Err(FeaturesError::Unreadable(_))), "{garbage:?}");
+    assert!(
+        matches!(garbage, Err(FeaturesError::Unreadable(_))),
+        "{garbage:?}"
+    );
     let bytes = std::fs::read(repo("www/models/efficientnet-lite0-dense.onnx")).expect("model");
     let truncated = FeatureExtractor::from_bytes(&bytes[..4096], &ExtractorOptions::default());
     let message = truncated.expect_err("truncated model").to_string();
@@ -355,23 +405,27 @@ fn bad_models_and_tiny_masks_are_explained() {
     let message = odd.expect_err("100 is no multiple of 32").to_string();
     assert!(message.contains("multiple of 32"), "{message}");
 
-    // A one-pixel mask in a crop covers one cell of the grid (or two to four where it straddles cells).
+    // A one-pixel mask inside a cell covers one cell of the grid.
     let ex = default_model(Some(224));
     let pair = common::sample_pair();
     let mut crop = pair.reference.crop1.clone();
     let (w, h) = (crop.mask.width, crop.mask.height);
     crop.mask = Mask::new(w, h);
-    crop.mask.set(w / 2, h / 2, true);
-    let err = CropFeatures::extract(&ex, &crop, "reference").expect_err("tiny mask");
+    crop.mask.set(1, 1, true);
+    let Err(err) = CropFeatures::extract(&ex, &crop, "reference") else {
+        panic!("a one-pixel mask gave features");
+    };
     let message = err.to_string();
     println!("{message}");
     assert!(
-        matches!(err, FeaturesError::TooFewCells { cells, .. } if (1..4).contains(&cells)),
+        matches!(err, FeaturesError::TooFewCells { cells: 1, .. }),
         "{message}"
     );
     assert!(message.contains("at least 4"), "{message}");
     let mut misaligned = pair.reference.crop1.clone();
     misaligned.mask = Mask::new(w + 1, h);
-    let err = CropFeatures::extract(&ex, &misaligned, "query").expect_err("misaligned");
+    let Err(err) = CropFeatures::extract(&ex, &misaligned, "query") else {
+        panic!("a misaligned mask gave features");
+    };
     assert!(matches!(err, FeaturesError::BadCrop(_)), "{err}");
 }

@@ -14,6 +14,8 @@ use crate::crop::Rgb;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::infer::Factoid;
+use tract_onnx::tract_hir::internal::DimLike;
 
 /// The working side when the model does not fix one: a multiple of both 32 (CNN) and 14 (ViT patches).
 /// For the default CNN it gives a 28 x 28 grid (crop 1's object then spans about 14 x 14 cells); see
@@ -192,7 +194,10 @@ fn declared_input(model: &InferenceModel) -> Result<Option<(u32, u32)>, Features
     })
 }
 
-fn working_side(requested: Option<u32>, declared: Option<(u32, u32)>) -> Result<u32, FeaturesError> {
+fn working_side(
+    requested: Option<u32>,
+    declared: Option<(u32, u32)>,
+) -> Result<u32, FeaturesError> {
     match (requested, declared) {
         (_, Some((h, w))) if h != w => Err(FeaturesError::Input(format!(
             "the model's input is fixed at {h}x{w}; the extractor needs a square input (export the model \
@@ -239,16 +244,17 @@ fn head_for(
     };
     match kind {
         ModelKind::Cnn => {
-            if side % CNN_STRIDE != 0 {
+            let position = |name: &str| outputs.iter().position(|o| o.name == name);
+            let (Some(i16), Some(i32)) = (position("f16"), position("f32")) else {
+                return Err(unsupported());
+            };
+            if !side.is_multiple_of(CNN_STRIDE) {
                 return Err(FeaturesError::Input(format!(
                     "a CNN's working size must be a multiple of {CNN_STRIDE}, not {side} (e.g. 224 or 448)"
                 )));
             }
-            let find = |name: &str, stride: usize| -> Result<usize, FeaturesError> {
-                let i = outputs
-                    .iter()
-                    .position(|o| o.name == name)
-                    .ok_or_else(unsupported)?;
+            let check = |i: usize, stride: usize| -> Result<usize, FeaturesError> {
+                let name = &outputs[i].name;
                 match &outputs[i].shape {
                     Some(s) if s.len() == 4 && s[0] == 1 && s[2..] == [side / stride; 2] => Ok(i),
                     _ => Err(FeaturesError::OutputShape(format!(
@@ -258,10 +264,10 @@ fn head_for(
                     ))),
                 }
             };
-            Ok((Head::Cnn, vec![find("f16", 16)?, find("f32", 32)?]))
+            Ok((Head::Cnn, vec![check(i16, 16)?, check(i32, 32)?]))
         }
         ModelKind::Vit => {
-            if patch == 0 || side % patch != 0 {
+            if patch == 0 || !side.is_multiple_of(patch) {
                 return Err(FeaturesError::Input(format!(
                     "a ViT's working size must be a multiple of its patch {patch}, not {side} (e.g. 224, \
                      448 or 518 for patch 14)"
@@ -330,7 +336,7 @@ impl FeatureExtractor {
             .map(|&o| OutputInfo {
                 name: typed
                     .outlet_label(o)
-                    .unwrap_or(&typed.node(o.node).name)
+                    .unwrap_or(typed.node(o.node).name.as_str())
                     .to_string(),
                 shape: typed
                     .outlet_fact(o)
@@ -365,7 +371,10 @@ impl FeatureExtractor {
     }
 
     /// Reads and loads an ONNX file (native code; the web passes fetched bytes to [`Self::from_bytes`]).
-    pub fn from_file(path: &std::path::Path, opts: &ExtractorOptions) -> Result<Self, FeaturesError> {
+    pub fn from_file(
+        path: &std::path::Path,
+        opts: &ExtractorOptions,
+    ) -> Result<Self, FeaturesError> {
         let bytes = std::fs::read(path).map_err(|source| FeaturesError::Io {
             path: path.display().to_string(),
             source,

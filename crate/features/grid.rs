@@ -27,8 +27,8 @@ pub struct FeatureGrid {
 fn axis_taps(n_in: usize, n_out: usize) -> Vec<(usize, usize, f32)> {
     (0..n_out)
         .map(|o| {
-            let s = ((o as f64 + 0.5) * n_in as f64 / n_out as f64 - 0.5)
-                .clamp(0.0, (n_in - 1) as f64);
+            let s =
+                ((o as f64 + 0.5) * n_in as f64 / n_out as f64 - 0.5).clamp(0.0, (n_in - 1) as f64);
             let lo = s.floor() as usize;
             (lo, (lo + 1).min(n_in - 1), (s - lo as f64) as f32)
         })
@@ -64,12 +64,15 @@ impl FeatureGrid {
         }
     }
 
-    /// Bilinear resampling to `h` x `w` cells (half-pixel centres, edges clamped); the caller keeps both
-    /// grids non-empty.
+    /// Bilinear resampling to `h` x `w` cells (half-pixel centres, edges clamped); an empty grid gives
+    /// zeros.
     pub fn resized(&self, h: usize, w: usize) -> Self {
-        let (ys, xs) = (axis_taps(self.h, h), axis_taps(self.w, w));
         let c = self.c;
         let mut data = vec![0.0; h * w * c];
+        if self.h == 0 || self.w == 0 {
+            return Self { h, w, c, data };
+        }
+        let (ys, xs) = (axis_taps(self.h, h), axis_taps(self.w, w));
         for (y, &(y0, y1, fy)) in ys.iter().enumerate() {
             for (x, &(x0, x1, fx)) in xs.iter().enumerate() {
                 let out = &mut data[(y * w + x) * c..][..c];
@@ -129,7 +132,8 @@ impl FeatureGrid {
         };
         let mut cells = vec![false; self.h * self.w];
         let (mw, mh) = (mask.width as usize, mask.height as usize);
-        for y in 0..mh {
+        let rows = if cells.is_empty() { 0 } else { mh };
+        for y in 0..rows {
             for x in (0..mw).filter(|&x| mask.data[y * mw + x]) {
                 for cy in span(y, self.h, mh) {
                     for cx in span(x, self.w, mw) {
@@ -165,7 +169,11 @@ impl Foreground {
 
     /// Indices of the foreground cells, in order.
     pub fn indices(&self) -> impl Iterator<Item = usize> + '_ {
-        self.cells.iter().enumerate().filter(|(_, &f)| f).map(|(i, _)| i)
+        self.cells
+            .iter()
+            .enumerate()
+            .filter(|(_, &f)| f)
+            .map(|(i, _)| i)
     }
 }
 

@@ -185,7 +185,9 @@ impl Pca {
         let vectors: Vec<Vec<f64>> = if use_gram {
             centred.clone()
         } else {
-            (0..c).map(|j| centred.iter().map(|x| x[j]).collect()).collect()
+            (0..c)
+                .map(|j| centred.iter().map(|x| x[j]).collect())
+                .collect()
         };
         let dim = vectors.len();
         let denom = (n.max(2) - 1) as f64;
@@ -216,13 +218,10 @@ impl Pca {
         vectors.resize(COMPONENTS, vec![0.0; c]);
         orthonormalise(&mut vectors);
         for v in &mut vectors {
-            let largest = v.iter().copied().fold(0.0f64, |a, x| {
-                if x.abs() > a.abs() {
-                    x
-                } else {
-                    a
-                }
-            });
+            let largest = v
+                .iter()
+                .copied()
+                .fold(0.0f64, |a, x| if x.abs() > a.abs() { x } else { a });
             if largest < 0.0 {
                 v.iter_mut().for_each(|x| *x = -*x);
             }
@@ -299,7 +298,11 @@ mod tests {
         // diag(5, 4, 3, 2, 1, 0.5, 0.25, 0.1) rotated by a fixed orthonormal basis.
         let dim = 8;
         let mut basis: Vec<Vec<f64>> = (0..dim)
-            .map(|i| (0..dim).map(|j| ((i * 7 + j * 3) % 11) as f64 + 0.5).collect())
+            .map(|i| {
+                (0..dim)
+                    .map(|j| ((i * 7 + j * 3) % 11) as f64 + 0.5)
+                    .collect()
+            })
             .collect();
         orthonormalise(&mut basis);
         let eig = [5.0, 4.0, 3.0, 2.0, 1.0, 0.5, 0.25, 0.1];
