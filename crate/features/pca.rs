@@ -33,33 +33,35 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// Orthonormalises `vectors` in place by modified Gram-Schmidt. A vector that collapses (linearly
-/// dependent on the ones before it) is replaced by the first unit basis vector that survives, so the
-/// result is always orthonormal and deterministic.
+/// Orthonormalises `vectors` in place by modified Gram-Schmidt, two passes ("twice is enough"). A vector
+/// that collapses (less than 1e-9 of its length is independent of the ones before it) is replaced by the
+/// first unit basis vector that survives, so the result is orthonormal and deterministic; with more vectors
+/// than dimensions the extra ones are zero.
 fn orthonormalise(vectors: &mut [Vec<f64>]) {
     let dim = vectors.first().map_or(0, Vec::len);
     for j in 0..vectors.len() {
-        let scale = dot(&vectors[j], &vectors[j]).sqrt();
+        let (done, rest) = vectors.split_at_mut(j);
+        let v = &mut rest[0];
+        let mut length = dot(v, v).sqrt();
         let mut basis = 0;
         loop {
-            let (done, rest) = vectors.split_at_mut(j);
-            let v = &mut rest[0];
-            for q in done.iter() {
-                let p = dot(q, v);
-                v.iter_mut().zip(q).for_each(|(x, qx)| *x -= p * qx);
+            for _pass in 0..2 {
+                for q in done.iter() {
+                    let p = dot(q, v);
+                    v.iter_mut().zip(q).for_each(|(x, qx)| *x -= p * qx);
+                }
             }
             let norm = dot(v, v).sqrt();
-            if norm > 1e-9 * scale.max(1e-300) && norm > 0.0 {
+            if norm > 1e-9 * length && norm > 0.0 {
                 v.iter_mut().for_each(|x| *x /= norm);
                 break;
             }
-            // Collapsed: try the next basis vector; with more vectors than dimensions the extra ones
-            // stay zero.
             *v = vec![0.0; dim];
             if basis == dim {
                 break;
             }
             v[basis] = 1.0;
+            length = 1.0;
             basis += 1;
         }
     }
