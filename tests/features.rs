@@ -422,6 +422,35 @@ fn bad_models_and_tiny_masks_are_explained() {
         "{message}"
     );
     assert!(message.contains("at least 4"), "{message}");
+    // A 3x3 object makes a 5x5 crop 1: fewer pixels than the 14x14 grid has cells.
+    let mut frame = refpose::capture::Frame {
+        rgb: image::RgbImage::new(64, 64),
+        depth: None,
+        k: pair.query.crop1.k,
+        mask: Mask::new(64, 64),
+        provenance: "tiny".into(),
+    };
+    for (x, y) in (30..33).flat_map(|x| (30..33).map(move |y| (x, y))) {
+        frame.mask.set(x, y, true);
+    }
+    let crop = refpose::crop::paper_crops(&frame).expect("crops").crop1;
+    let Err(err) = CropFeatures::extract(&ex, &crop, "query") else {
+        panic!("a 3x3 object gave features");
+    };
+    let message = err.to_string();
+    println!("{message}");
+    assert!(
+        matches!(
+            err,
+            FeaturesError::CropTooSmall {
+                crop: (5, 5),
+                grid: 14,
+                ..
+            }
+        ),
+        "{message}"
+    );
+    assert!(message.contains("8 pixels across is enough"), "{message}");
     let mut misaligned = pair.reference.crop1.clone();
     misaligned.mask = Mask::new(w + 1, h);
     let Err(err) = CropFeatures::extract(&ex, &misaligned, "query") else {

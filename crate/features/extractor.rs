@@ -392,6 +392,14 @@ impl FeatureExtractor {
         self.side
     }
 
+    /// Cells per side of the feature grid (the working size over 16 for a CNN, over the patch for a ViT).
+    pub fn grid_side(&self) -> usize {
+        match self.head {
+            Head::Cnn => self.side as usize / 16,
+            Head::Vit { side, .. } => side,
+        }
+    }
+
     /// The input normalisation in use.
     pub fn normalization(&self) -> Normalization {
         self.normalization

@@ -6,9 +6,8 @@
 //! wanted at the loss resolution (crop 2, 480 x 360). It is computed on the query's crop 1, exactly as the
 //! reference's (same working size for the same object scale, same grid, same upsampling), and then warped
 //! to crop 2 by the crop-2 affine and masked with the crop-2 mask, as crop 2's RGB is made from crop 1's.
-//! Running the extractor on crop 2 instead would feed the model a different framing and aspect ratio
-//! (480 x 360 squeezed into a square) than the reference got, so the two maps would no longer be made the
-//! same way.
+//! Running the extractor on crop 2 instead would feed the model another framing than the reference got
+//! (crop 2 is 480 x 360 and the model input square), so the two maps would no longer be made the same way.
 
 mod extractor;
 mod grid;
@@ -75,6 +74,21 @@ pub enum FeaturesError {
     /// The crop cannot be used.
     #[error("cannot compute features of this crop: {0}")]
     BadCrop(String),
+    /// The crop has fewer pixels than the feature grid has cells.
+    #[error(
+        "the {what} crop is {}x{} pixels, fewer than the {grid}x{grid} cells of the feature grid: the object \
+         is too small in the image (for the paper's crop 1 a mask box {} pixels across is enough); use a \
+         closer or higher-resolution image, or a smaller working size",
+        crop.0, crop.1, grid / 2 + 1
+    )]
+    CropTooSmall {
+        /// Which image.
+        what: String,
+        /// Crop width and height.
+        crop: (u32, u32),
+        /// Grid cells per side.
+        grid: usize,
+    },
     /// Too few foreground cells on the feature grid.
     #[error(
         "the {what} mask covers {cells} cell(s) of the {}x{} feature grid but at least {} are needed; a \
@@ -124,6 +138,14 @@ impl CropFeatures {
                 "the {what} crop is {}x{} but its mask {}x{}",
                 crop.rgb.width, crop.rgb.height, crop.mask.width, crop.mask.height
             )));
+        }
+        let grid = extractor.grid_side();
+        if (crop.rgb.width.min(crop.rgb.height) as usize) < grid {
+            return Err(FeaturesError::CropTooSmall {
+                what: what.to_string(),
+                crop: (crop.rgb.width, crop.rgb.height),
+                grid,
+            });
         }
         let grid = extractor.extract(&crop.rgb)?;
         let foreground = grid.foreground(&crop.mask, what)?;

@@ -144,7 +144,7 @@ fn top_eigenpairs(m: &[f64], dim: usize, k: usize) -> Vec<(f64, Vec<f64>)> {
         };
         let vectors: Vec<Vec<f64>> = idx.iter().map(|&c| combine(&q, c)).collect();
         let images: Vec<Vec<f64>> = idx.iter().map(|&c| combine(&z, c)).collect();
-        let top = theta[idx[0]].max(0.0);
+        let top = idx.first().map_or(0.0, |&i| theta[i].max(0.0));
         let converged = (0..k.min(p)).all(|i| {
             let t = theta[idx[i]];
             let r: f64 = images[i]
