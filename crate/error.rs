@@ -20,6 +20,9 @@ pub enum Error {
     /// A configuration that cannot run.
     #[error("{0}")]
     Config(String),
+    /// Semantic maps.
+    #[error(transparent)]
+    Features(#[from] crate::features::FeaturesError),
     /// GPU work.
     #[error(transparent)]
     Gpu(#[from] crate::gpu::GpuError),

@@ -9,6 +9,7 @@ pub mod cpu;
 pub mod crop;
 mod error;
 pub mod eval;
+pub mod features;
 pub mod geometry;
 pub mod gpu;
 pub mod mesh;

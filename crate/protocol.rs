@@ -3,6 +3,7 @@
 
 use crate::capture::bop::{BopFrame, BopScene, DepthDir};
 use crate::crop::{paper_crops, PaperCrops};
+use crate::features::{FeatureExtractor, SemanticMaps};
 use crate::geometry::{Intrinsics, Pose};
 use crate::mesh::{Mesh, MeshOptions};
 use crate::Error;
@@ -22,6 +23,8 @@ pub struct PaperPair {
     pub query_gt: Pose,
     /// How the mesh was built.
     pub mesh_options: MeshOptions,
+    /// Semantic maps (reference crop 1 in the mesh, query crop 2 in the loss), when computed.
+    pub semantic: Option<SemanticMaps>,
 }
 
 impl PaperPair {
@@ -46,7 +49,16 @@ impl PaperPair {
             reference_gt: r.gt,
             query_gt: q.gt,
             mesh_options: *mesh,
+            semantic: None,
         })
+    }
+
+    /// Computes the semantic maps and puts the reference's into the mesh's spare channels.
+    pub fn with_semantic(mut self, extractor: &FeatureExtractor) -> Result<Self, Error> {
+        let maps = SemanticMaps::compute(extractor, &self.reference.crop1, &self.query)?;
+        self.mesh.set_semantic(&maps.reference);
+        self.semantic = Some(maps);
+        Ok(self)
     }
 
     /// The reference mesh rebuilt with another pixel stride (same filter, same frame, same attributes).
@@ -55,7 +67,11 @@ impl PaperPair {
             stride,
             ..self.mesh_options
         };
-        Ok(Mesh::build(&self.reference.crop1, &opts)?.transformed(&self.reference_gt.inverse()))
+        let mut mesh = Mesh::build(&self.reference.crop1, &opts)?.transformed(&self.reference_gt.inverse());
+        if let Some(maps) = &self.semantic {
+            mesh.set_semantic(&maps.reference);
+        }
+        Ok(mesh)
     }
 
     /// Intrinsics of the loss image (query crop 2).

@@ -1,10 +1,12 @@
 //! Subcommands. Each lives in its own file; this one only parses and dispatches.
 
+mod bench_features;
 mod bench_msssim;
 mod bench_render;
 mod demo;
 mod estimate;
 mod eval;
+mod features;
 mod msssim;
 mod pair_args;
 mod render;
@@ -37,7 +39,9 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Join the JSON reports of `eval --shard` runs.
     EvalMerge(eval::EvalMergeArgs),
-    /// Benchmarks (renders or loss evaluations per second).
+    /// The semantic map of one image (paper crop 1 around its mask), PCA fitted on itself.
+    Features(features::FeaturesArgs),
+    /// Benchmarks (renders or loss evaluations per second, feature extraction time).
     Bench {
         #[command(subcommand)]
         target: BenchTarget,
@@ -55,6 +59,8 @@ enum BenchTarget {
     Render(bench_render::BenchRenderArgs),
     /// MS-SSIM image pairs per second, GPU and CPU twin.
     Msssim(bench_msssim::BenchMsssimArgs),
+    /// Milliseconds per image of the feature extractor and the PCA, at several working sizes.
+    Features(bench_features::BenchFeaturesArgs),
 }
 
 pub(crate) fn run(cli: Cli) -> CliResult {
@@ -64,10 +70,12 @@ pub(crate) fn run(cli: Cli) -> CliResult {
         Command::Estimate(a) => estimate::run(a),
         Command::Eval(a) => eval::run(a),
         Command::EvalMerge(a) => eval::merge(a),
+        Command::Features(a) => features::run(a),
         Command::Msssim { args } => msssim::run(args),
         Command::Bench { target } => match target {
             BenchTarget::Render(a) => bench_render::run(a),
             BenchTarget::Msssim(args) => bench_msssim::run(args),
+            BenchTarget::Features(a) => bench_features::run(a),
         },
     }
 }

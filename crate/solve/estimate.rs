@@ -74,6 +74,11 @@ impl Estimate {
     }
 }
 
+/// The query's crop 2 and, when the pair has semantic maps, the query's map.
+fn loss_target(pair: &PaperPair) -> LossTarget {
+    LossTarget::new(&pair.query.crop2.rgb, pair.semantic.as_ref().map(|m| &m.query))
+}
+
 /// Refines `start` for a paper-protocol pair at the loss resolution.
 pub async fn refine_rotation(
     backend: Backend<'_>,
@@ -82,7 +87,7 @@ pub async fn refine_rotation(
     refine_cfg: &RefineConfig,
     start: &Pose,
 ) -> Result<Refined, Error> {
-    let target = LossTarget::new(&pair.query.crop2.rgb, None);
+    let target = loss_target(pair);
     let setup = ScoreSetup {
         mesh: &pair.mesh,
         k: pair.loss_k(),
@@ -123,7 +128,7 @@ pub async fn estimate_rotation(
     pair: &PaperPair,
     cfg: &SearchConfig,
 ) -> Result<SearchResult, Error> {
-    let target = LossTarget::new(&pair.query.crop2.rgb, None);
+    let target = loss_target(pair);
     let k = pair.loss_k();
     let t = pair.query_gt.t;
     let coarse_inputs = cfg
