@@ -205,6 +205,7 @@ impl MsSsim {
             out,
             wgpu::BufferUsages::STORAGE,
             u64::from(batch.count),
+            storage_reach(ctx),
             "values",
         )?;
         let chunks = chunks(batch.count, self.plan.forward_cap);
@@ -237,12 +238,14 @@ impl MsSsim {
             values,
             wgpu::BufferUsages::STORAGE,
             u64::from(batch.count),
+            storage_reach(ctx),
             "values",
         )?;
         check_slot(
             grad,
             wgpu::BufferUsages::COPY_DST,
             u64::from(batch.count) * image_len,
+            u64::MAX,
             "gradients",
         )?;
         let chunks = chunks(batch.count, self.plan.grad_cap);
@@ -420,7 +423,11 @@ impl MsSsim {
                 },
                 wgpu::BindGroupEntry {
                     binding: 2,
-                    resource: out.buffer.as_entire_binding(),
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: out.buffer,
+                        offset: 0,
+                        size: wgpu::BufferSize::new(out.buffer.size().min(storage_reach(ctx))),
+                    }),
                 },
             ],
         })
@@ -462,10 +469,13 @@ fn chunks(count: u32, cap: u32) -> Vec<Chunk> {
         .collect()
 }
 
+/// Checks that `len` values fit `slot` within its first `reach` bytes (the binding limit for
+/// storage, the whole buffer for copies).
 fn check_slot(
     slot: OutSlot<'_>,
     usage: wgpu::BufferUsages,
     len: u64,
+    reach: u64,
     what: &str,
 ) -> Result<(), GpuError> {
     if !slot.buffer.usage().contains(usage) {
@@ -474,12 +484,17 @@ fn check_slot(
         )));
     }
     let end = 4 * (u64::from(slot.offset_elems) + len);
-    if end > slot.buffer.size() {
+    let usable = slot.buffer.size().min(reach);
+    if end > usable {
         return Err(GpuError::Limits(format!(
-            "the {what} buffer holds {} bytes, {end} needed from offset {} elements",
-            slot.buffer.size(),
+            "the {what} buffer offers {usable} usable bytes, {end} needed ({len} values from offset {} elements)",
             slot.offset_elems
         )));
     }
     Ok(())
+}
+
+/// How much of an output buffer one storage binding reaches.
+fn storage_reach(ctx: &GpuContext) -> u64 {
+    ctx.limits.max_storage_buffer_binding_size & !3
 }
