@@ -1,4 +1,4 @@
-// Per image: the mean cs (levels 0..3) and ssim (level 4) of each channel from the tiles' partial
+// Per image: the mean cs (levels 0..3) and ssim (level 4) of each channel from the blocks' partial
 // sums (strided loads, then a tree in workgroup memory), then the level combination of the
 // variant, PAPER and EXPONENTS being generated constants. Writes the value to out[ck.out_off +
 // image] and, for the backward kernels, d(value)/d(mean) / pixels into `stats`. Twin: `combine`

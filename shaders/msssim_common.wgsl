@@ -1,20 +1,22 @@
 // Shared by every MS-SSIM kernel: sizes, the per-level and per-chunk parameters and one set of
 // bindings (one pipeline layout for all kernels; each kernel uses a subset). The driver
-// (crate/gpu/msssim/kernels.rs) puts GAUSS, EXPONENTS, C1 and C2, generated from the CPU twin's
-// constants (crate/cpu/msssim.rs), in front of this file.
+// (crate/gpu/msssim/kernels.rs) puts GAUSS, EXPONENTS, PAPER, C1 and C2 (the CPU twin's constants,
+// crate/cpu/msssim.rs) and TILE, BLOCK_W, BLOCK_H (crate/gpu/msssim/plan.rs) in front of this file.
 //
 // Layouts, f32 arrays, images planar [image][channel][row][col] within each level, levels one after
 // the other (level-major), "z" = image * CHANNELS + channel:
 //   pyr      rendered images at all levels          (level 0 from the atlas, then pooled)
 //   tgt      per level: y [3][h][w], mu_y [3][hv][wv], sigma_yy [3][hv][wv]   (from the CPU twin)
-//   partials per level: [z][tile] sums of the cs (levels 0..3) or ssim (level 4) map
+//   partials per level: [z][block] sums of the cs (levels 0..3) or ssim (level 4) map
 //   stats    per image: d(value)/d(mean[level][channel]) / pixels of that level's map, then the value
 //   gmap     one level's [z][3][hv][wv] d(value)/d(mu_x, e_xx, e_xy)
 //   grad     d(value)/d(x) at all levels, the layout of pyr
 
-const TILE: u32 = 16u;            // workgroups are TILE x TILE invocations, one output pixel each
+// TILE: side of the TILE x TILE workgroups of the per-pixel kernels (gather, pool).
+// BLOCK_W x BLOCK_H: the block of output one workgroup of the blur kernels (level, grad) covers,
+// one invocation per column.
 const WIN: u32 = 11u;             // Gaussian taps
-const HALO: u32 = 26u;            // TILE + WIN - 1: input rows/cols a tile of valid output needs
+const SPAN: u32 = BLOCK_H + WIN - 1u;   // input rows one block of output needs
 const LEVELS: u32 = 5u;
 const CHANNELS: u32 = 3u;
 const STATS: u32 = 16u;           // f32 per image in `stats`
@@ -22,7 +24,7 @@ const STATS: u32 = 16u;           // f32 per image in `stats`
 struct Level {
     h: u32, w: u32,               // level image size
     hv: u32, wv: u32,             // valid map size (h - 10, w - 10)
-    tiles_x: u32, tiles_y: u32,   // TILE x TILE tiles covering the valid map
+    tiles_x: u32, tiles_y: u32,   // BLOCK_W x BLOCK_H blocks covering the valid map
     use_ssim: u32,                // 1 on the last level: its mean ssim counts, else the mean cs
     level: u32,
     x_off: u32,                   // this level in pyr

@@ -1,7 +1,7 @@
 // Level 0 of the pyramid from the atlas: tile ck.tile0 + image, channels .rgb of an Rgba32Float
-// texture, into pyr as [image][channel][row][col]. Dispatch (ceil(w/16), ceil(h/16), images).
+// texture, into pyr as [image][channel][row][col]. Dispatch (ceil(w / TILE), ceil(h / TILE), images).
 
-@compute @workgroup_size(16, 16)
+@compute @workgroup_size(TILE, TILE)
 fn gather(@builtin(global_invocation_id) gid: vec3<u32>) {
     let col = gid.x;
     let row = gid.y;

@@ -1,8 +1,8 @@
 // 2x2 average pooling of level lv.level into the next level, padding (h%2, w%2) on both sides
 // counted as zeros (only the leading pad is ever inside a window). Twin: `pool` in
-// crate/cpu/msssim.rs. Dispatch (ceil(nw/16), ceil(nh/16), images * 3).
+// crate/cpu/msssim.rs. Dispatch (ceil(nw / TILE), ceil(nh / TILE), images * 3).
 
-@compute @workgroup_size(16, 16)
+@compute @workgroup_size(TILE, TILE)
 fn pool(@builtin(global_invocation_id) gid: vec3<u32>) {
     let col = gid.x;
     let row = gid.y;

@@ -4,7 +4,7 @@
 //!
 //! Per chunk of images (sized so every buffer fits one storage binding, see `plan`): `gather`
 //! copies the tiles into level 0 of a pyramid; per level `level_sums` blurs and reduces each
-//! TILE x TILE tile of the cs/ssim map to a partial sum and `pool` makes the next level; `combine`
+//! block of the cs/ssim map to a partial sum and `pool` makes the next level; `combine`
 //! reduces the partials to means and applies the variant. Backward adds, from the last level
 //! down, `level_grad` (per-pixel derivatives) and `grad_level` (transposed blur plus unpooling).
 //! The CPU twin in `crate::cpu::msssim` does the same steps and precomputes the target's
@@ -25,7 +25,7 @@ pub use crate::cpu::msssim::Variant;
 pub use upload::upload_atlas;
 
 use self::kernels::Kernels;
-use self::plan::{tiles, ChunkUniform, Plan, SLOT, STATS};
+use self::plan::{groups, ChunkUniform, Plan, BLOCK_H, BLOCK_W, SLOT, STATS, TILE};
 use crate::cpu::msssim::{Target, CHANNELS, LEVELS};
 use crate::gpu::readback::read_f32;
 use crate::gpu::{AtlasLayout, GpuContext, GpuError};
@@ -266,7 +266,10 @@ impl MsSsim {
                         l,
                         [lv.tiles_x, lv.tiles_y, z],
                     );
-                    let (gx, gy) = (tiles(lv.w as usize), tiles(lv.h as usize));
+                    let (gx, gy) = (
+                        groups(lv.w as usize, BLOCK_W),
+                        groups(lv.h as usize, BLOCK_H),
+                    );
                     self.dispatch(&mut pass, &self.kernels.grad_level, l, [gx, gy, z]);
                 }
             }
@@ -350,7 +353,11 @@ impl MsSsim {
             pass,
             &k.gather,
             0,
-            [tiles(lv0.w as usize), tiles(lv0.h as usize), count],
+            [
+                groups(lv0.w as usize, TILE),
+                groups(lv0.h as usize, TILE),
+                count,
+            ],
         );
         for (l, lv) in self.plan.levels.iter().enumerate() {
             self.dispatch(pass, &k.level_sums, l, [lv.tiles_x, lv.tiles_y, z]);
@@ -359,7 +366,11 @@ impl MsSsim {
                     pass,
                     &k.pool,
                     l,
-                    [tiles(lv.nw as usize), tiles(lv.nh as usize), z],
+                    [
+                        groups(lv.nw as usize, TILE),
+                        groups(lv.nh as usize, TILE),
+                        z,
+                    ],
                 );
             }
         }

@@ -3,10 +3,9 @@
 //! dynamic offset; group 1 holds what changes per call (the chunk's parameters at a dynamic
 //! offset, the caller's atlas and output buffer).
 
-use std::fmt::Write;
 use std::num::NonZeroU64;
 
-use super::plan::{ChunkUniform, LevelUniform};
+use super::plan::{ChunkUniform, LevelUniform, BLOCK_H, BLOCK_W, TILE};
 use crate::cpu::msssim::{gaussian, Variant, C1, C2, LEVELS};
 
 const COMMON: &str = include_str!("../../../shaders/msssim_common.wgsl");
@@ -29,28 +28,28 @@ pub(super) struct Kernels {
 }
 
 /// The constants that come from the CPU twin, in WGSL: the window, the level exponents of the
-/// variant, the stabilisers.
+/// variant, the stabilisers; and the workgroup shapes the plan's dispatches assume.
 fn prelude(variant: Variant) -> String {
     let list = |values: &[f64]| {
-        values
-            .iter()
-            .map(|v| format!("{:e}", *v as f32))
-            .collect::<Vec<_>>()
-            .join(", ")
+        let items: Vec<String> = values.iter().map(|v| format!("{:e}", *v as f32)).collect();
+        items.join(", ")
     };
-    let mut s = String::new();
     let g = gaussian();
-    let e = variant.exponents();
-    // Writing into a String cannot fail.
-    let _ = writeln!(s, "const GAUSS = array<f32, {}>({});", g.len(), list(&g));
-    let _ = writeln!(s, "const EXPONENTS = array<f32, {LEVELS}>({});", list(&e));
-    let _ = writeln!(s, "const PAPER: bool = {};", variant == Variant::Paper);
-    let _ = writeln!(
-        s,
-        "const C1: f32 = {:e};\nconst C2: f32 = {:e};",
-        C1 as f32, C2 as f32
-    );
-    s
+    [
+        format!("const GAUSS = array<f32, {}>({});", g.len(), list(&g)),
+        format!(
+            "const EXPONENTS = array<f32, {LEVELS}>({});",
+            list(&variant.exponents())
+        ),
+        format!("const PAPER: bool = {};", variant == Variant::Paper),
+        format!("const C1: f32 = {:e};", C1 as f32),
+        format!("const C2: f32 = {:e};", C2 as f32),
+        format!("const TILE: u32 = {TILE}u;"),
+        format!("const BLOCK_W: u32 = {BLOCK_W}u;"),
+        format!("const BLOCK_H: u32 = {BLOCK_H}u;"),
+        String::new(),
+    ]
+    .join("\n")
 }
 
 fn buffer_entry(

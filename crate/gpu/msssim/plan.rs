@@ -6,8 +6,12 @@ use bytemuck::{Pod, Zeroable};
 use crate::cpu::msssim::{packed_offsets, pyramid, LevelDims, CHANNELS, LEVELS};
 use crate::gpu::GpuError;
 
-/// Workgroup tile side of the kernels (`TILE` in `msssim_common.wgsl`).
+/// Side of the TILE x TILE workgroups of the per-pixel kernels (gather, pool).
 pub(super) const TILE: u32 = 16;
+/// Columns of output (one per invocation) in one workgroup of the blur kernels (level, grad).
+pub(super) const BLOCK_W: u32 = 64;
+/// Rows of output in one workgroup of the blur kernels.
+pub(super) const BLOCK_H: u32 = 32;
 /// f32 per image in the stats buffer (`STATS`): 15 coefficients and the value.
 pub(super) const STATS: u32 = 16;
 /// Bytes between two uniform slots (levels, chunks): WebGPU's default offset alignment.
@@ -65,9 +69,9 @@ pub(super) struct Plan {
     pub(super) grad_len: u64,
 }
 
-/// Tiles of `TILE` covering `n`.
-pub(super) fn tiles(n: usize) -> u32 {
-    n.div_ceil(TILE as usize) as u32
+/// Workgroups of `size` covering `n`.
+pub(super) fn groups(n: usize, size: u32) -> u32 {
+    n.div_ceil(size as usize) as u32
 }
 
 impl Plan {
@@ -77,7 +81,8 @@ impl Plan {
             .map_err(|e| GpuError::Limits(e.to_string()))?;
         let ch = CHANNELS as u64;
         let plane = |d: &LevelDims| (d.h * d.w) as u64;
-        let tile_count = |d: &LevelDims| u64::from(tiles(d.wv()) * tiles(d.hv()));
+        let tile_count =
+            |d: &LevelDims| u64::from(groups(d.wv(), BLOCK_W) * groups(d.hv(), BLOCK_H));
         // Elements per image of each per-image buffer.
         let pyr_img: u64 = dims.iter().map(|d| ch * plane(d)).sum();
         let partials_img: u64 = dims.iter().map(|d| ch * tile_count(d)).sum();
@@ -104,8 +109,8 @@ impl Plan {
                 w: d.w as u32,
                 hv: d.hv() as u32,
                 wv: d.wv() as u32,
-                tiles_x: tiles(d.wv()),
-                tiles_y: tiles(d.hv()),
+                tiles_x: groups(d.wv(), BLOCK_W),
+                tiles_y: groups(d.hv(), BLOCK_H),
                 use_ssim: u32::from(l == LEVELS - 1),
                 level: l as u32,
                 x_off: x_off as u32,
