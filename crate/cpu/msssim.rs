@@ -243,7 +243,8 @@ fn pixel_terms(mu_x: f64, e_xx: f64, e_xy: f64, mu_y: f64, sigma_yy: f64) -> Pix
 }
 
 /// Valid separable blur of one `h` x `w` plane: horizontal into `[h][wv]`, then vertical into
-/// `[hv][wv]` (the kernels do the same through workgroup memory).
+/// `[hv][wv]` (`msssim_level.wgsl` does the same per column: row blurs into a private array,
+/// then down the column).
 fn blur_valid(src: &[f64], d: LevelDims, gauss: &[f64; WIN]) -> Vec<f64> {
     let (w, hv, wv) = (d.w, d.hv(), d.wv());
     let mut hb = vec![0.0; d.h * wv];
@@ -436,11 +437,6 @@ impl Target {
             gauss,
             levels,
         })
-    }
-
-    /// Sizes of the 5 levels.
-    pub fn dims(&self) -> &[LevelDims; LEVELS] {
-        &self.dims
     }
 
     /// MS-SSIM of a `[3][h][w]` rendered image against this target.

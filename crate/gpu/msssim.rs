@@ -55,7 +55,6 @@ pub struct OutSlot<'a> {
 
 /// The kernels and buffers for one image size, variant and target.
 pub struct MsSsim {
-    variant: Variant,
     plan: Plan,
     kernels: Kernels,
     target: wgpu::Buffer,
@@ -160,7 +159,6 @@ impl MsSsim {
             ],
         });
         Ok(Self {
-            variant,
             plan,
             kernels,
             target,
@@ -168,11 +166,6 @@ impl MsSsim {
             own_group,
             target_set: false,
         })
-    }
-
-    /// The variant this instance computes.
-    pub fn variant(&self) -> Variant {
-        self.variant
     }
 
     /// Images per internal chunk of a forward call (intermediates are sized for this many).
@@ -223,7 +216,7 @@ impl MsSsim {
 
     /// Records values (as [`MsSsim::encode`]) and gradients: d(ms_ssim)/d(pixel) of image `i`,
     /// `[3][h][w]` f32, at `grad.buffer[grad.offset_elems + i * 3 * h * w ..]` (COPY_DST usage).
-    /// Meant for one or a few images; runs in chunks of [`MsSsim::grad_chunk_size`].
+    /// Meant for one or a few images (it runs in small chunks: the derivative maps are large).
     pub fn encode_grad(
         &self,
         ctx: &GpuContext,
@@ -283,11 +276,6 @@ impl MsSsim {
             );
         }
         Ok(())
-    }
-
-    /// Images per internal chunk of a backward call.
-    pub fn grad_chunk_size(&self) -> u32 {
-        self.plan.grad_cap
     }
 
     /// Convenience: submits [`MsSsim::encode`] on its own and reads the values back.
