@@ -3,5 +3,21 @@
 //!
 //! The modules follow the data: capture -> crops/features/mesh -> render -> loss -> search/refine -> report.
 
+pub mod capture;
+pub mod clock;
 pub mod cpu;
+pub mod crop;
+mod error;
+pub mod eval;
+pub mod geometry;
 pub mod gpu;
+pub mod mesh;
+pub mod picture;
+pub mod protocol;
+pub mod render;
+pub mod solve;
+
+pub use error::Error;
+
+#[cfg(target_arch = "wasm32")]
+pub mod web;

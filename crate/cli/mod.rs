@@ -1,7 +1,13 @@
 //! Subcommands. Each lives in its own file; this one only parses and dispatches.
 
 mod bench_msssim;
+mod bench_render;
+mod demo;
+mod estimate;
+mod eval;
 mod msssim;
+mod pair_args;
+mod render;
 
 use clap::{Parser, Subcommand};
 
@@ -21,6 +27,16 @@ pub(crate) struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run on the bundled sample pair and write the pictures of each stage.
+    Demo(demo::DemoArgs),
+    /// Render a reference mesh at another image's ground-truth pose, beside that image's crop.
+    Render(render::RenderArgs),
+    /// Estimate the rotation of a BOP query relative to a BOP reference (paper protocol).
+    Estimate(estimate::EstimateArgs),
+    /// Evaluate on BOP pairs under the paper protocol: table, JSON, CSV.
+    Eval(eval::EvalArgs),
+    /// Join the JSON reports of `eval --shard` runs.
+    EvalMerge(eval::EvalMergeArgs),
     /// Benchmarks (renders or loss evaluations per second).
     Bench {
         #[command(subcommand)]
@@ -35,15 +51,23 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchTarget {
+    /// Renders per second of an LM-O mesh, batched and unbatched.
+    Render(bench_render::BenchRenderArgs),
     /// MS-SSIM image pairs per second, GPU and CPU twin.
     Msssim(bench_msssim::BenchMsssimArgs),
 }
 
 pub(crate) fn run(cli: Cli) -> CliResult {
     match cli.command {
+        Command::Demo(a) => demo::run(a),
+        Command::Render(a) => render::run(a),
+        Command::Estimate(a) => estimate::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::EvalMerge(a) => eval::merge(a),
+        Command::Msssim { args } => msssim::run(args),
         Command::Bench { target } => match target {
+            BenchTarget::Render(a) => bench_render::run(a),
             BenchTarget::Msssim(args) => bench_msssim::run(args),
         },
-        Command::Msssim { args } => msssim::run(args),
     }
 }

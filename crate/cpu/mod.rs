@@ -2,3 +2,5 @@
 //! for GPU tests and the fallback where there is no GPU.
 
 pub mod msssim;
+pub mod raster;
+pub mod raster_backward;

@@ -7,3 +7,5 @@ pub mod readback;
 
 pub use atlas::AtlasLayout;
 pub use context::{GpuContext, GpuError};
+pub mod raster;
+pub mod raster_backward;

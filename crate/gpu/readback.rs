@@ -4,7 +4,11 @@
 use super::context::{GpuContext, GpuError};
 
 /// Copies `size` bytes of `src` (COPY_SRC) into a staging buffer and returns them.
-pub async fn read_buffer(ctx: &GpuContext, src: &wgpu::Buffer, size: u64) -> Result<Vec<u8>, GpuError> {
+pub async fn read_buffer(
+    ctx: &GpuContext,
+    src: &wgpu::Buffer,
+    size: u64,
+) -> Result<Vec<u8>, GpuError> {
     let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("readback staging"),
         size,
@@ -24,10 +28,7 @@ pub async fn map_and_read(ctx: &GpuContext, staging: &wgpu::Buffer) -> Result<Ve
         // The receiver only disappears if the caller was dropped; nothing to report then.
         let _ = tx.send(r);
     });
-    #[cfg(not(target_arch = "wasm32"))]
-    ctx.device
-        .poll(wgpu::PollType::wait_indefinitely())
-        .map_err(|e| GpuError::Readback(e.to_string()))?;
+    ctx.drive()?;
     rx.await
         .map_err(|_| GpuError::Readback("the map callback was dropped".into()))?
         .map_err(|e| GpuError::Readback(e.to_string()))?;
@@ -41,7 +42,11 @@ pub async fn map_and_read(ctx: &GpuContext, staging: &wgpu::Buffer) -> Result<Ve
 }
 
 /// Reads a buffer of `f32` values.
-pub async fn read_f32(ctx: &GpuContext, src: &wgpu::Buffer, count: usize) -> Result<Vec<f32>, GpuError> {
+pub async fn read_f32(
+    ctx: &GpuContext,
+    src: &wgpu::Buffer,
+    count: usize,
+) -> Result<Vec<f32>, GpuError> {
     let bytes = read_buffer(ctx, src, (count * 4) as u64).await?;
     Ok(bytemuck::cast_slice(&bytes).to_vec())
 }

@@ -1,0 +1,11 @@
+//! Search and refinement of the rotation.
+
+pub mod config;
+pub mod estimate;
+pub mod refine;
+pub mod score;
+pub mod search;
+pub mod target;
+
+pub use config::SearchConfig;
+pub use search::{search, Hypothesis, Scorer, SearchResult};
