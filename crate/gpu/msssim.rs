@@ -4,7 +4,7 @@
 //!
 //! Per chunk of images (sized so every buffer fits one storage binding, see `plan`): `gather`
 //! copies the tiles into level 0 of a pyramid; per level `level_sums` blurs and reduces each
-//! TILE x TILE tile of the cs/ssim map to a partial sum and `pool` makes the next level; `combine`
+//! block of the cs/ssim map to a partial sum and `pool` makes the next level; `combine`
 //! reduces the partials to means and applies the variant. Backward adds, from the last level
 //! down, `level_grad` (per-pixel derivatives) and `grad_level` (transposed blur plus unpooling).
 //! The CPU twin in `crate::cpu::msssim` does the same steps and precomputes the target's
@@ -25,7 +25,7 @@ pub use crate::cpu::msssim::Variant;
 pub use upload::upload_atlas;
 
 use self::kernels::Kernels;
-use self::plan::{tiles, ChunkUniform, Plan, SLOT, STATS};
+use self::plan::{groups, ChunkUniform, Plan, BLOCK_H, BLOCK_W, SLOT, STATS, TILE};
 use crate::cpu::msssim::{Target, CHANNELS, LEVELS};
 use crate::gpu::readback::read_f32;
 use crate::gpu::{AtlasLayout, GpuContext, GpuError};
@@ -55,7 +55,6 @@ pub struct OutSlot<'a> {
 
 /// The kernels and buffers for one image size, variant and target.
 pub struct MsSsim {
-    variant: Variant,
     plan: Plan,
     kernels: Kernels,
     target: wgpu::Buffer,
@@ -160,7 +159,6 @@ impl MsSsim {
             ],
         });
         Ok(Self {
-            variant,
             plan,
             kernels,
             target,
@@ -168,11 +166,6 @@ impl MsSsim {
             own_group,
             target_set: false,
         })
-    }
-
-    /// The variant this instance computes.
-    pub fn variant(&self) -> Variant {
-        self.variant
     }
 
     /// Images per internal chunk of a forward call (intermediates are sized for this many).
@@ -205,6 +198,7 @@ impl MsSsim {
             out,
             wgpu::BufferUsages::STORAGE,
             u64::from(batch.count),
+            storage_reach(ctx),
             "values",
         )?;
         let chunks = chunks(batch.count, self.plan.forward_cap);
@@ -222,7 +216,7 @@ impl MsSsim {
 
     /// Records values (as [`MsSsim::encode`]) and gradients: d(ms_ssim)/d(pixel) of image `i`,
     /// `[3][h][w]` f32, at `grad.buffer[grad.offset_elems + i * 3 * h * w ..]` (COPY_DST usage).
-    /// Meant for one or a few images; runs in chunks of [`MsSsim::grad_chunk_size`].
+    /// Meant for one or a few images (it runs in small chunks: the derivative maps are large).
     pub fn encode_grad(
         &self,
         ctx: &GpuContext,
@@ -237,12 +231,14 @@ impl MsSsim {
             values,
             wgpu::BufferUsages::STORAGE,
             u64::from(batch.count),
+            storage_reach(ctx),
             "values",
         )?;
         check_slot(
             grad,
             wgpu::BufferUsages::COPY_DST,
             u64::from(batch.count) * image_len,
+            u64::MAX,
             "gradients",
         )?;
         let chunks = chunks(batch.count, self.plan.grad_cap);
@@ -263,7 +259,10 @@ impl MsSsim {
                         l,
                         [lv.tiles_x, lv.tiles_y, z],
                     );
-                    let (gx, gy) = (tiles(lv.w as usize), tiles(lv.h as usize));
+                    let (gx, gy) = (
+                        groups(lv.w as usize, BLOCK_W),
+                        groups(lv.h as usize, BLOCK_H),
+                    );
                     self.dispatch(&mut pass, &self.kernels.grad_level, l, [gx, gy, z]);
                 }
             }
@@ -277,11 +276,6 @@ impl MsSsim {
             );
         }
         Ok(())
-    }
-
-    /// Images per internal chunk of a backward call.
-    pub fn grad_chunk_size(&self) -> u32 {
-        self.plan.grad_cap
     }
 
     /// Convenience: submits [`MsSsim::encode`] on its own and reads the values back.
@@ -347,7 +341,11 @@ impl MsSsim {
             pass,
             &k.gather,
             0,
-            [tiles(lv0.w as usize), tiles(lv0.h as usize), count],
+            [
+                groups(lv0.w as usize, TILE),
+                groups(lv0.h as usize, TILE),
+                count,
+            ],
         );
         for (l, lv) in self.plan.levels.iter().enumerate() {
             self.dispatch(pass, &k.level_sums, l, [lv.tiles_x, lv.tiles_y, z]);
@@ -356,7 +354,11 @@ impl MsSsim {
                     pass,
                     &k.pool,
                     l,
-                    [tiles(lv.nw as usize), tiles(lv.nh as usize), z],
+                    [
+                        groups(lv.nw as usize, TILE),
+                        groups(lv.nh as usize, TILE),
+                        z,
+                    ],
                 );
             }
         }
@@ -420,7 +422,11 @@ impl MsSsim {
                 },
                 wgpu::BindGroupEntry {
                     binding: 2,
-                    resource: out.buffer.as_entire_binding(),
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: out.buffer,
+                        offset: 0,
+                        size: wgpu::BufferSize::new(out.buffer.size().min(storage_reach(ctx))),
+                    }),
                 },
             ],
         })
@@ -462,10 +468,13 @@ fn chunks(count: u32, cap: u32) -> Vec<Chunk> {
         .collect()
 }
 
+/// Checks that `len` values fit `slot` within its first `reach` bytes (the binding limit for
+/// storage, the whole buffer for copies).
 fn check_slot(
     slot: OutSlot<'_>,
     usage: wgpu::BufferUsages,
     len: u64,
+    reach: u64,
     what: &str,
 ) -> Result<(), GpuError> {
     if !slot.buffer.usage().contains(usage) {
@@ -474,12 +483,17 @@ fn check_slot(
         )));
     }
     let end = 4 * (u64::from(slot.offset_elems) + len);
-    if end > slot.buffer.size() {
+    let usable = slot.buffer.size().min(reach);
+    if end > usable {
         return Err(GpuError::Limits(format!(
-            "the {what} buffer holds {} bytes, {end} needed from offset {} elements",
-            slot.buffer.size(),
+            "the {what} buffer offers {usable} usable bytes, {end} needed ({len} values from offset {} elements)",
             slot.offset_elems
         )));
     }
     Ok(())
+}
+
+/// How much of an output buffer one storage binding reaches.
+fn storage_reach(ctx: &GpuContext) -> u64 {
+    ctx.limits.max_storage_buffer_binding_size & !3
 }
