@@ -13,6 +13,7 @@ pub mod features;
 pub mod geometry;
 pub mod gpu;
 pub mod mesh;
+mod parallel;
 pub mod picture;
 pub mod protocol;
 pub mod render;

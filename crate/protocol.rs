@@ -67,7 +67,8 @@ impl PaperPair {
             stride,
             ..self.mesh_options
         };
-        let mut mesh = Mesh::build(&self.reference.crop1, &opts)?.transformed(&self.reference_gt.inverse());
+        let mut mesh =
+            Mesh::build(&self.reference.crop1, &opts)?.transformed(&self.reference_gt.inverse());
         if let Some(maps) = &self.semantic {
             mesh.set_semantic(&maps.reference);
         }

@@ -165,6 +165,7 @@ fn a_sample_pair_evaluates_deterministically_on_the_gpu() {
             &scene,
             spec,
             &settings,
+            None,
             &Symmetries::default(),
         ))
         .expect("evaluate")

@@ -1,14 +1,14 @@
 //! `refpose estimate`: the rotation of a BOP query relative to a BOP reference, under the paper protocol
 //! (GT masks, GT query translation), with the error against the GT relative rotation.
 
+use super::features::ModelArgs;
 use super::pair_args::PairArgs;
 use super::render::Device;
 use super::CliResult;
 use clap::Args;
 use refpose::clock::now_s;
 use refpose::geometry::geodesic_deg;
-use refpose::gpu::GpuContext;
-use refpose::solve::estimate::{estimate, Backend};
+use refpose::solve::estimate::estimate;
 use refpose::solve::SearchConfig;
 use serde_json::json;
 use std::path::PathBuf;
@@ -27,8 +27,13 @@ pub(crate) struct EstimateArgs {
     #[arg(long, default_value = "fast")]
     config: String,
     /// Rasterizer and loss: gpu or cpu (the CPU twins; slow).
-    #[arg(long, value_enum, default_value = "gpu")]
+    #[arg(long, value_enum, default_value = "auto")]
     device: Device,
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Leave out the semantic maps (RGB loss only).
+    #[arg(long)]
+    no_semantic: bool,
     /// Skip the gradient refinement (init only).
     #[arg(long)]
     no_refine: bool,
@@ -48,13 +53,15 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
         cfg.refine = None;
     }
     let t0 = now_s();
-    let pair = a.pair.load(a.reference, a.query)?;
+    let mut pair = a.pair.load(a.reference, a.query)?;
     let prepare = now_s() - t0;
-    let ctx = match a.device {
-        Device::Gpu => Some(GpuContext::new_blocking()?),
-        Device::Cpu => None,
-    };
-    let backend = ctx.as_ref().map_or(Backend::Cpu, Backend::Gpu);
+    let t1 = now_s();
+    if !a.no_semantic {
+        pair = pair.with_semantic(&a.model.load(None)?)?;
+    }
+    let features = now_s() - t1;
+    let ctx = a.device.context()?;
+    let backend = a.device.backend(ctx.as_ref());
     let est = pollster::block_on(estimate(backend, &pair, &cfg))?;
     let result = &est.search;
     let r_ref_t = pair.reference_gt.r.transpose();
@@ -68,7 +75,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
         "pair": {"bop": a.pair.bop, "scene": a.pair.scene, "obj": a.pair.obj, "ref": a.reference, "query": a.query,
                  "depth_dir": a.pair.depth_dir, "protocol": "paper"},
         "config": cfg,
-        "device": ctx.as_ref().map_or("cpu".to_string(), GpuContext::describe),
+        "device": backend.name(),
         "relative_rotation": rows(&(est.rotation() * r_ref_t)),
         "loss": est.loss(),
         "error_deg": err(&est.rotation()),
@@ -77,7 +84,8 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
         "refine_history": est.refined.as_ref().map(|r| &r.history),
         "gt_angle_deg": geodesic_deg(&pair.reference_gt.r, &pair.query_gt.r),
         "top_k": top,
-        "seconds": {"prepare": prepare, "stages": result.stages, "refine": est.refine_seconds},
+        "semantic": !a.no_semantic,
+        "seconds": {"prepare": prepare, "features": features, "stages": result.stages, "refine": est.refine_seconds},
     });
     println!(
         "object {} {} -> {}: error {:.2} deg (GT rotation {:.1} deg), loss {:.4}, config {}",
@@ -106,7 +114,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
             err(&h.rotation)
         );
     }
-    print!("  seconds: prepare {prepare:.2}");
+    print!("  seconds: prepare {prepare:.2}, features {features:.2}");
     for s in &result.stages {
         print!(
             ", {} {:.2} ({} rotations)",

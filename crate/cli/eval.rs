@@ -1,6 +1,7 @@
 //! `refpose eval`: the paper's protocol over many pairs, with a results table, JSON and CSV; and
 //! `refpose eval-merge` to join the JSON of shards.
 
+use super::features::ModelArgs;
 use super::render::Device;
 use super::CliResult;
 use clap::Args;
@@ -10,10 +11,8 @@ use refpose::eval::metrics::Symmetries;
 use refpose::eval::pairs::{generate, read_pairs_file, shard, PairSpec};
 use refpose::eval::report::Report;
 use refpose::eval::run::{evaluate_pair, EvalSettings};
-use refpose::gpu::GpuContext;
 use refpose::mesh::MeshOptions;
 use refpose::render::Culling;
-use refpose::solve::estimate::Backend;
 use refpose::solve::SearchConfig;
 use serde_json::json;
 use std::io::Write as _;
@@ -52,6 +51,8 @@ pub(crate) struct EvalArgs {
     /// Skip the gradient refinement (init only).
     #[arg(long)]
     no_refine: bool,
+    #[command(flatten)]
+    model: ModelArgs,
     /// Drop the semantic term of the loss.
     #[arg(long)]
     no_semantic: bool,
@@ -62,7 +63,7 @@ pub(crate) struct EvalArgs {
     #[arg(long, default_value = "paper")]
     culling: Culling,
     /// Rasterizer and loss.
-    #[arg(long, value_enum, default_value = "gpu")]
+    #[arg(long, value_enum, default_value = "auto")]
     device: Device,
     /// Run shard i of n ("i/n", i from 0).
     #[arg(long)]
@@ -183,17 +184,18 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
         depth_dir: a.depth_dir,
         mesh: MeshOptions::default(),
     };
-    let ctx = match a.device {
-        Device::Gpu => Some(GpuContext::new_blocking()?),
-        Device::Cpu => None,
+    let extractor = if a.no_semantic {
+        None
+    } else {
+        Some(a.model.load(None)?)
     };
-    let backend = ctx.as_ref().map_or(Backend::Cpu, Backend::Gpu);
+    let ctx = a.device.context()?;
+    let backend = a.device.backend(ctx.as_ref());
     let config = json!({
         "bop": a.bop, "scene": a.scene, "pairs": a.pairs, "objects": a.objects, "limit": a.limit, "seed": a.seed,
         "protocol": a.protocol, "depth_dir": a.depth_dir, "search": search, "mesh": settings.mesh,
-        // Semantic maps are not built yet (the features issue): the loss is the RGB term alone.
-        "semantic": false, "rgb": !a.no_rgb, "refine": search.refine.is_some(), "shard": a.shard,
-        "device": ctx.as_ref().map_or("cpu".to_string(), GpuContext::describe),
+        "semantic": !a.no_semantic, "model": (!a.no_semantic).then(|| a.model.model.clone()), "rgb": !a.no_rgb, "refine": search.refine.is_some(), "shard": a.shard,
+        "device": backend.name(),
     });
     let mut records = Vec::with_capacity(pairs.len());
     let start = now_s();
@@ -203,6 +205,7 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
             &scene,
             *spec,
             &settings,
+            extractor.as_ref(),
             &symmetries,
         ))
         .map_err(|e| {

@@ -13,7 +13,7 @@ use refpose::picture;
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// Model and working-size flags shared by `features` and `bench features`.
+/// Model flags shared by `features`, `bench features`, `estimate` and `eval`.
 #[derive(Args, Debug, Clone)]
 pub(crate) struct ModelArgs {
     /// ONNX feature extractor (a CNN with outputs f16/f32, or a ViT with tokens [1, 1+N, C]).

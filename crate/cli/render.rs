@@ -8,15 +8,47 @@ use refpose::gpu::GpuContext;
 use refpose::picture;
 use refpose::protocol::PaperPair;
 use refpose::render::{CameraUniform, Culling, PoseUniform, Rendered};
+use refpose::solve::estimate::Backend;
 use std::path::PathBuf;
 
-/// Which rasterizer draws.
-#[derive(Debug, Clone, Copy, ValueEnum)]
+/// Who renders (and, for the solver, scores).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub(crate) enum Device {
-    /// wgpu (Vulkan natively).
+    /// The GPU loss kernels on a hardware adapter; GPU rendering with the loss on the CPU cores on a
+    /// software one (lavapipe); the CPU twins when there is no adapter.
+    Auto,
+    /// wgpu (Vulkan natively) renders and scores.
     Gpu,
-    /// The CPU twin.
+    /// wgpu renders, the CPU scores.
+    Hybrid,
+    /// The CPU twins.
     Cpu,
+}
+
+impl Device {
+    /// The GPU context this choice needs: none for `cpu`; for `auto` none (with a note) if no adapter is found.
+    pub(crate) fn context(self) -> Result<Option<GpuContext>, refpose::gpu::GpuError> {
+        match self {
+            Device::Cpu => Ok(None),
+            Device::Gpu | Device::Hybrid => GpuContext::new_blocking().map(Some),
+            Device::Auto => match GpuContext::new_blocking() {
+                Ok(c) => Ok(Some(c)),
+                Err(e) => {
+                    eprintln!("note: {e}\nnote: falling back to the CPU twins (slow)");
+                    Ok(None)
+                }
+            },
+        }
+    }
+
+    /// The solver backend for this choice and context.
+    pub(crate) fn backend(self, ctx: Option<&GpuContext>) -> Backend<'_> {
+        match (self, ctx) {
+            (Device::Gpu, Some(c)) => Backend::Gpu(c),
+            (Device::Hybrid, Some(c)) => Backend::Hybrid(c),
+            (_, ctx) => Backend::auto(ctx),
+        }
+    }
 }
 
 #[derive(Args, Debug)]
@@ -35,8 +67,8 @@ pub(crate) struct RenderArgs {
     /// Back-face rule: paper, true or none.
     #[arg(long, default_value = "paper")]
     culling: Culling,
-    /// Rasterizer.
-    #[arg(long, value_enum, default_value = "gpu")]
+    /// Rasterizer: gpu or cpu (the CPU twin); auto and hybrid render on the GPU.
+    #[arg(long, value_enum, default_value = "auto")]
     device: Device,
 }
 
@@ -54,7 +86,7 @@ pub(crate) fn render_at_gt(
             &PoseUniform::from(&pair.query_gt),
             culling,
         )),
-        Device::Gpu => {
+        Device::Auto | Device::Gpu | Device::Hybrid => {
             let ctx = GpuContext::new_blocking()?;
             let raster = Rasterizer::new(&ctx, culling);
             let mesh = GpuMesh::new(&ctx, &pair.mesh);

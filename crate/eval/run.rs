@@ -5,6 +5,7 @@ use super::pairs::PairSpec;
 use super::report::{PairRecord, Seconds, StageErrors};
 use crate::capture::bop::{BopScene, DepthDir};
 use crate::clock::now_s;
+use crate::features::FeatureExtractor;
 use crate::geometry::geodesic_deg;
 use crate::mesh::MeshOptions;
 use crate::protocol::PaperPair;
@@ -23,16 +24,18 @@ pub struct EvalSettings {
     pub mesh: MeshOptions,
 }
 
-/// Estimates one pair under the paper protocol and scores it against the ground truth.
+/// Estimates one pair under the paper protocol (with semantic maps when `extractor` is given) and scores it
+/// against the ground truth.
 pub async fn evaluate_pair(
     backend: Backend<'_>,
     scene: &BopScene,
     spec: PairSpec,
     settings: &EvalSettings,
+    extractor: Option<&FeatureExtractor>,
     symmetries: &Symmetries,
 ) -> Result<PairRecord, Error> {
     let t0 = now_s();
-    let pair = PaperPair::load(
+    let mut pair = PaperPair::load(
         scene,
         spec.reference,
         spec.query,
@@ -40,6 +43,10 @@ pub async fn evaluate_pair(
         settings.depth_dir,
         &settings.mesh,
     )?;
+    let tf = now_s();
+    if let Some(ext) = extractor {
+        pair = pair.with_semantic(ext)?;
+    }
     let t1 = now_s();
     let est = estimate(backend, &pair, &settings.search).await?;
     let t2 = now_s();
@@ -55,8 +62,8 @@ pub async fn evaluate_pair(
         refined: est.refined.as_ref().map(|r| errors(&r.pose.r)),
         loss: est.loss(),
         seconds: Seconds {
-            prepare: t1 - t0,
-            features: 0.0,
+            prepare: tf - t0,
+            features: t1 - tf,
             init: t2 - t1 - est.refine_seconds,
             refine: est.refine_seconds,
             total: t2 - t0,

@@ -2,7 +2,7 @@
 
 use super::config::SearchConfig;
 use super::refine::{refine, RefineConfig, Refined};
-use super::score::{CpuScorer, GpuGradientScorer, GpuScorer, ScoreSetup};
+use super::score::{CpuScorer, GpuGradientScorer, GpuScorer, HybridScorer, ScoreSetup};
 use super::search::{search, Scorer, SearchResult};
 use super::target::LossTarget;
 use crate::clock::now_s;
@@ -15,10 +15,33 @@ use crate::Error;
 /// Who renders and scores.
 #[derive(Debug, Clone, Copy)]
 pub enum Backend<'a> {
-    /// wgpu.
+    /// wgpu renders and scores.
     Gpu(&'a GpuContext),
+    /// wgpu renders, the CPU cores score (and refine): fastest on software adapters.
+    Hybrid(&'a GpuContext),
     /// The CPU twins (slow; for tests and machines without a GPU adapter).
     Cpu,
+}
+
+impl<'a> Backend<'a> {
+    /// The fastest backend for a context: the GPU loss kernels on a hardware adapter, GPU rendering with the
+    /// loss on the CPU cores on a software one (whose compute runs on one thread), the CPU twins without one.
+    pub fn auto(ctx: Option<&'a GpuContext>) -> Self {
+        match ctx {
+            Some(c) if c.adapter_info.device_type == wgpu::DeviceType::Cpu => Backend::Hybrid(c),
+            Some(c) => Backend::Gpu(c),
+            None => Backend::Cpu,
+        }
+    }
+
+    /// A name for reports.
+    pub fn name(&self) -> String {
+        match self {
+            Backend::Gpu(c) => format!("gpu: {}", c.describe()),
+            Backend::Hybrid(c) => format!("hybrid (render: {}; loss: CPU)", c.describe()),
+            Backend::Cpu => "cpu".into(),
+        }
+    }
 }
 
 /// The coarse stage's inputs: a sparser mesh and the halved target.
@@ -32,6 +55,7 @@ struct CoarseInputs {
 #[allow(clippy::large_enum_variant)] // one per search stage, never moved in a loop
 enum AnyScorer<'a> {
     Gpu(GpuScorer<'a>),
+    Hybrid(HybridScorer<'a>),
     Cpu(CpuScorer<'a>),
 }
 
@@ -39,6 +63,7 @@ impl Scorer for AnyScorer<'_> {
     async fn losses(&mut self, rotations: &[glam::DMat3]) -> Result<Vec<f32>, Error> {
         match self {
             AnyScorer::Gpu(s) => s.losses(rotations).await,
+            AnyScorer::Hybrid(s) => s.losses(rotations).await,
             AnyScorer::Cpu(s) => s.losses(rotations).await,
         }
     }
@@ -47,6 +72,7 @@ impl Scorer for AnyScorer<'_> {
 fn scorer<'a>(backend: Backend<'a>, setup: ScoreSetup<'a>) -> Result<AnyScorer<'a>, Error> {
     Ok(match backend {
         Backend::Gpu(ctx) => AnyScorer::Gpu(GpuScorer::new(ctx, setup)?),
+        Backend::Hybrid(ctx) => AnyScorer::Hybrid(HybridScorer::new(ctx, setup)?),
         Backend::Cpu => AnyScorer::Cpu(CpuScorer::new(setup)?),
     })
 }
@@ -65,18 +91,25 @@ pub struct Estimate {
 impl Estimate {
     /// The final rotation: refined if refinement ran, else the search's best.
     pub fn rotation(&self) -> glam::DMat3 {
-        self.refined.as_ref().map_or(self.search.best.rotation, |r| r.pose.r)
+        self.refined
+            .as_ref()
+            .map_or(self.search.best.rotation, |r| r.pose.r)
     }
 
     /// The final loss.
     pub fn loss(&self) -> f32 {
-        self.refined.as_ref().map_or(self.search.best.loss, |r| r.loss)
+        self.refined
+            .as_ref()
+            .map_or(self.search.best.loss, |r| r.loss)
     }
 }
 
 /// The query's crop 2 and, when the pair has semantic maps, the query's map.
 fn loss_target(pair: &PaperPair) -> LossTarget {
-    LossTarget::new(&pair.query.crop2.rgb, pair.semantic.as_ref().map(|m| &m.query))
+    LossTarget::new(
+        &pair.query.crop2.rgb,
+        pair.semantic.as_ref().map(|m| &m.query),
+    )
 }
 
 /// Refines `start` for a paper-protocol pair at the loss resolution.
@@ -96,13 +129,21 @@ pub async fn refine_rotation(
         config: cfg,
     };
     match backend {
-        Backend::Gpu(ctx) => refine(&mut GpuGradientScorer::new(ctx, setup)?, start, refine_cfg).await,
-        Backend::Cpu => refine(&mut CpuScorer::new(setup)?, start, refine_cfg).await,
+        Backend::Gpu(ctx) => {
+            refine(&mut GpuGradientScorer::new(ctx, setup)?, start, refine_cfg).await
+        }
+        Backend::Hybrid(_) | Backend::Cpu => {
+            refine(&mut CpuScorer::new(setup)?, start, refine_cfg).await
+        }
     }
 }
 
 /// Search, then refinement if configured, for a paper-protocol pair (GT query translation).
-pub async fn estimate(backend: Backend<'_>, pair: &PaperPair, cfg: &SearchConfig) -> Result<Estimate, Error> {
+pub async fn estimate(
+    backend: Backend<'_>,
+    pair: &PaperPair,
+    cfg: &SearchConfig,
+) -> Result<Estimate, Error> {
     let search = estimate_rotation(backend, pair, cfg).await?;
     let t0 = now_s();
     let refined = match &cfg.refine {

@@ -6,7 +6,7 @@ use super::config::SearchConfig;
 use super::refine::GradientScorer;
 use super::search::Scorer;
 use super::target::{planar, LossTarget};
-use crate::cpu::msssim::{Target, Variant};
+use crate::cpu::msssim::Target;
 use crate::cpu::raster_backward::PoseGradient;
 use crate::geometry::{Intrinsics, Pose};
 use crate::gpu::msssim::{AtlasBatch, MsSsim, OutSlot};
@@ -294,16 +294,14 @@ impl GradientScorer for GpuGradientScorer<'_> {
     }
 }
 
-/// The CPU twin of `GpuScorer`: the CPU rasterizer and the CPU MS-SSIM.
-pub struct CpuScorer<'a> {
-    setup: ScoreSetup<'a>,
+/// The loss of a rendered image on the CPU (the twin of the MS-SSIM kernels).
+struct CpuLoss {
     rgb: Target,
     sem: Option<Target>,
 }
 
-impl<'a> CpuScorer<'a> {
-    /// Precomputes the target statistics.
-    pub fn new(setup: ScoreSetup<'a>) -> Result<Self, Error> {
+impl CpuLoss {
+    fn new(setup: &ScoreSetup<'_>) -> Result<Self, Error> {
         let (w, h) = (setup.target.width as usize, setup.target.height as usize);
         Ok(Self {
             rgb: Target::new(&setup.target.rgb, h, w)?,
@@ -313,6 +311,74 @@ impl<'a> CpuScorer<'a> {
                 .as_deref()
                 .map(|t| Target::new(t, h, w))
                 .transpose()?,
+        })
+    }
+
+    fn loss(&self, setup: &ScoreSetup<'_>, img: &Rendered) -> Result<f32, Error> {
+        let variant = setup.config.variant;
+        let ms = |t: &Target, px: &[[f32; 4]]| -> Result<f32, Error> {
+            Ok(t.ms_ssim(&planar(px), variant)? as f32)
+        };
+        let rgb = ms(&self.rgb, &img.rgb)?;
+        let sem = self.sem.as_ref().map(|t| ms(t, &img.sem)).transpose()?;
+        Ok(setup.loss(rgb, sem))
+    }
+}
+
+/// Renders on the GPU, reads the batch back and computes the loss on the CPU cores. On software
+/// adapters (lavapipe, SwiftShader), whose compute runs on one thread, this beats the GPU loss kernels.
+pub struct HybridScorer<'a> {
+    ctx: &'a GpuContext,
+    setup: ScoreSetup<'a>,
+    raster: Rasterizer,
+    mesh: GpuMesh,
+    loss: CpuLoss,
+}
+
+impl<'a> HybridScorer<'a> {
+    /// Uploads the mesh and precomputes the target statistics.
+    pub fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
+        check_size(&setup)?;
+        Ok(Self {
+            ctx,
+            raster: Rasterizer::new(ctx, setup.config.culling),
+            mesh: GpuMesh::new(ctx, setup.mesh),
+            loss: CpuLoss::new(&setup)?,
+            setup,
+        })
+    }
+}
+
+impl Scorer for HybridScorer<'_> {
+    async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
+        let (w, h) = (self.setup.target.width, self.setup.target.height);
+        let batch = (ATLAS_BUDGET / (u64::from(w) * u64::from(h) * 16)).clamp(1, 1024) as usize;
+        let mut out = Vec::with_capacity(rotations.len());
+        for chunk in rotations.chunks(batch) {
+            let poses: Vec<Pose> = chunk.iter().map(|&r| Pose { r, t: self.setup.t }).collect();
+            let images = self
+                .raster
+                .render(self.ctx, &self.mesh, &self.setup.k, &poses)
+                .await?;
+            out.extend(crate::parallel::map(&images, |img| {
+                self.loss.loss(&self.setup, img)
+            })?);
+        }
+        Ok(out)
+    }
+}
+
+/// The CPU twin of `GpuScorer`: the CPU rasterizer and the CPU MS-SSIM.
+pub struct CpuScorer<'a> {
+    setup: ScoreSetup<'a>,
+    loss: CpuLoss,
+}
+
+impl<'a> CpuScorer<'a> {
+    /// Precomputes the target statistics.
+    pub fn new(setup: ScoreSetup<'a>) -> Result<Self, Error> {
+        Ok(Self {
+            loss: CpuLoss::new(&setup)?,
             setup,
         })
     }
@@ -327,10 +393,6 @@ impl<'a> CpuScorer<'a> {
             culling,
         )
     }
-
-    fn ms_ssim(target: &Target, pixels: &[[f32; 4]], variant: Variant) -> Result<f32, Error> {
-        Ok(target.ms_ssim(&planar(pixels), variant)? as f32)
-    }
 }
 
 impl GradientScorer for CpuScorer<'_> {
@@ -344,12 +406,12 @@ impl GradientScorer for CpuScorer<'_> {
         let (w_rgb, w_sem) = self.setup.weights();
         let plane = img.rgb.len();
         let mut d_attr = vec![0.0f32; 6 * plane];
-        let (ms_rgb, g_rgb) = self.rgb.ms_ssim_grad(&planar(&img.rgb), variant)?;
+        let (ms_rgb, g_rgb) = self.loss.rgb.ms_ssim_grad(&planar(&img.rgb), variant)?;
         for (d, g) in d_attr[..3 * plane].iter_mut().zip(&g_rgb) {
             *d = -w_rgb * *g as f32;
         }
         let mut ms_sem = None;
-        if let (Some(t), Some(w)) = (&self.sem, w_sem) {
+        if let (Some(t), Some(w)) = (&self.loss.sem, w_sem) {
             let (m, g) = t.ms_ssim_grad(&planar(&img.sem), variant)?;
             for (d, g) in d_attr[3 * plane..].iter_mut().zip(&g) {
                 *d = -w * *g as f32;
@@ -369,19 +431,6 @@ impl GradientScorer for CpuScorer<'_> {
 
 impl Scorer for CpuScorer<'_> {
     async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
-        let variant = self.setup.config.variant;
-        rotations
-            .iter()
-            .map(|&r| {
-                let img = self.render(r);
-                let rgb = Self::ms_ssim(&self.rgb, &img.rgb, variant)?;
-                let sem = self
-                    .sem
-                    .as_ref()
-                    .map(|t| Self::ms_ssim(t, &img.sem, variant))
-                    .transpose()?;
-                Ok(self.setup.loss(rgb, sem))
-            })
-            .collect()
+        crate::parallel::map(rotations, |&r| self.loss.loss(&self.setup, &self.render(r)))
     }
 }
