@@ -262,3 +262,43 @@ fn gpu_id_render_matches_the_cpu_twin() {
         .count();
     assert!(rgb_same as f64 / img.rgb.len() as f64 > 0.999);
 }
+
+/// From poses 5-10 degrees off the ground truth, refinement lowers the loss (never raises it: it returns
+/// the best pose seen) and the rotation error in most of a fixed set of cases.
+#[test]
+fn refinement_reduces_loss_and_error_from_perturbed_poses() {
+    use refpose::capture::bop::{BopScene, DepthDir};
+    use refpose::mesh::MeshOptions;
+    use refpose::solve::estimate::{refine_rotation, Backend};
+    use refpose::solve::refine::RefineConfig;
+    let mut cases: Vec<(PaperPair, DVec3, f64)> = vec![
+        (common::sample_pair(), DVec3::new(1.0, 0.3, 0.0), 6.0),
+        (common::sample_pair(), DVec3::new(-0.2, 1.0, 0.5), 8.0),
+        (common::sample_pair(), DVec3::new(0.1, 0.2, 1.0), 10.0),
+    ];
+    if let Some(lmo) = common::shared_lmo() {
+        let scene = BopScene::open(&lmo, 2).expect("scene");
+        for (obj, r, q, axis, deg) in [
+            (12, 310, 266, DVec3::new(0.0, 1.0, 0.0), 7.0),
+            (11, 322, 41, DVec3::new(1.0, 0.0, 0.2), 9.0),
+            (10, 703, 1157, DVec3::new(-0.5, 0.5, 0.5), 5.0),
+        ] {
+            let pair = PaperPair::load(&scene, r, q, obj, DepthDir::DepthRender, &MeshOptions::default()).expect("pair");
+            cases.push((pair, axis, deg));
+        }
+    }
+    let cfg = SearchConfig::paper();
+    let mut better = 0;
+    for (pair, axis, deg) in &cases {
+        let start = perturbed(pair, *axis, *deg);
+        let r = pollster::block_on(refine_rotation(Backend::Cpu, pair, &cfg, &RefineConfig::default(), &start))
+            .expect("refine");
+        let (e0, e1) = (geodesic_deg(&start.r, &pair.query_gt.r), geodesic_deg(&r.pose.r, &pair.query_gt.r));
+        let l0 = r.history[0].loss;
+        println!("start {e0:.2} deg, loss {l0:.4} -> {e1:.2} deg, loss {:.4}", r.loss);
+        assert!(r.loss <= l0);
+        better += usize::from(e1 < e0 && r.loss < l0);
+    }
+    println!("refinement reduced loss and error in {better} of {} cases", cases.len());
+    assert!(better * 3 >= cases.len() * 2, "only {better} of {}", cases.len());
+}
