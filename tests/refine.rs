@@ -283,7 +283,15 @@ fn refinement_reduces_loss_and_error_from_perturbed_poses() {
             (11, 322, 41, DVec3::new(1.0, 0.0, 0.2), 9.0),
             (10, 703, 1157, DVec3::new(-0.5, 0.5, 0.5), 5.0),
         ] {
-            let pair = PaperPair::load(&scene, r, q, obj, DepthDir::DepthRender, &MeshOptions::default()).expect("pair");
+            let pair = PaperPair::load(
+                &scene,
+                r,
+                q,
+                obj,
+                DepthDir::DepthRender,
+                &MeshOptions::default(),
+            )
+            .expect("pair");
             cases.push((pair, axis, deg));
         }
     }
@@ -291,14 +299,33 @@ fn refinement_reduces_loss_and_error_from_perturbed_poses() {
     let mut better = 0;
     for (pair, axis, deg) in &cases {
         let start = perturbed(pair, *axis, *deg);
-        let r = pollster::block_on(refine_rotation(Backend::Cpu, pair, &cfg, &RefineConfig::default(), &start))
-            .expect("refine");
-        let (e0, e1) = (geodesic_deg(&start.r, &pair.query_gt.r), geodesic_deg(&r.pose.r, &pair.query_gt.r));
+        let r = pollster::block_on(refine_rotation(
+            Backend::Cpu,
+            pair,
+            &cfg,
+            &RefineConfig::default(),
+            &start,
+        ))
+        .expect("refine");
+        let (e0, e1) = (
+            geodesic_deg(&start.r, &pair.query_gt.r),
+            geodesic_deg(&r.pose.r, &pair.query_gt.r),
+        );
         let l0 = r.history[0].loss;
-        println!("start {e0:.2} deg, loss {l0:.4} -> {e1:.2} deg, loss {:.4}", r.loss);
+        println!(
+            "start {e0:.2} deg, loss {l0:.4} -> {e1:.2} deg, loss {:.4}",
+            r.loss
+        );
         assert!(r.loss <= l0);
         better += usize::from(e1 < e0 && r.loss < l0);
     }
-    println!("refinement reduced loss and error in {better} of {} cases", cases.len());
-    assert!(better * 3 >= cases.len() * 2, "only {better} of {}", cases.len());
+    println!(
+        "refinement reduced loss and error in {better} of {} cases",
+        cases.len()
+    );
+    assert!(
+        better * 3 >= cases.len() * 2,
+        "only {better} of {}",
+        cases.len()
+    );
 }

@@ -2,6 +2,7 @@
 
 mod bench_features;
 mod bench_msssim;
+mod bench_refine;
 mod bench_render;
 mod demo;
 mod estimate;
@@ -59,6 +60,8 @@ enum BenchTarget {
     Render(bench_render::BenchRenderArgs),
     /// MS-SSIM image pairs per second, GPU and CPU twin.
     Msssim(bench_msssim::BenchMsssimArgs),
+    /// Seconds per refinement evaluation at 360x480, GPU and CPU twin.
+    Refine(bench_refine::BenchRefineArgs),
     /// Milliseconds per image of the feature extractor and the PCA, at several working sizes.
     Features(bench_features::BenchFeaturesArgs),
 }
@@ -76,6 +79,7 @@ pub(crate) fn run(cli: Cli) -> CliResult {
             BenchTarget::Render(a) => bench_render::run(a),
             BenchTarget::Msssim(args) => bench_msssim::run(args),
             BenchTarget::Features(a) => bench_features::run(a),
+            BenchTarget::Refine(a) => bench_refine::run(a),
         },
     }
 }

@@ -3,6 +3,7 @@
 use super::pair_args::PairArgs;
 use super::CliResult;
 use clap::{Args, ValueEnum};
+use refpose::geometry::Pose;
 use refpose::gpu::raster::{GpuMesh, Rasterizer};
 use refpose::gpu::GpuContext;
 use refpose::picture;
@@ -72,25 +73,27 @@ pub(crate) struct RenderArgs {
     device: Device,
 }
 
-/// Renders the pair's mesh at the query's GT pose (model frame mesh, pose = query GT) at the loss size.
-pub(crate) fn render_at_gt(
+/// Renders the pair's mesh (model frame) at `pose` at the loss size: on the GPU when a context is given,
+/// else with the CPU twin.
+pub(crate) fn render_at(
     pair: &PaperPair,
+    pose: &Pose,
     culling: Culling,
-    device: Device,
+    ctx: Option<&GpuContext>,
 ) -> Result<Rendered, refpose::Error> {
     let k = pair.loss_k();
-    match device {
-        Device::Cpu => Ok(refpose::cpu::raster::render(
+    match ctx {
+        None => Ok(refpose::cpu::raster::render(
             &pair.mesh,
             &CameraUniform::new(&k, culling),
-            &PoseUniform::from(&pair.query_gt),
+            &PoseUniform::from(pose),
             culling,
         )),
-        Device::Auto | Device::Gpu | Device::Hybrid => {
-            let ctx = GpuContext::new_blocking()?;
-            let raster = Rasterizer::new(&ctx, culling);
-            let mesh = GpuMesh::new(&ctx, &pair.mesh);
-            let mut out = pollster::block_on(raster.render(&ctx, &mesh, &k, &[pair.query_gt]))?;
+        Some(ctx) => {
+            let raster = Rasterizer::new(ctx, culling);
+            let mesh = GpuMesh::new(ctx, &pair.mesh);
+            let mut out =
+                pollster::block_on(raster.render(ctx, &mesh, &k, std::slice::from_ref(pose)))?;
             Ok(out.remove(0))
         }
     }
@@ -98,7 +101,11 @@ pub(crate) fn render_at_gt(
 
 pub(crate) fn run(a: RenderArgs) -> CliResult {
     let pair = a.pair.load(a.reference, a.pose_from)?;
-    let r = render_at_gt(&pair, a.culling, a.device)?;
+    let ctx = match a.device {
+        Device::Cpu => None,
+        _ => Some(GpuContext::new_blocking()?),
+    };
+    let r = render_at(&pair, &pair.query_gt, a.culling, ctx.as_ref())?;
     let iou = r.coverage().iou(&pair.query.crop2.mask);
     let img = picture::side_by_side(&[&r.rgb_image(), &picture::to_image(&pair.query.crop2.rgb)]);
     picture::save(&img, &a.out)?;
