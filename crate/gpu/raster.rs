@@ -3,7 +3,7 @@
 
 use super::atlas::AtlasLayout;
 use super::context::{GpuContext, GpuError};
-use super::readback;
+use super::readback::{PaddedImage, TextureReadback};
 use crate::geometry::{Intrinsics, Pose};
 use crate::mesh::Mesh;
 use crate::render::{CameraUniform, Culling, PoseUniform, Rendered};
@@ -111,6 +111,58 @@ impl RenderTargets {
                 wgpu::TextureUsages::RENDER_ATTACHMENT,
             ),
         })
+    }
+}
+
+/// Reusable readback buffers of a `RenderTargets` (RGB and semantic).
+#[derive(Debug)]
+pub struct TargetReaders {
+    rgb: TextureReadback,
+    sem: TextureReadback,
+}
+
+/// The read-back atlases of a batch.
+#[derive(Debug)]
+pub struct TargetImages {
+    rgb: PaddedImage,
+    sem: PaddedImage,
+}
+
+impl RenderTargets {
+    /// Staging buffers for reading these targets back, made once and reused for every batch.
+    pub fn readers(&self, ctx: &GpuContext) -> TargetReaders {
+        TargetReaders {
+            rgb: TextureReadback::new(ctx, &self.rgb, 16),
+            sem: TextureReadback::new(ctx, &self.sem, 16),
+        }
+    }
+
+    /// Copies both atlases out after the commands in `encoder` (which is submitted here).
+    pub async fn read(
+        &self,
+        ctx: &GpuContext,
+        mut encoder: wgpu::CommandEncoder,
+        readers: &TargetReaders,
+    ) -> Result<TargetImages, GpuError> {
+        readers.rgb.encode(&mut encoder, &self.rgb);
+        readers.sem.encode(&mut encoder, &self.sem);
+        ctx.queue.submit([encoder.finish()]);
+        Ok(TargetImages {
+            rgb: readers.rgb.read(ctx).await?,
+            sem: readers.sem.read(ctx).await?,
+        })
+    }
+
+    /// Tile `i` of read-back atlases as one image.
+    pub fn tile(&self, images: &TargetImages, i: u32) -> Rendered {
+        let (x0, y0) = self.layout.origin(i);
+        let (w, h) = (self.layout.tile_width, self.layout.tile_height);
+        Rendered {
+            width: w,
+            height: h,
+            rgb: images.rgb.texels(x0, y0, w, h),
+            sem: images.sem.texels(x0, y0, w, h),
+        }
     }
 }
 
@@ -392,31 +444,13 @@ impl Rasterizer {
     ) -> Result<Vec<Rendered>, GpuError> {
         let mut out = Vec::with_capacity(poses.len());
         let targets = RenderTargets::new(ctx, k.width, k.height, poses.len() as u32)?;
+        let readers = targets.readers(ctx);
         for chunk in poses.chunks(targets.layout.capacity as usize) {
             let mut enc = ctx.device.create_command_encoder(&Default::default());
             ctx.scoped(|| self.encode(ctx, &mut enc, mesh, k, chunk, &targets))
                 .await??;
-            ctx.queue.submit([enc.finish()]);
-            let rgb = read_texture::<[f32; 4]>(ctx, &targets.rgb).await?;
-            let sem = read_texture::<[f32; 4]>(ctx, &targets.sem).await?;
-            let (aw, _) = targets.layout.size();
-            for i in 0..chunk.len() as u32 {
-                let (x0, y0) = targets.layout.origin(i);
-                let tile = |atlas: &[[f32; 4]]| {
-                    let mut v = Vec::with_capacity((k.width * k.height) as usize);
-                    for y in 0..k.height {
-                        let row = ((y0 + y) * aw + x0) as usize;
-                        v.extend_from_slice(&atlas[row..row + k.width as usize]);
-                    }
-                    v
-                };
-                out.push(Rendered {
-                    width: k.width,
-                    height: k.height,
-                    rgb: tile(&rgb),
-                    sem: tile(&sem),
-                });
-            }
+            let images = targets.read(ctx, enc, &readers).await?;
+            out.extend((0..chunk.len() as u32).map(|i| targets.tile(&images, i)));
         }
         Ok(out)
     }
@@ -430,16 +464,12 @@ impl Rasterizer {
         pose: &Pose,
     ) -> Result<(Rendered, Vec<u32>), GpuError> {
         let targets = RenderTargets::new(ctx, k.width, k.height, 1)?;
+        let readers = targets.readers(ctx);
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         ctx.scoped(|| self.encode_ids(ctx, &mut enc, mesh, k, pose, &targets))
             .await??;
-        ctx.queue.submit([enc.finish()]);
-        let mut rendered = Rendered {
-            width: k.width,
-            height: k.height,
-            rgb: read_texture(ctx, &targets.rgb).await?,
-            sem: read_texture(ctx, &targets.sem).await?,
-        };
+        let images = targets.read(ctx, enc, &readers).await?;
+        let mut rendered = targets.tile(&images, 0);
         let ids = rendered.sem.iter().map(|p| p[3] as u32).collect();
         for p in &mut rendered.sem {
             p[3] = if p[3] > 0.0 { 1.0 } else { 0.0 };
@@ -486,43 +516,4 @@ fn begin_pass<'e>(
             multiview_mask: None,
         })
         .forget_lifetime()
-}
-
-/// Reads a whole texture back, rows unpadded, as texels of type `T` (`[f32; 4]` for `ATTRIBUTE_FORMAT`,
-/// `u32` for single-channel u32 formats).
-pub async fn read_texture<T: bytemuck::Pod>(
-    ctx: &GpuContext,
-    tex: &wgpu::Texture,
-) -> Result<Vec<T>, GpuError> {
-    let (w, h) = (tex.width(), tex.height());
-    let row_bytes = w * std::mem::size_of::<T>() as u32;
-    let padded =
-        row_bytes.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
-    let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("texture readback"),
-        size: (padded * h) as u64,
-        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    });
-    let mut enc = ctx.device.create_command_encoder(&Default::default());
-    enc.copy_texture_to_buffer(
-        tex.as_image_copy(),
-        wgpu::TexelCopyBufferInfo {
-            buffer: &staging,
-            layout: wgpu::TexelCopyBufferLayout {
-                offset: 0,
-                bytes_per_row: Some(padded),
-                rows_per_image: Some(h),
-            },
-        },
-        tex.size(),
-    );
-    ctx.queue.submit([enc.finish()]);
-    let bytes = readback::map_and_read(ctx, &staging).await?;
-    let mut out = Vec::with_capacity((w * h) as usize);
-    for y in 0..h as usize {
-        let row = &bytes[y * padded as usize..y * padded as usize + row_bytes as usize];
-        out.extend(bytemuck::pod_collect_to_vec::<u8, T>(row));
-    }
-    Ok(out)
 }

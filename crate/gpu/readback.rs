@@ -50,3 +50,80 @@ pub async fn read_f32(
     let bytes = read_buffer(ctx, src, (count * 4) as u64).await?;
     Ok(bytemuck::cast_slice(&bytes).to_vec())
 }
+
+/// A staging buffer for reading back one texture of a fixed size, reusable across submissions.
+#[derive(Debug)]
+pub struct TextureReadback {
+    staging: wgpu::Buffer,
+    padded_row: u32,
+    texel: u32,
+    size: wgpu::Extent3d,
+}
+
+/// The bytes of a texture as copied out, rows padded to wgpu's copy alignment.
+#[derive(Debug, Clone)]
+pub struct PaddedImage {
+    bytes: Vec<u8>,
+    padded_row: usize,
+    texel: usize,
+}
+
+impl TextureReadback {
+    /// A staging buffer for `tex`, whose texels are `texel` bytes.
+    pub fn new(ctx: &GpuContext, tex: &wgpu::Texture, texel: u32) -> Self {
+        let row = tex.width() * texel;
+        let padded_row =
+            row.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("texture readback"),
+            size: u64::from(padded_row) * u64::from(tex.height()),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        Self {
+            staging,
+            padded_row,
+            texel,
+            size: tex.size(),
+        }
+    }
+
+    /// Records the copy of `tex` (the texture this was made for) into the staging buffer.
+    pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, tex: &wgpu::Texture) {
+        encoder.copy_texture_to_buffer(
+            tex.as_image_copy(),
+            wgpu::TexelCopyBufferInfo {
+                buffer: &self.staging,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(self.padded_row),
+                    rows_per_image: Some(self.size.height),
+                },
+            },
+            self.size,
+        );
+    }
+
+    /// Maps the staging buffer after the copy was submitted and copies its bytes out.
+    pub async fn read(&self, ctx: &GpuContext) -> Result<PaddedImage, GpuError> {
+        Ok(PaddedImage {
+            bytes: map_and_read(ctx, &self.staging).await?,
+            padded_row: self.padded_row as usize,
+            texel: self.texel as usize,
+        })
+    }
+}
+
+impl PaddedImage {
+    /// The texels of the rectangle at (x0, y0) of `width` x `height`, row-major, unpadded.
+    pub fn texels<T: bytemuck::Pod>(&self, x0: u32, y0: u32, width: u32, height: u32) -> Vec<T> {
+        let mut out = Vec::with_capacity((width * height) as usize);
+        for y in y0 as usize..(y0 + height) as usize {
+            let start = y * self.padded_row + x0 as usize * self.texel;
+            out.extend(bytemuck::pod_collect_to_vec::<u8, T>(
+                &self.bytes[start..start + width as usize * self.texel],
+            ));
+        }
+        out
+    }
+}

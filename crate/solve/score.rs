@@ -10,7 +10,7 @@ use crate::cpu::msssim::Target;
 use crate::cpu::raster_backward::PoseGradient;
 use crate::geometry::{Intrinsics, Pose};
 use crate::gpu::msssim::{AtlasBatch, MsSsim, OutSlot};
-use crate::gpu::raster::{GpuMesh, Rasterizer, RenderTargets};
+use crate::gpu::raster::{GpuMesh, Rasterizer, RenderTargets, TargetReaders};
 use crate::gpu::raster_backward::{RasterBackward, TERMS};
 use crate::gpu::readback::read_f32;
 use crate::gpu::{GpuContext, GpuError};
@@ -48,6 +48,12 @@ impl ScoreSetup<'_> {
         let (w_rgb, w_sem) = self.weights();
         w_rgb * (1.0 - ms_rgb) + w_sem.zip(ms_sem).map_or(0.0, |(w, m)| w * (1.0 - m))
     }
+}
+
+/// Poses per batch: as many tiles as fit `ATLAS_BUDGET`.
+fn batch_size(setup: &ScoreSetup<'_>) -> u32 {
+    let pixels = u64::from(setup.target.width) * u64::from(setup.target.height);
+    (ATLAS_BUDGET / (pixels * 16)).clamp(1, 1024) as u32
 }
 
 /// The MS-SSIM kernels of the RGB group and, when the target has one, the semantic group.
@@ -95,8 +101,7 @@ impl<'a> GpuScorer<'a> {
     pub fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
         check_size(&setup)?;
         let (w, h) = (setup.target.width, setup.target.height);
-        let batch = (ATLAS_BUDGET / (u64::from(w) * u64::from(h) * 16)).clamp(1, 1024) as u32;
-        let targets = RenderTargets::new(ctx, w, h, batch)?;
+        let targets = RenderTargets::new(ctx, w, h, batch_size(&setup))?;
         let (rgb, sem) = loss_groups(ctx, &setup)?;
         let values = ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("scores"),
@@ -332,6 +337,8 @@ pub struct HybridScorer<'a> {
     setup: ScoreSetup<'a>,
     raster: Rasterizer,
     mesh: GpuMesh,
+    targets: RenderTargets,
+    readers: TargetReaders,
     loss: CpuLoss,
 }
 
@@ -339,10 +346,18 @@ impl<'a> HybridScorer<'a> {
     /// Uploads the mesh and precomputes the target statistics.
     pub fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
         check_size(&setup)?;
+        let targets = RenderTargets::new(
+            ctx,
+            setup.target.width,
+            setup.target.height,
+            batch_size(&setup),
+        )?;
         Ok(Self {
             ctx,
             raster: Rasterizer::new(ctx, setup.config.culling),
             mesh: GpuMesh::new(ctx, setup.mesh),
+            readers: targets.readers(ctx),
+            targets,
             loss: CpuLoss::new(&setup)?,
             setup,
         })
@@ -351,17 +366,26 @@ impl<'a> HybridScorer<'a> {
 
 impl Scorer for HybridScorer<'_> {
     async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
-        let (w, h) = (self.setup.target.width, self.setup.target.height);
-        let batch = (ATLAS_BUDGET / (u64::from(w) * u64::from(h) * 16)).clamp(1, 1024) as usize;
+        let ctx = self.ctx;
         let mut out = Vec::with_capacity(rotations.len());
-        for chunk in rotations.chunks(batch) {
+        for chunk in rotations.chunks(self.targets.layout.capacity as usize) {
             let poses: Vec<Pose> = chunk.iter().map(|&r| Pose { r, t: self.setup.t }).collect();
-            let images = self
-                .raster
-                .render(self.ctx, &self.mesh, &self.setup.k, &poses)
-                .await?;
-            out.extend(crate::parallel::map(&images, |img| {
-                self.loss.loss(&self.setup, img)
+            let mut enc = ctx.device.create_command_encoder(&Default::default());
+            ctx.scoped(|| {
+                self.raster.encode(
+                    ctx,
+                    &mut enc,
+                    &self.mesh,
+                    &self.setup.k,
+                    &poses,
+                    &self.targets,
+                )
+            })
+            .await??;
+            let images = self.targets.read(ctx, enc, &self.readers).await?;
+            let tiles: Vec<u32> = (0..chunk.len() as u32).collect();
+            out.extend(crate::parallel::map(&tiles, |&i| {
+                self.loss.loss(&self.setup, &self.targets.tile(&images, i))
             })?);
         }
         Ok(out)
