@@ -329,3 +329,27 @@ fn refinement_reduces_loss_and_error_from_perturbed_poses() {
         cases.len()
     );
 }
+
+#[test]
+fn full_gradient_matches_finite_differences_on_lmo_pairs() {
+    use refpose::capture::bop::{BopScene, DepthDir};
+    use refpose::mesh::MeshOptions;
+    let Some(lmo) = common::shared_lmo() else {
+        return;
+    };
+    let scene = BopScene::open(&lmo, 2).expect("scene");
+    for (obj, r, q) in [(12, 310, 266), (11, 322, 41)] {
+        let pair = PaperPair::load(
+            &scene,
+            r,
+            q,
+            obj,
+            DepthDir::DepthRender,
+            &MeshOptions::default(),
+        )
+        .expect("pair");
+        for err in check_full_chain(&pair, &[(DVec3::new(0.4, -1.0, 0.2), 7.0)]) {
+            assert!(err <= 0.05, "object {obj} {r} -> {q}: relative error {err}");
+        }
+    }
+}

@@ -106,6 +106,11 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
             est.loss()
         );
     }
+    let rel = rows(&(est.rotation() * r_ref_t));
+    println!(
+        "  relative rotation (reference camera -> query camera), rows: {:?}",
+        rel.map(|r| r.map(|v| (v * 1e6).round() / 1e6))
+    );
     for (i, h) in result.top.iter().enumerate() {
         println!(
             "  top {}: loss {:.4}, error {:.2} deg",
