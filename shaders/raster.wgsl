@@ -1,31 +1,6 @@
 // Rasterizer of the 2.5D mesh: one draw per pose, each into its own tile (viewport) of an atlas.
 // CPU twin: crate/cpu/raster.rs.
 
-struct Camera {
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    // Tile size in pixels.
-    width: f32,
-    height: f32,
-    near: f32,
-    far: f32,
-    // 1: back-facing fragments are shaded like front ones (Culling::None); 0: they output background.
-    shade_back: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
-}
-
-// Rows of R, and t in .xyz of the last vector.
-struct Pose {
-    r0: vec4f,
-    r1: vec4f,
-    r2: vec4f,
-    t: vec4f,
-}
-
 const MAX_POSES: u32 = 1024u;
 
 @group(0) @binding(0) var<uniform> camera: Camera;

@@ -4,28 +4,6 @@
 // Pass 1 (`pixel_gradients`): one invocation per pixel computes the 12 terms dL/dR (row-major) and dL/dt of
 // its triangle and a workgroup sums them into `partials`. Pass 2 (`reduce`): one workgroup sums the partials.
 
-struct Camera {
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    width: f32,
-    height: f32,
-    near: f32,
-    far: f32,
-    shade_back: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
-}
-
-struct Pose {
-    r0: vec4f,
-    r1: vec4f,
-    r2: vec4f,
-    t: vec4f,
-}
-
 struct Params {
     // dL/d(attribute) = scale.x * grads[0..3] + scale.y * grads[3..6] (e.g. -w_rgb, -w_sem).
     scale: vec2f,

@@ -11,6 +11,7 @@ use refpose::gpu::msssim::{upload_atlas, AtlasBatch, MsSsim, OutSlot};
 use refpose::gpu::readback::read_f32;
 use refpose::gpu::{AtlasLayout, GpuContext, GpuError};
 
+use super::sample::median;
 use super::CliResult;
 
 /// Image sizes (height, width): the loss size, half of it, and 90x120, which is below the 5-level
@@ -51,11 +52,6 @@ fn pattern(height: u32, width: u32, seed: u32) -> Vec<f32> {
         }
     }
     out
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 pub(crate) fn run(args: BenchMsssimArgs) -> CliResult {

@@ -1,29 +1,20 @@
 //! `refpose bench render`: renders per second of the LM-O can mesh, unbatched (one pose per submission)
 //! and batched (one atlas of poses per submission), at the loss size 360x480 and at 90x120.
 
-use super::pair_args::PairArgs;
+use super::sample::{median, SampleArgs};
 use super::CliResult;
 use clap::Args;
-use refpose::capture::bop::DepthDir;
 use refpose::geometry::rotation::random_rotations;
 use refpose::geometry::Pose;
 use refpose::gpu::raster::{GpuMesh, Rasterizer, RenderTargets};
 use refpose::gpu::GpuContext;
 use refpose::render::Culling;
-use std::path::PathBuf;
 use std::time::Instant;
 
 #[derive(Args, Debug)]
 pub(crate) struct BenchRenderArgs {
-    /// BOP folder with the can (object 5); the bundled sample by default.
-    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/www/sample"))]
-    bop: PathBuf,
-    /// Reference image id.
-    #[arg(long = "ref", default_value_t = 1107)]
-    reference: u32,
-    /// Query image id (its crop K and GT translation are used).
-    #[arg(long, default_value_t = 79)]
-    query: u32,
+    #[command(flatten)]
+    sample: SampleArgs,
     /// Mesh pixel stride (the coarse search stage uses a sparser mesh).
     #[arg(long, default_value_t = 1)]
     stride: u32,
@@ -32,21 +23,8 @@ pub(crate) struct BenchRenderArgs {
     reps: usize,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 pub(crate) fn run(a: BenchRenderArgs) -> CliResult {
-    let pair = PairArgs {
-        bop: a.bop.clone(),
-        scene: 2,
-        obj: 5,
-        depth_dir: DepthDir::DepthRender,
-        stride: a.stride,
-        edge_ratio: 4.0,
-    }
-    .load(a.reference, a.query)?;
+    let pair = a.sample.load(a.stride)?;
     let ctx = GpuContext::new_blocking()?;
     let raster = Rasterizer::new(&ctx, Culling::Paper);
     let mesh = GpuMesh::new(&ctx, &pair.mesh);

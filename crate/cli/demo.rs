@@ -1,11 +1,10 @@
 //! `refpose demo`: the whole pipeline on the bundled sample pair, each stage written as a PNG.
 
 use super::features::ModelArgs;
-use super::pair_args::PairArgs;
 use super::render::{render_at, Device};
+use super::sample::{SampleArgs, SAMPLE_OBJECT};
 use super::CliResult;
 use clap::Args;
-use refpose::capture::bop::DepthDir;
 use refpose::clock::now_s;
 use refpose::geometry::{geodesic_deg, Pose};
 use refpose::picture;
@@ -14,14 +13,10 @@ use refpose::solve::estimate::estimate;
 use refpose::solve::SearchConfig;
 use std::path::PathBuf;
 
-/// Reference and query of the bundled sample (LM-O scene 2, object 5).
-const SAMPLE_PAIR: (u32, u32, u32) = (1107, 79, 5);
-
 #[derive(Args, Debug)]
 pub(crate) struct DemoArgs {
-    /// The bundled sample (a small BOP scene).
-    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/www/sample"))]
-    sample: PathBuf,
+    #[command(flatten)]
+    sample: SampleArgs,
     /// Where the pictures go.
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
@@ -36,18 +31,10 @@ pub(crate) struct DemoArgs {
 }
 
 pub(crate) fn run(a: DemoArgs) -> CliResult {
-    let (reference, query, obj) = SAMPLE_PAIR;
+    let (reference, query, obj) = (a.sample.reference, a.sample.query, SAMPLE_OBJECT);
     let cfg = SearchConfig::named(&a.config)?;
-    let args = PairArgs {
-        bop: a.sample.clone(),
-        scene: 2,
-        obj,
-        depth_dir: DepthDir::DepthRender,
-        stride: 1,
-        edge_ratio: 4.0,
-    };
     eprintln!("demo: LM-O scene 2, object {obj}, reference {reference} -> query {query}");
-    let pair = args.load(reference, query)?;
+    let pair = a.sample.load(1)?;
     eprintln!(
         "demo: mesh {} vertices, {} triangles; semantic maps ...",
         pair.mesh.positions.len(),

@@ -11,6 +11,7 @@ mod features;
 mod msssim;
 mod pair_args;
 mod render;
+mod sample;
 
 use clap::{Parser, Subcommand};
 

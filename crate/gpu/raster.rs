@@ -219,7 +219,13 @@ impl Rasterizer {
         let device = &ctx.device;
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("raster.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("../../shaders/raster.wgsl").into()),
+            source: wgpu::ShaderSource::Wgsl(
+                concat!(
+                    include_str!("../../shaders/camera.wgsl"),
+                    include_str!("../../shaders/raster.wgsl")
+                )
+                .into(),
+            ),
         });
         let uniform = wgpu::BufferBindingType::Uniform;
         let storage = wgpu::BufferBindingType::Storage { read_only: true };

@@ -57,7 +57,11 @@ impl RasterBackward {
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("raster_backward.wgsl"),
             source: wgpu::ShaderSource::Wgsl(
-                include_str!("../../shaders/raster_backward.wgsl").into(),
+                concat!(
+                    include_str!("../../shaders/camera.wgsl"),
+                    include_str!("../../shaders/raster_backward.wgsl")
+                )
+                .into(),
             ),
         });
         let buf = |binding, ty| wgpu::BindGroupLayoutEntry {
