@@ -121,11 +121,12 @@ pub struct TargetReaders {
     sem: TextureReadback,
 }
 
-/// The read-back atlases of a batch.
+/// The read-back atlases of a batch (plain bytes: shareable across threads, also on wasm32).
 #[derive(Debug)]
 pub struct TargetImages {
     rgb: PaddedImage,
     sem: PaddedImage,
+    layout: AtlasLayout,
 }
 
 impl RenderTargets {
@@ -150,18 +151,21 @@ impl RenderTargets {
         Ok(TargetImages {
             rgb: readers.rgb.read(ctx).await?,
             sem: readers.sem.read(ctx).await?,
+            layout: self.layout,
         })
     }
+}
 
-    /// Tile `i` of read-back atlases as one image.
-    pub fn tile(&self, images: &TargetImages, i: u32) -> Rendered {
+impl TargetImages {
+    /// Tile `i` as one image.
+    pub fn tile(&self, i: u32) -> Rendered {
         let (x0, y0) = self.layout.origin(i);
         let (w, h) = (self.layout.tile_width, self.layout.tile_height);
         Rendered {
             width: w,
             height: h,
-            rgb: images.rgb.texels(x0, y0, w, h),
-            sem: images.sem.texels(x0, y0, w, h),
+            rgb: self.rgb.texels(x0, y0, w, h),
+            sem: self.sem.texels(x0, y0, w, h),
         }
     }
 }
@@ -456,7 +460,7 @@ impl Rasterizer {
             ctx.scoped(|| self.encode(ctx, &mut enc, mesh, k, chunk, &targets))
                 .await??;
             let images = targets.read(ctx, enc, &readers).await?;
-            out.extend((0..chunk.len() as u32).map(|i| targets.tile(&images, i)));
+            out.extend((0..chunk.len() as u32).map(|i| images.tile(i)));
         }
         Ok(out)
     }
@@ -475,7 +479,7 @@ impl Rasterizer {
         ctx.scoped(|| self.encode_ids(ctx, &mut enc, mesh, k, pose, &targets))
             .await??;
         let images = targets.read(ctx, enc, &readers).await?;
-        let mut rendered = targets.tile(&images, 0);
+        let mut rendered = images.tile(0);
         let ids = rendered.sem.iter().map(|p| p[3] as u32).collect();
         for p in &mut rendered.sem {
             p[3] = if p[3] > 0.0 { 1.0 } else { 0.0 };

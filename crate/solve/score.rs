@@ -384,8 +384,9 @@ impl Scorer for HybridScorer<'_> {
             .await??;
             let images = self.targets.read(ctx, enc, &self.readers).await?;
             let tiles: Vec<u32> = (0..chunk.len() as u32).collect();
+            let (loss, setup) = (&self.loss, &self.setup);
             out.extend(crate::parallel::map(&tiles, |&i| {
-                self.loss.loss(&self.setup, &self.targets.tile(&images, i))
+                loss.loss(setup, &images.tile(i))
             })?);
         }
         Ok(out)
