@@ -84,8 +84,8 @@ impl GroupStats {
 pub struct Report {
     /// Everything needed to rerun it.
     pub config: serde_json::Value,
-    /// Per object id.
-    pub objects: BTreeMap<String, GroupStats>,
+    /// Per object id (numeric order; JSON keys are the ids as strings).
+    pub objects: BTreeMap<u32, GroupStats>,
     /// All pairs.
     pub overall: Option<GroupStats>,
     /// Mean seconds per pair by stage.
@@ -110,7 +110,7 @@ impl Report {
         }
         let objects = by_obj
             .iter()
-            .filter_map(|(o, rs)| Some((o.to_string(), GroupStats::of(rs)?)))
+            .filter_map(|(o, rs)| Some((*o, GroupStats::of(rs)?)))
             .collect();
         let all: Vec<&PairRecord> = pairs.iter().collect();
         let n = pairs.len().max(1) as f64;
@@ -172,7 +172,7 @@ impl Report {
         let groups = self
             .objects
             .iter()
-            .map(|(k, g)| (k.clone(), g))
+            .map(|(k, g)| (k.to_string(), g))
             .chain(self.overall.iter().map(|g| ("overall".to_string(), g)));
         for (name, g) in groups {
             row(&mut s, &name, "init", &g.init);
