@@ -84,8 +84,9 @@ fn check_size(setup: &ScoreSetup<'_>) -> Result<(), Error> {
     Ok(())
 }
 
-/// Scores on the GPU.
-pub struct GpuScorer<'a> {
+/// What both GPU scorers hold: the mesh and pipelines, render targets for `tiles` poses, the MS-SSIM
+/// kernels with their targets, and a buffer of 2 values (RGB, semantic) per tile.
+struct GpuLoss<'a> {
     ctx: &'a GpuContext,
     setup: ScoreSetup<'a>,
     raster: Rasterizer,
@@ -96,15 +97,14 @@ pub struct GpuScorer<'a> {
     values: wgpu::Buffer,
 }
 
-impl<'a> GpuScorer<'a> {
-    /// Uploads the mesh and the target and builds the pipelines.
-    pub fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
+impl<'a> GpuLoss<'a> {
+    fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>, tiles: u32) -> Result<Self, Error> {
         check_size(&setup)?;
         let (w, h) = (setup.target.width, setup.target.height);
-        let targets = RenderTargets::new(ctx, w, h, batch_size(&setup))?;
+        let targets = RenderTargets::new(ctx, w, h, tiles)?;
         let (rgb, sem) = loss_groups(ctx, &setup)?;
         let values = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("scores"),
+            label: Some("loss values"),
             size: 8 * u64::from(targets.layout.capacity),
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
@@ -121,49 +121,66 @@ impl<'a> GpuScorer<'a> {
         })
     }
 
+    /// Tiles `0..count` of the targets as an MS-SSIM batch.
+    fn batch<'v>(&self, view: &'v wgpu::TextureView, count: u32) -> AtlasBatch<'v> {
+        AtlasBatch {
+            view,
+            layout: self.targets.layout,
+            first: 0,
+            count,
+        }
+    }
+}
+
+/// Scores on the GPU.
+pub struct GpuScorer<'a>(GpuLoss<'a>);
+
+impl<'a> GpuScorer<'a> {
+    /// Uploads the mesh and the target and builds the pipelines.
+    pub fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
+        let tiles = batch_size(&setup);
+        Ok(Self(GpuLoss::new(ctx, setup, tiles)?))
+    }
+
     /// Renders one batch (at most the atlas capacity) and runs the loss on it in one submission.
     async fn batch(&self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
-        let ctx = self.ctx;
+        let core = &self.0;
+        let ctx = core.ctx;
         let poses: Vec<Pose> = rotations
             .iter()
-            .map(|&r| Pose { r, t: self.setup.t })
+            .map(|&r| Pose { r, t: core.setup.t })
             .collect();
-        let cap = self.targets.layout.capacity;
+        let cap = core.targets.layout.capacity;
         let count = poses.len() as u32;
-        let rgb_view = self.targets.rgb.create_view(&Default::default());
-        let sem_view = self.targets.sem.create_view(&Default::default());
+        let rgb_view = core.targets.rgb.create_view(&Default::default());
+        let sem_view = core.targets.sem.create_view(&Default::default());
         ctx.scoped(|| -> Result<(), GpuError> {
             let mut enc = ctx.device.create_command_encoder(&Default::default());
-            self.raster.encode(
+            core.raster.encode(
                 ctx,
                 &mut enc,
-                &self.mesh,
-                &self.setup.k,
+                &core.mesh,
+                &core.setup.k,
                 &poses,
-                &self.targets,
+                &core.targets,
             )?;
-            let batch = |view| AtlasBatch {
-                view,
-                layout: self.targets.layout,
-                first: 0,
-                count,
-            };
             let slot = |offset_elems| OutSlot {
-                buffer: &self.values,
+                buffer: &core.values,
                 offset_elems,
             };
-            self.rgb.encode(ctx, &mut enc, &batch(&rgb_view), slot(0))?;
-            if let Some(sem) = &self.sem {
-                sem.encode(ctx, &mut enc, &batch(&sem_view), slot(cap))?;
+            core.rgb
+                .encode(ctx, &mut enc, &core.batch(&rgb_view, count), slot(0))?;
+            if let Some(sem) = &core.sem {
+                sem.encode(ctx, &mut enc, &core.batch(&sem_view, count), slot(cap))?;
             }
             ctx.queue.submit([enc.finish()]);
             Ok(())
         })
         .await??;
-        let v = read_f32(ctx, &self.values, 2 * cap as usize).await?;
-        let sem = self.sem.as_ref().map(|_| &v[cap as usize..]);
+        let v = read_f32(ctx, &core.values, 2 * cap as usize).await?;
+        let sem = core.sem.as_ref().map(|_| &v[cap as usize..]);
         Ok((0..count as usize)
-            .map(|i| self.setup.loss(v[i], sem.map(|s| s[i])))
+            .map(|i| core.setup.loss(v[i], sem.map(|s| s[i])))
             .collect())
     }
 }
@@ -171,7 +188,7 @@ impl<'a> GpuScorer<'a> {
 impl Scorer for GpuScorer<'_> {
     async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
         let mut out = Vec::with_capacity(rotations.len());
-        for chunk in rotations.chunks(self.targets.layout.capacity as usize) {
+        for chunk in rotations.chunks(self.0.targets.layout.capacity as usize) {
             out.extend(self.batch(chunk).await?);
         }
         Ok(out)
@@ -181,14 +198,7 @@ impl Scorer for GpuScorer<'_> {
 /// Loss and pose gradient on the GPU: id render, MS-SSIM backward, rasterizer backward, one submission,
 /// 14 floats read back.
 pub struct GpuGradientScorer<'a> {
-    ctx: &'a GpuContext,
-    setup: ScoreSetup<'a>,
-    raster: Rasterizer,
-    mesh: GpuMesh,
-    targets: RenderTargets,
-    rgb: MsSsim,
-    sem: Option<MsSsim>,
-    values: wgpu::Buffer,
+    core: GpuLoss<'a>,
     grads: wgpu::Buffer,
     backward: RasterBackward,
 }
@@ -196,77 +206,55 @@ pub struct GpuGradientScorer<'a> {
 impl<'a> GpuGradientScorer<'a> {
     /// Uploads the mesh and the target and builds the pipelines.
     pub fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
-        check_size(&setup)?;
         let (w, h) = (setup.target.width, setup.target.height);
-        let (rgb, sem) = loss_groups(ctx, &setup)?;
-        let buffer = |label, size, usage| {
-            ctx.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size,
-                usage,
-                mapped_at_creation: false,
-            })
-        };
-        let storage = wgpu::BufferUsages::STORAGE;
         Ok(Self {
-            ctx,
-            raster: Rasterizer::new(ctx, setup.config.culling),
-            mesh: GpuMesh::new(ctx, setup.mesh),
-            targets: RenderTargets::new(ctx, w, h, 1)?,
-            rgb,
-            sem,
-            values: buffer("gradient values", 8, storage | wgpu::BufferUsages::COPY_SRC),
-            grads: buffer(
-                "attribute gradients",
-                24 * u64::from(w * h),
-                storage | wgpu::BufferUsages::COPY_DST,
-            ),
+            core: GpuLoss::new(ctx, setup, 1)?,
+            grads: ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("attribute gradients"),
+                size: 24 * u64::from(w * h),
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
             backward: RasterBackward::new(ctx, w, h),
-            setup,
         })
     }
 }
 
 impl GradientScorer for GpuGradientScorer<'_> {
     async fn loss_and_gradient(&mut self, pose: &Pose) -> Result<(f32, PoseGradient), Error> {
-        let ctx = self.ctx;
-        let plane = self.setup.target.width * self.setup.target.height;
-        let (w_rgb, w_sem) = self.setup.weights();
-        let rgb_view = self.targets.rgb.create_view(&Default::default());
-        let sem_view = self.targets.sem.create_view(&Default::default());
+        let core = &self.core;
+        let ctx = core.ctx;
+        let plane = core.setup.target.width * core.setup.target.height;
+        let (w_rgb, w_sem) = core.setup.weights();
+        let rgb_view = core.targets.rgb.create_view(&Default::default());
+        let sem_view = core.targets.sem.create_view(&Default::default());
         ctx.scoped(|| -> Result<(), GpuError> {
             let mut enc = ctx.device.create_command_encoder(&Default::default());
-            self.raster.encode_ids(
+            core.raster.encode_ids(
                 ctx,
                 &mut enc,
-                &self.mesh,
-                &self.setup.k,
+                &core.mesh,
+                &core.setup.k,
                 pose,
-                &self.targets,
+                &core.targets,
             )?;
-            let batch = |view| AtlasBatch {
-                view,
-                layout: self.targets.layout,
-                first: 0,
-                count: 1,
-            };
             let slot = |buffer, offset_elems| OutSlot {
                 buffer,
                 offset_elems,
             };
-            self.rgb.encode_grad(
+            core.rgb.encode_grad(
                 ctx,
                 &mut enc,
-                &batch(&rgb_view),
-                slot(&self.values, 0),
+                &core.batch(&rgb_view, 1),
+                slot(&core.values, 0),
                 slot(&self.grads, 0),
             )?;
-            if let Some(sem) = &self.sem {
+            if let Some(sem) = &core.sem {
                 sem.encode_grad(
                     ctx,
                     &mut enc,
-                    &batch(&sem_view),
-                    slot(&self.values, 1),
+                    &core.batch(&sem_view, 1),
+                    slot(&core.values, 1),
                     slot(&self.grads, 3 * plane),
                 )?;
             }
@@ -274,10 +262,10 @@ impl GradientScorer for GpuGradientScorer<'_> {
             self.backward.encode(
                 ctx,
                 &mut enc,
-                &self.mesh,
-                &self.setup.k,
+                &core.mesh,
+                &core.setup.k,
                 pose,
-                &self.targets,
+                &core.targets,
                 &self.grads,
                 scale,
             )?;
@@ -285,9 +273,9 @@ impl GradientScorer for GpuGradientScorer<'_> {
             Ok(())
         })
         .await??;
-        let v = read_f32(ctx, &self.values, 2).await?;
+        let v = read_f32(ctx, &core.values, 2).await?;
         let g = read_f32(ctx, &self.backward.total, TERMS).await?;
-        let loss = self.setup.loss(v[0], self.sem.as_ref().map(|_| v[1]));
+        let loss = core.setup.loss(v[0], core.sem.as_ref().map(|_| v[1]));
         let mut grad = PoseGradient::default();
         for i in 0..3 {
             for j in 0..3 {
