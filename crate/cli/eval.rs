@@ -255,3 +255,18 @@ pub(crate) fn merge(a: EvalMergeArgs) -> CliResult {
     print!("{}", report.table());
     save(&report, Some(&a.json), a.csv.as_deref())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::parse_shard;
+
+    #[test]
+    fn shard_specs_are_checked() {
+        assert_eq!(parse_shard("0/4"), Ok((0, 4)));
+        assert_eq!(parse_shard("3/4"), Ok((3, 4)));
+        for bad in ["4/4", "1/0", "x/2", "2", "-1/3"] {
+            let e = parse_shard(bad).expect_err(bad);
+            assert!(e.contains("expected i/n"), "{e}");
+        }
+    }
+}
