@@ -89,6 +89,18 @@ pub struct PoseUniform {
     pub t: [f32; 4],
 }
 
+impl PoseUniform {
+    /// R p + t, as the shaders compute it (`dot(pose.r0.xyz, p)`, ... `+ pose.t.xyz`).
+    pub fn apply(&self, p: glam::Vec3) -> glam::Vec3 {
+        let v = |r: [f32; 4]| glam::Vec3::new(r[0], r[1], r[2]);
+        glam::Vec3::new(
+            v(self.rows[0]).dot(p),
+            v(self.rows[1]).dot(p),
+            v(self.rows[2]).dot(p),
+        ) + v(self.t)
+    }
+}
+
 impl From<&Pose> for PoseUniform {
     fn from(p: &Pose) -> Self {
         let row = |i: usize| {
@@ -117,6 +129,17 @@ pub struct Rendered {
 }
 
 impl Rendered {
+    /// A `width` x `height` image of background (all zeros).
+    pub fn blank(width: u32, height: u32) -> Self {
+        let n = width as usize * height as usize;
+        Self {
+            width,
+            height,
+            rgb: vec![[0.0; 4]; n],
+            sem: vec![[0.0; 4]; n],
+        }
+    }
+
     /// The RGB channels as an 8-bit image (for PNG output).
     pub fn rgb_image(&self) -> image::RgbImage {
         image::RgbImage::from_fn(self.width, self.height, |x, y| {

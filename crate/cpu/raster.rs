@@ -23,13 +23,7 @@ fn to_clip(camera: &CameraUniform, p: Vec3) -> Vec4 {
 
 /// As `vs_main`: the clip position of one vertex.
 fn vs_main(camera: &CameraUniform, pose: &PoseUniform, position: Vec3) -> Vec4 {
-    let row = |r: [f32; 4]| Vec3::new(r[0], r[1], r[2]);
-    let p = Vec3::new(
-        row(pose.rows[0]).dot(position),
-        row(pose.rows[1]).dot(position),
-        row(pose.rows[2]).dot(position),
-    ) + row(pose.t);
-    to_clip(camera, p)
+    to_clip(camera, pose.apply(position))
 }
 
 /// Clip -> framebuffer (y down, pixel (i, j) centred at (i + 0.5, j + 0.5)) and depth.
@@ -71,12 +65,7 @@ pub fn render_with_ids(
     culling: Culling,
 ) -> (Rendered, Vec<u32>) {
     let (w, h) = (camera.width as usize, camera.height as usize);
-    let mut out = Rendered {
-        width: w as u32,
-        height: h as u32,
-        rgb: vec![[0.0; 4]; w * h],
-        sem: vec![[0.0; 4]; w * h],
-    };
+    let mut out = Rendered::blank(w as u32, h as u32);
     let mut ids = vec![0u32; w * h];
     let mut depth_buffer = vec![1.0f32; w * h];
     let clips: Vec<Vec4> = mesh

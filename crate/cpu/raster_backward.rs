@@ -38,24 +38,20 @@ fn barycentric_matrix_inverse(a: Vec2, b: Vec2, c: Vec2) -> Option<[[f32; 3]; 3]
     ])
 }
 
-/// As `project_triangle` in the shader: model-frame corners X_k, camera-frame p_k and pixel positions s_k.
+/// The first loop of `pixel_gradient` in the shader: model-frame corners X_k, camera-frame p_k and pixel
+/// positions s_k.
 fn project_triangle(
     camera: &CameraUniform,
     pose: &PoseUniform,
     mesh: &Mesh,
     tri: [u32; 3],
 ) -> ([Vec3; 3], [Vec3; 3], [Vec2; 3]) {
-    let row = |r: [f32; 4]| Vec3::new(r[0], r[1], r[2]);
     let mut x = [Vec3::ZERO; 3];
     let mut p = [Vec3::ZERO; 3];
     let mut s = [Vec2::ZERO; 3];
     for k in 0..3 {
         x[k] = Vec3::from(mesh.positions[tri[k] as usize]);
-        p[k] = Vec3::new(
-            row(pose.rows[0]).dot(x[k]),
-            row(pose.rows[1]).dot(x[k]),
-            row(pose.rows[2]).dot(x[k]),
-        ) + row(pose.t);
+        p[k] = pose.apply(x[k]);
         s[k] = Vec2::new(
             camera.fx * p[k].x / p[k].z + camera.cx,
             camera.fy * p[k].y / p[k].z + camera.cy,
@@ -83,12 +79,7 @@ pub fn interpolate_fixed(
     ids: &[u32],
 ) -> Rendered {
     let (w, h) = (camera.width as usize, camera.height as usize);
-    let mut out = Rendered {
-        width: w as u32,
-        height: h as u32,
-        rgb: vec![[0.0; 4]; w * h],
-        sem: vec![[0.0; 4]; w * h],
-    };
+    let mut out = Rendered::blank(w as u32, h as u32);
     for y in 0..h {
         for x in 0..w {
             let i = y * w + x;
