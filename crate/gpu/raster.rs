@@ -114,6 +114,15 @@ impl RenderTargets {
     }
 }
 
+/// A shader module of `body` behind `shaders/camera.wgsl` (the camera and pose uniforms; WGSL has no include).
+pub(crate) fn camera_shader(device: &wgpu::Device, label: &str, body: &str) -> wgpu::ShaderModule {
+    let source = format!("{}{body}", include_str!("../../shaders/camera.wgsl"));
+    device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(label),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    })
+}
+
 /// Reusable readback buffers of a `RenderTargets` (RGB and semantic).
 #[derive(Debug)]
 pub struct TargetReaders {
@@ -221,16 +230,11 @@ impl Rasterizer {
     /// Builds the pipelines.
     pub fn new(ctx: &GpuContext, culling: Culling) -> Self {
         let device = &ctx.device;
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("raster.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(
-                concat!(
-                    include_str!("../../shaders/camera.wgsl"),
-                    include_str!("../../shaders/raster.wgsl")
-                )
-                .into(),
-            ),
-        });
+        let module = camera_shader(
+            device,
+            "raster.wgsl",
+            include_str!("../../shaders/raster.wgsl"),
+        );
         let uniform = wgpu::BufferBindingType::Uniform;
         let storage = wgpu::BufferBindingType::Storage { read_only: true };
         let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {

@@ -2,7 +2,7 @@
 //! floats.
 
 use super::context::{GpuContext, GpuError};
-use super::raster::{GpuMesh, RenderTargets};
+use super::raster::{camera_shader, GpuMesh, RenderTargets};
 use crate::geometry::{Intrinsics, Pose};
 use crate::render::{CameraUniform, Culling, PoseUniform};
 
@@ -54,16 +54,11 @@ impl RasterBackward {
     /// Pipelines and buffers for `width` x `height` renders.
     pub fn new(ctx: &GpuContext, width: u32, height: u32) -> Self {
         let device = &ctx.device;
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("raster_backward.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(
-                concat!(
-                    include_str!("../../shaders/camera.wgsl"),
-                    include_str!("../../shaders/raster_backward.wgsl")
-                )
-                .into(),
-            ),
-        });
+        let module = camera_shader(
+            device,
+            "raster_backward.wgsl",
+            include_str!("../../shaders/raster_backward.wgsl"),
+        );
         let buf = |binding, ty| wgpu::BindGroupLayoutEntry {
             binding,
             visibility: wgpu::ShaderStages::COMPUTE,
