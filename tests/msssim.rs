@@ -201,7 +201,12 @@ fn cpu_matches_oracles() {
                 l.case.name
             );
             let forward_only = target.ms_ssim(&l.x, v).expect("valid image");
-            assert_eq!(value, forward_only);
+            // The forward pass sums only the lit windows (the rest from a table): equal up to
+            // the order of the sums.
+            assert!(
+                (value - forward_only).abs() < 1e-12,
+                "{value} vs {forward_only}"
+            );
             let err = rel_l2(&grad, &l.grad(v));
             assert!(
                 err <= 1e-3,
@@ -433,4 +438,48 @@ fn gpu_rejects_bad_requests_with_errors() {
         .unwrap_or_else(|e| panic!("{e}"));
     let wrong_size = pollster::block_on(ms.score(ctx, &batch)).expect_err("tile size mismatch");
     assert!(wrong_size.to_string().contains("161x171"), "{wrong_size}");
+}
+
+/// `img` with every pixel outside the disc (centre row, col; radius) set to zero.
+fn disc(mut img: Vec<f32>, h: usize, w: usize, centre: (f32, f32), radius: f32) -> Vec<f32> {
+    for (i, v) in img.iter_mut().enumerate() {
+        let (row, col) = ((i / w % h) as f32, (i % w) as f32);
+        if (row - centre.0).hypot(col - centre.1) > radius {
+            *v = 0.0;
+        }
+    }
+    img
+}
+
+#[test]
+fn lit_window_forward_equals_the_whole_map() {
+    // Odd sizes, so that every pooling pads; objects in the middle, on a corner and an edge, a
+    // single pixel and nothing at all.
+    let (h, w) = (181, 243);
+    let y = disc(synthetic(h, w, 3), h, w, (90.0, 120.0), 60.0);
+    let target = Target::new(&y, h, w).expect("valid target");
+    let renders = [
+        disc(synthetic(h, w, 4), h, w, (80.0, 130.0), 50.0),
+        disc(synthetic(h, w, 5), h, w, (0.0, 0.0), 40.0),
+        disc(synthetic(h, w, 6), h, w, (180.0, 100.0), 30.0),
+        disc(synthetic(h, w, 7), h, w, (33.0, 201.0), 0.5),
+        vec![0.0; CHANNELS * h * w],
+    ];
+    let images: Vec<&[f32]> = renders.iter().map(Vec::as_slice).collect();
+    for v in Variant::ALL {
+        let (gpu_values, _) = gpu_eval(v, &y, &images, h, w);
+        for (i, x) in renders.iter().enumerate() {
+            let lit = target.ms_ssim(x, v).expect("valid image");
+            let (whole, _) = target.ms_ssim_grad(x, v).expect("valid image");
+            assert!(
+                (lit - whole).abs() < 1e-12,
+                "{v} render {i}: lit window {lit} vs whole map {whole}"
+            );
+            assert!(
+                (lit - f64::from(gpu_values[i])).abs() < 1e-5,
+                "{v} render {i}: CPU {lit} vs GPU {}",
+                gpu_values[i]
+            );
+        }
+    }
 }

@@ -196,9 +196,16 @@ struct TargetLevel {
     mu_y: Vec<f64>,
     /// Blur of y² minus mu_y², `[3][hv][wv]`.
     sigma_yy: Vec<f64>,
+    /// Per channel, the summed-area table of this level's term (cs, or ssim at the last level)
+    /// against a blank x (all zeros): where no window pixel of x is lit, the term is this.
+    blank: Vec<Vec<f64>>,
 }
 
 /// A fixed target image, ready to be compared with any number of rendered images.
+///
+/// [`Target::ms_ssim`] evaluates the maps only where the rendered image is lit: a valid-map pixel
+/// whose window holds only zeros of x has the blank term, summed from a table. That is exact, and
+/// makes the cost follow the rendered object's bounding box instead of the image.
 pub struct Target {
     dims: [LevelDims; LEVELS],
     gauss: [f64; WIN],
@@ -240,6 +247,139 @@ fn pixel_terms(mu_x: f64, e_xx: f64, e_xy: f64, mu_y: f64, sigma_yy: f64) -> Pix
         d_cs,
         d_ssim,
     }
+}
+
+/// Rows `r0..r1` and columns `c0..c1` of a plane (half-open).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Window {
+    r0: usize,
+    r1: usize,
+    c0: usize,
+    c1: usize,
+}
+
+impl Window {
+    /// The whole valid map of a level.
+    fn valid(d: LevelDims) -> Self {
+        Self::image(LevelDims {
+            h: d.hv(),
+            w: d.wv(),
+        })
+    }
+
+    /// The whole image of a level.
+    fn image(d: LevelDims) -> Self {
+        Self {
+            r0: 0,
+            r1: d.h,
+            c0: 0,
+            c1: d.w,
+        }
+    }
+
+    fn rows(self) -> usize {
+        self.r1 - self.r0
+    }
+
+    fn cols(self) -> usize {
+        self.c1 - self.c0
+    }
+
+    fn is_empty(self) -> bool {
+        self.r0 >= self.r1 || self.c0 >= self.c1
+    }
+
+    /// The bounding box of the pixels of a `[3][h][w]` image that are not zero in some channel
+    /// (None when all are zero).
+    fn support(img: &[f64], d: LevelDims) -> Option<Self> {
+        let mut b: Option<Self> = None;
+        for plane in img.chunks_exact(d.h * d.w) {
+            for (row, line) in plane.chunks_exact(d.w).enumerate() {
+                let Some(first) = line.iter().position(|&v| v != 0.0) else {
+                    continue;
+                };
+                let last = line.iter().rposition(|&v| v != 0.0).unwrap_or(first);
+                let w = b.get_or_insert(Self {
+                    r0: row,
+                    r1: row + 1,
+                    c0: first,
+                    c1: last + 1,
+                });
+                w.r0 = w.r0.min(row);
+                w.r1 = w.r1.max(row + 1);
+                w.c0 = w.c0.min(first);
+                w.c1 = w.c1.max(last + 1);
+            }
+        }
+        b
+    }
+
+    /// The cells of the next level that pixels of this window are pooled into ([`pool_parent`]).
+    fn pooled(self, d: LevelDims) -> Self {
+        let (ph, pw) = (d.h % 2, d.w % 2);
+        Self {
+            r0: (self.r0 + ph) / 2,
+            r1: (self.r1 - 1 + ph) / 2 + 1,
+            c0: (self.c0 + pw) / 2,
+            c1: (self.c1 - 1 + pw) / 2 + 1,
+        }
+    }
+
+    /// The valid-map pixels whose 11x11 window overlaps this window of the image.
+    fn touching(self, d: LevelDims) -> Self {
+        Self {
+            r0: self.r0.saturating_sub(WIN - 1),
+            r1: self.r1.min(d.hv()),
+            c0: self.c0.saturating_sub(WIN - 1),
+            c1: self.c1.min(d.wv()),
+        }
+    }
+
+    /// The image pixels that the valid-map pixels of this window read: 10 more rows and columns.
+    fn read(self) -> Self {
+        Self {
+            r1: self.r1 + WIN - 1,
+            c1: self.c1 + WIN - 1,
+            ..self
+        }
+    }
+
+    /// This window of one `[h][w]` plane, as a plane of its own.
+    fn crop(self, plane: &[f64], d: LevelDims) -> Vec<f64> {
+        (self.r0..self.r1)
+            .flat_map(|row| &plane[row * d.w + self.c0..row * d.w + self.c1])
+            .copied()
+            .collect()
+    }
+
+    /// This window's size as a level's.
+    fn dims(self) -> LevelDims {
+        LevelDims {
+            h: self.rows(),
+            w: self.cols(),
+        }
+    }
+}
+
+/// A summed-area table of a `[hv][wv]` map: `sat[(r * (wv + 1)) + c]` is the sum of rows `< r`,
+/// columns `< c`.
+fn summed_area(map: &[f64], d: LevelDims) -> Vec<f64> {
+    let (hv, wv) = (d.hv(), d.wv());
+    let mut sat = vec![0.0; (hv + 1) * (wv + 1)];
+    for row in 0..hv {
+        let mut line = 0.0;
+        for col in 0..wv {
+            line += map[row * wv + col];
+            sat[(row + 1) * (wv + 1) + col + 1] = sat[row * (wv + 1) + col + 1] + line;
+        }
+    }
+    sat
+}
+
+/// The sum of a map over a window from its summed-area table.
+fn window_sum(sat: &[f64], d: LevelDims, win: Window) -> f64 {
+    let at = |r: usize, c: usize| sat[r * (d.wv() + 1) + c];
+    at(win.r1, win.c1) - at(win.r0, win.c1) - at(win.r1, win.c0) + at(win.r0, win.c0)
 }
 
 /// Valid separable blur of one `h` x `w` plane: horizontal into `[h][wv]`, then vertical into
@@ -301,14 +441,17 @@ fn blur_transposed(map: &[f64], d: LevelDims, gauss: &[f64; WIN]) -> Vec<f64> {
     out
 }
 
-/// 2x2 average pooling of all channels with padding (h%2, w%2) counted as zeros (`msssim_pool.wgsl`).
-fn pool(src: &[f64], d: LevelDims) -> Vec<f64> {
+/// 2x2 average pooling of all channels with padding (h%2, w%2) counted as zeros (`msssim_pool.wgsl`),
+/// for the cells that pixels of `win` fall into; the other cells are zero, as they are when the
+/// image is zero outside `win`.
+fn pool(src: &[f64], d: LevelDims, win: Window) -> Vec<f64> {
     let n = d.pooled();
     let (ph, pw) = (d.h % 2, d.w % 2);
+    let cells = win.pooled(d);
     let mut dst = vec![0.0; CHANNELS * n.h * n.w];
     for c in 0..CHANNELS {
-        for row in 0..n.h {
-            for col in 0..n.w {
+        for row in cells.r0..cells.r1 {
+            for col in cells.c0..cells.c1 {
                 let mut sum = 0.0;
                 for a in 0..2 {
                     for b in 0..2 {
@@ -387,11 +530,29 @@ fn relu_pow(v: f64, e: f64) -> f64 {
     }
 }
 
+/// Which valid-map pixels a forward pass evaluates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Extent {
+    /// Every one, as the WGSL kernels do (the gradient needs the whole pyramid).
+    Whole,
+    /// Those whose window overlaps the bounding box of the lit pixels of x.
+    Lit,
+}
+
 /// A rendered image's pyramid and per-level means.
 struct Forward {
     /// `xs[l]` is `[3][h_l][w_l]`.
     xs: Vec<Vec<f64>>,
     means: [[f64; CHANNELS]; LEVELS],
+}
+
+/// The term a valid-map pixel adds to its level's mean: cs, or ssim at the last level.
+fn level_term(l: usize, p: &PixelTerms) -> f64 {
+    if l == LEVELS - 1 {
+        p.ssim
+    } else {
+        p.cs
+    }
 }
 
 /// Blurred moments of one channel of x against the target at one level: (mu_x, e_xx, e_xy).
@@ -412,24 +573,38 @@ impl Target {
         let gauss = gaussian();
         let mut ys = vec![to_f64(y, height, width)?];
         for l in 1..LEVELS {
-            ys.push(pool(&ys[l - 1], dims[l - 1]));
+            ys.push(pool(&ys[l - 1], dims[l - 1], Window::image(dims[l - 1])));
         }
         let levels = ys
             .into_iter()
             .zip(dims)
-            .map(|(y, d)| {
+            .enumerate()
+            .map(|(l, (y, d))| {
                 let plane = d.h * d.w;
                 let mut mu_y = Vec::with_capacity(CHANNELS * d.hv() * d.wv());
                 let mut sigma_yy = Vec::with_capacity(CHANNELS * d.hv() * d.wv());
+                let mut blank = Vec::with_capacity(CHANNELS);
                 for c in 0..CHANNELS {
                     let yc = &y[c * plane..(c + 1) * plane];
                     let yy: Vec<f64> = yc.iter().map(|v| v * v).collect();
                     let mu = blur_valid(yc, d, &gauss);
                     let e_yy = blur_valid(&yy, d, &gauss);
-                    sigma_yy.extend(mu.iter().zip(&e_yy).map(|(m, e)| e - m * m));
+                    let sigma: Vec<f64> = mu.iter().zip(&e_yy).map(|(m, e)| e - m * m).collect();
+                    let terms: Vec<f64> = mu
+                        .iter()
+                        .zip(&sigma)
+                        .map(|(&m, &s)| level_term(l, &pixel_terms(0.0, 0.0, 0.0, m, s)))
+                        .collect();
+                    blank.push(summed_area(&terms, d));
+                    sigma_yy.extend(sigma);
                     mu_y.extend(mu);
                 }
-                TargetLevel { y, mu_y, sigma_yy }
+                TargetLevel {
+                    y,
+                    mu_y,
+                    sigma_yy,
+                    blank,
+                }
             })
             .collect();
         Ok(Self {
@@ -441,7 +616,7 @@ impl Target {
 
     /// MS-SSIM of a `[3][h][w]` rendered image against this target.
     pub fn ms_ssim(&self, x: &[f32], variant: Variant) -> Result<f64, MsSsimError> {
-        let fwd = self.forward(x)?;
+        let fwd = self.forward(x, Extent::Lit)?;
         Ok(combine(variant, &fwd.means).0)
     }
 
@@ -451,7 +626,7 @@ impl Target {
         x: &[f32],
         variant: Variant,
     ) -> Result<(f64, Vec<f64>), MsSsimError> {
-        let fwd = self.forward(x)?;
+        let fwd = self.forward(x, Extent::Whole)?;
         let (value, coef) = combine(variant, &fwd.means);
         // From the coarsest level down: each level adds its own term to the unpooled gradient of
         // the level below it (kernels `level_grad` then `grad`, level 4 first).
@@ -510,30 +685,45 @@ impl Target {
         out
     }
 
-    fn forward(&self, x: &[f32]) -> Result<Forward, MsSsimError> {
+    fn forward(&self, x: &[f32], extent: Extent) -> Result<Forward, MsSsimError> {
         let d0 = self.dims[0];
         let mut xs = vec![to_f64(x, d0.h, d0.w)?];
-        for l in 1..LEVELS {
-            xs.push(pool(&xs[l - 1], self.dims[l - 1]));
-        }
+        let mut lit = match extent {
+            Extent::Whole => Some(Window::image(d0)),
+            Extent::Lit => Window::support(&xs[0], d0),
+        };
         let mut means = [[0.0; CHANNELS]; LEVELS];
         for (l, d) in self.dims.iter().copied().enumerate() {
+            if l > 0 {
+                let below = self.dims[l - 1];
+                let next = lit.map_or_else(
+                    || vec![0.0; CHANNELS * d.h * d.w],
+                    |w| pool(&xs[l - 1], below, w),
+                );
+                xs.push(next);
+                lit = lit.map(|w| w.pooled(below));
+            }
             let t = &self.levels[l];
             let (plane, vplane) = (d.h * d.w, d.hv() * d.wv());
+            let valid = lit.map(|w| w.touching(d)).filter(|w| !w.is_empty());
             for c in 0..CHANNELS {
-                let x = &xs[l][c * plane..(c + 1) * plane];
-                let y = &t.y[c * plane..(c + 1) * plane];
-                let [mu_x, e_xx, e_xy] = moments(x, y, d, &self.gauss);
-                let mut sum = 0.0;
-                for i in 0..vplane {
-                    let p = pixel_terms(
-                        mu_x[i],
-                        e_xx[i],
-                        e_xy[i],
-                        t.mu_y[c * vplane + i],
-                        t.sigma_yy[c * vplane + i],
-                    );
-                    sum += if l == LEVELS - 1 { p.ssim } else { p.cs };
+                let blank = &t.blank[c];
+                let mut sum = window_sum(blank, d, Window::valid(d));
+                if let Some(v) = valid {
+                    let read = v.read();
+                    let x = read.crop(&xs[l][c * plane..(c + 1) * plane], d);
+                    let y = read.crop(&t.y[c * plane..(c + 1) * plane], d);
+                    let [mu_x, e_xx, e_xy] = moments(&x, &y, read.dims(), &self.gauss);
+                    sum -= window_sum(blank, d, v);
+                    for row in 0..v.rows() {
+                        for col in 0..v.cols() {
+                            let i = row * v.cols() + col;
+                            let at = c * vplane + (v.r0 + row) * d.wv() + v.c0 + col;
+                            let p =
+                                pixel_terms(mu_x[i], e_xx[i], e_xy[i], t.mu_y[at], t.sigma_yy[at]);
+                            sum += level_term(l, &p);
+                        }
+                    }
                 }
                 means[l][c] = sum / vplane as f64;
             }
