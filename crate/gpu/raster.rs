@@ -151,16 +151,38 @@ impl RenderTargets {
     pub async fn read(
         &self,
         ctx: &GpuContext,
-        mut encoder: wgpu::CommandEncoder,
+        encoder: wgpu::CommandEncoder,
         readers: &TargetReaders,
     ) -> Result<TargetImages, GpuError> {
+        self.submit_with_copy(ctx, encoder, readers);
+        readers.collect(ctx, self.layout).await
+    }
+
+    /// Submits `encoder` with the copies of both atlases into `readers`, without waiting: the
+    /// caller works on the previous batch meanwhile and then calls [`TargetReaders::collect`].
+    pub fn submit_with_copy(
+        &self,
+        ctx: &GpuContext,
+        mut encoder: wgpu::CommandEncoder,
+        readers: &TargetReaders,
+    ) {
         readers.rgb.encode(&mut encoder, &self.rgb);
         readers.sem.encode(&mut encoder, &self.sem);
         ctx.queue.submit([encoder.finish()]);
+    }
+}
+
+impl TargetReaders {
+    /// Waits for the submitted copies and takes the bytes out of the staging buffers.
+    pub async fn collect(
+        &self,
+        ctx: &GpuContext,
+        layout: AtlasLayout,
+    ) -> Result<TargetImages, GpuError> {
         Ok(TargetImages {
-            rgb: readers.rgb.read(ctx).await?,
-            sem: readers.sem.read(ctx).await?,
-            layout: self.layout,
+            rgb: self.rgb.read(ctx).await?,
+            sem: self.sem.read(ctx).await?,
+            layout,
         })
     }
 }
@@ -176,6 +198,14 @@ impl TargetImages {
             rgb: self.rgb.texels(x0, y0, w, h),
             sem: self.sem.texels(x0, y0, w, h),
         }
+    }
+
+    /// Tile `i` as planar `[3][h][w]` RGB and semantic images: what the CPU loss reads, in one pass
+    /// over the bytes.
+    pub fn tile_planar(&self, i: u32) -> [Vec<f32>; 2] {
+        let (x0, y0) = self.layout.origin(i);
+        let (w, h) = (self.layout.tile_width, self.layout.tile_height);
+        [&self.rgb, &self.sem].map(|img| img.planar(x0, y0, w, h))
     }
 }
 

@@ -115,6 +115,25 @@ impl TextureReadback {
 }
 
 impl PaddedImage {
+    /// The first 3 channels of the `[f32; 4]` texels of the rectangle at (x0, y0) of `width` x
+    /// `height`, planar `[3][height][width]`.
+    pub fn planar(&self, x0: u32, y0: u32, width: u32, height: u32) -> Vec<f32> {
+        let (w, n) = (width as usize, (width * height) as usize);
+        let mut out = vec![0.0f32; 3 * n];
+        for row in 0..height as usize {
+            let start = (y0 as usize + row) * self.padded_row + x0 as usize * self.texel;
+            let texels = self.bytes[start..start + w * self.texel].chunks_exact(self.texel);
+            for (col, bytes) in texels.enumerate() {
+                // The staging copy has no alignment guarantee for f32 reads.
+                let t: [f32; 4] = bytemuck::pod_read_unaligned(&bytes[..16]);
+                for c in 0..3 {
+                    out[c * n + row * w + col] = t[c];
+                }
+            }
+        }
+        out
+    }
+
     /// The texels of the rectangle at (x0, y0) of `width` x `height`, row-major, unpadded.
     pub fn texels<T: bytemuck::Pod>(&self, x0: u32, y0: u32, width: u32, height: u32) -> Vec<T> {
         let mut out = Vec::with_capacity((width * height) as usize);

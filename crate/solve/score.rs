@@ -23,6 +23,10 @@ use glam::{DMat3, DVec3};
 /// tab (and lavapipe) can allocate.
 const ATLAS_BUDGET: u64 = 128 << 20;
 
+/// The same for the hybrid scorer, which copies every batch to the CPU: small enough that the copy
+/// stays in cache and the adapter renders the next batch while the cores score this one.
+const HYBRID_ATLAS_BUDGET: u64 = 8 << 20;
+
 /// What a scorer needs besides the device: mesh, camera, translation, target and loss weights.
 #[derive(Debug, Clone)]
 pub struct ScoreSetup<'a> {
@@ -50,10 +54,10 @@ impl ScoreSetup<'_> {
     }
 }
 
-/// Poses per batch: as many tiles as fit `ATLAS_BUDGET`.
-fn batch_size(setup: &ScoreSetup<'_>) -> u32 {
+/// Poses per batch: as many tiles as fit `budget` bytes of one atlas.
+fn batch_size(setup: &ScoreSetup<'_>, budget: u64) -> u32 {
     let pixels = u64::from(setup.target.width) * u64::from(setup.target.height);
-    (ATLAS_BUDGET / (pixels * 16)).clamp(1, 1024) as u32
+    (budget / (pixels * 16)).clamp(1, 1024) as u32
 }
 
 /// The MS-SSIM kernels of the RGB group and, when the target has one, the semantic group.
@@ -138,7 +142,7 @@ pub struct GpuScorer<'a>(GpuLoss<'a>);
 impl<'a> GpuScorer<'a> {
     /// Uploads the mesh and the target and builds the pipelines.
     pub fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
-        let tiles = batch_size(&setup);
+        let tiles = batch_size(&setup, ATLAS_BUDGET);
         Ok(Self(GpuLoss::new(ctx, setup, tiles)?))
     }
 
@@ -307,14 +311,14 @@ impl CpuLoss {
         })
     }
 
-    fn loss(&self, setup: &ScoreSetup<'_>, img: &Rendered) -> Result<f32, Error> {
+    /// The loss of a render given as planar `[3][h][w]` RGB and semantic images.
+    fn loss(&self, setup: &ScoreSetup<'_>, [rgb, sem]: &[Vec<f32>; 2]) -> Result<f32, Error> {
         let variant = setup.config.variant;
-        let ms = |t: &Target, px: &[[f32; 4]]| -> Result<f32, Error> {
-            Ok(t.ms_ssim(&planar(px), variant)? as f32)
-        };
-        let rgb = ms(&self.rgb, &img.rgb)?;
-        let sem = self.sem.as_ref().map(|t| ms(t, &img.sem)).transpose()?;
-        Ok(setup.loss(rgb, sem))
+        let ms =
+            |t: &Target, x: &[f32]| -> Result<f32, Error> { Ok(t.ms_ssim(x, variant)? as f32) };
+        let ms_rgb = ms(&self.rgb, rgb)?;
+        let ms_sem = self.sem.as_ref().map(|t| ms(t, sem)).transpose()?;
+        Ok(setup.loss(ms_rgb, ms_sem))
     }
 }
 
@@ -338,7 +342,7 @@ impl<'a> HybridScorer<'a> {
             ctx,
             setup.target.width,
             setup.target.height,
-            batch_size(&setup),
+            batch_size(&setup, HYBRID_ATLAS_BUDGET),
         )?;
         Ok(Self {
             ctx,
@@ -352,29 +356,50 @@ impl<'a> HybridScorer<'a> {
     }
 }
 
-impl Scorer for HybridScorer<'_> {
-    async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
+impl HybridScorer<'_> {
+    /// Records and submits the render of `rotations` and the copy of the atlases; returns at once.
+    async fn submit(&self, rotations: &[DMat3]) -> Result<(), Error> {
         let ctx = self.ctx;
+        let poses: Vec<Pose> = rotations
+            .iter()
+            .map(|&r| Pose { r, t: self.setup.t })
+            .collect();
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        ctx.scoped(|| {
+            self.raster.encode(
+                ctx,
+                &mut enc,
+                &self.mesh,
+                &self.setup.k,
+                &poses,
+                &self.targets,
+            )
+        })
+        .await??;
+        self.targets.submit_with_copy(ctx, enc, &self.readers);
+        Ok(())
+    }
+}
+
+impl Scorer for HybridScorer<'_> {
+    /// Pipelined: the adapter renders batch k + 1 while the CPU cores score batch k.
+    async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
         let mut out = Vec::with_capacity(rotations.len());
-        for chunk in rotations.chunks(self.targets.layout.capacity as usize) {
-            let poses: Vec<Pose> = chunk.iter().map(|&r| Pose { r, t: self.setup.t }).collect();
-            let mut enc = ctx.device.create_command_encoder(&Default::default());
-            ctx.scoped(|| {
-                self.raster.encode(
-                    ctx,
-                    &mut enc,
-                    &self.mesh,
-                    &self.setup.k,
-                    &poses,
-                    &self.targets,
-                )
-            })
-            .await??;
-            let images = self.targets.read(ctx, enc, &self.readers).await?;
+        let chunks: Vec<&[DMat3]> = rotations
+            .chunks(self.targets.layout.capacity as usize)
+            .collect();
+        if let Some(first) = chunks.first() {
+            self.submit(first).await?;
+        }
+        for (k, chunk) in chunks.iter().enumerate() {
+            let images = self.readers.collect(self.ctx, self.targets.layout).await?;
+            if let Some(next) = chunks.get(k + 1) {
+                self.submit(next).await?;
+            }
             let tiles: Vec<u32> = (0..chunk.len() as u32).collect();
             let (loss, setup) = (&self.loss, &self.setup);
             out.extend(crate::parallel::map(&tiles, |&i| {
-                loss.loss(setup, &images.tile(i))
+                loss.loss(setup, &images.tile_planar(i))
             })?);
         }
         Ok(out)
@@ -444,6 +469,10 @@ impl GradientScorer for CpuScorer<'_> {
 
 impl Scorer for CpuScorer<'_> {
     async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
-        crate::parallel::map(rotations, |&r| self.loss.loss(&self.setup, &self.render(r)))
+        crate::parallel::map(rotations, |&r| {
+            let img = self.render(r);
+            self.loss
+                .loss(&self.setup, &[planar(&img.rgb), planar(&img.sem)])
+        })
     }
 }
