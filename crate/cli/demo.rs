@@ -22,7 +22,7 @@ pub(crate) struct DemoArgs {
     out: PathBuf,
     #[command(flatten)]
     model: ModelArgs,
-    /// Search configuration: fast or paper.
+    /// Search configuration: fast, paper or a JSON file (the "config" of a --json result).
     #[arg(long, default_value = "fast")]
     config: String,
     /// Who renders and scores.

@@ -23,7 +23,8 @@ pub(crate) struct EstimateArgs {
     /// Query image id (RGB).
     #[arg(long)]
     query: u32,
-    /// Search configuration: paper (4200 candidates at 360x480) or fast (coarse-to-fine).
+    /// Search configuration: paper (4200 candidates at 360x480), fast (coarse-to-fine) or a JSON
+    /// file (the "config" object of a --json result).
     #[arg(long, default_value = "fast")]
     config: String,
     /// Rasterizer and loss: gpu or cpu (the CPU twins; slow).

@@ -42,7 +42,7 @@ pub(crate) struct EvalArgs {
     /// paper (GT masks and translation) or product (only what a user has).
     #[arg(long, default_value = "paper")]
     protocol: String,
-    /// Search configuration: paper or fast.
+    /// Search configuration: paper, fast or a JSON file (the "config" of a --json result).
     #[arg(long, default_value = "paper")]
     config: String,
     /// Reference depth folder.

@@ -103,12 +103,44 @@ impl SearchConfig {
         }
     }
 
-    /// A configuration by name.
+    /// A configuration by name, or read from a JSON file (the `config` object that `estimate
+    /// --json` and `eval --json` write), so that any reported result can be rerun exactly.
     pub fn named(name: &str) -> Result<Self, String> {
         match name {
             "paper" => Ok(Self::paper()),
             "fast" => Ok(Self::fast()),
-            _ => Err(format!("unknown config {name:?}: use paper or fast")),
+            path if path.ends_with(".json") => {
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| format!("cannot read the config file {path}: {e}"))?;
+                serde_json::from_str(&text).map_err(|e| {
+                    format!("{path} is not a search configuration (as `estimate --json` writes under \"config\"): {e}")
+                })
+            }
+            _ => Err(format!(
+                "unknown config {name:?}: use paper, fast or a JSON file (FILE.json)"
+            )),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_config_reads_back_from_its_json() {
+        let dir = std::env::temp_dir().join(format!("refpose-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("fast.json");
+        let fast = SearchConfig::fast();
+        let text = serde_json::to_string(&fast).expect("serialises");
+        std::fs::write(&path, text).expect("write");
+        let path = path.to_string_lossy().into_owned();
+        assert_eq!(SearchConfig::named(&path), Ok(fast));
+        std::fs::write(&path, "{\"name\": 3}").expect("write");
+        let err = SearchConfig::named(&path).expect_err("not a config");
+        assert!(err.contains("not a search configuration"), "{err}");
+        assert!(SearchConfig::named("quick").is_err());
+        std::fs::remove_dir_all(&dir).ok();
     }
 }
