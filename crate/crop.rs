@@ -56,10 +56,11 @@ pub struct PaperCrops {
     pub crop2: Crop,
 }
 
-fn frame_rgb(frame: &Frame) -> Rgb {
-    let (w, h) = frame.rgb.dimensions();
+/// An 8-bit RGB image as floats in [0, 1].
+pub fn rgb_of(img: &image::RgbImage) -> Rgb {
+    let (w, h) = img.dimensions();
     let mut out = Rgb::new(w, h);
-    for (o, p) in out.data.iter_mut().zip(frame.rgb.pixels()) {
+    for (o, p) in out.data.iter_mut().zip(img.pixels()) {
         *o = p.0.map(|c| c as f32 / 255.0);
     }
     out
@@ -97,7 +98,7 @@ pub fn paper_crops(frame: &Frame) -> Result<PaperCrops, CropError> {
         s as f64 / w1 as f64,
     );
     let crop1 = warp_frame(
-        &frame_rgb(frame),
+        &rgb_of(&frame.rgb),
         &frame.mask,
         frame.depth.as_ref(),
         &frame.k,
@@ -128,7 +129,7 @@ pub fn product_crop(frame: &Frame, side: u32) -> Result<Crop, CropError> {
         side as f64 / box_side,
     );
     Ok(warp_frame(
-        &frame_rgb(frame),
+        &rgb_of(&frame.rgb),
         &frame.mask,
         frame.depth.as_ref(),
         &frame.k,
