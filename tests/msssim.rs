@@ -480,6 +480,40 @@ fn lit_window_forward_equals_the_whole_map() {
                 "{v} render {i}: CPU {lit} vs GPU {}",
                 gpu_values[i]
             );
+            let (lit_value, lit_grad) = target.ms_ssim_grad_lit(x, v).expect("valid image");
+            let (_, whole_grad) = target.ms_ssim_grad(x, v).expect("valid image");
+            assert!((lit_value - whole).abs() < 1e-12);
+            let bbox = lit_box(x, h, w);
+            for (p, (a, b)) in lit_grad.iter().zip(&whole_grad).enumerate() {
+                let (row, col) = (p / w % h, p % w);
+                let inside = bbox.is_some_and(|(r0, r1, c0, c1)| {
+                    (r0..r1).contains(&row) && (c0..c1).contains(&col)
+                });
+                if inside {
+                    assert!(
+                        (a - b).abs() <= 1e-12 * b.abs().max(1e-6),
+                        "{v} render {i} pixel {p}: lit {a} vs whole {b}"
+                    );
+                } else {
+                    assert_eq!(*a, 0.0, "{v} render {i} pixel {p} outside the lit box");
+                }
+            }
         }
     }
+}
+
+/// Rows r0..r1 and columns c0..c1 holding the non-zero pixels of a `[3][h][w]` image.
+fn lit_box(x: &[f32], h: usize, w: usize) -> Option<(usize, usize, usize, usize)> {
+    let lit: Vec<(usize, usize)> = (0..x.len())
+        .filter(|&p| x[p] != 0.0)
+        .map(|p| (p / w % h, p % w))
+        .collect();
+    let rows = lit.iter().map(|p| p.0);
+    let cols = lit.iter().map(|p| p.1);
+    Some((
+        rows.clone().min()?,
+        rows.max()? + 1,
+        cols.clone().min()?,
+        cols.max()? + 1,
+    ))
 }

@@ -543,6 +543,8 @@ enum Extent {
 struct Forward {
     /// `xs[l]` is `[3][h_l][w_l]`.
     xs: Vec<Vec<f64>>,
+    /// The box of each level that holds the lit pixels (the whole image for [`Extent::Whole`]).
+    lit: [Option<Window>; LEVELS],
     means: [[f64; CHANNELS]; LEVELS],
 }
 
@@ -626,10 +628,32 @@ impl Target {
         x: &[f32],
         variant: Variant,
     ) -> Result<(f64, Vec<f64>), MsSsimError> {
-        let fwd = self.forward(x, Extent::Whole)?;
+        self.gradient(x, variant, Extent::Whole)
+    }
+
+    /// MS-SSIM and its gradient on the bounding box of the lit pixels of x (zero outside it), at a
+    /// cost that follows that box: what a pose gradient needs, as only lit (covered) pixels move
+    /// with the pose. Inside the box it equals [`Target::ms_ssim_grad`].
+    pub fn ms_ssim_grad_lit(
+        &self,
+        x: &[f32],
+        variant: Variant,
+    ) -> Result<(f64, Vec<f64>), MsSsimError> {
+        self.gradient(x, variant, Extent::Lit)
+    }
+
+    fn gradient(
+        &self,
+        x: &[f32],
+        variant: Variant,
+        extent: Extent,
+    ) -> Result<(f64, Vec<f64>), MsSsimError> {
+        let fwd = self.forward(x, extent)?;
         let (value, coef) = combine(variant, &fwd.means);
         // From the coarsest level down: each level adds its own term to the unpooled gradient of
-        // the level below it (kernels `level_grad` then `grad`, level 4 first).
+        // the level below it (kernels `level_grad` then `grad`, level 4 first). Every window that
+        // holds a lit pixel overlaps the lit box, so the windows of `touching` give the lit
+        // pixels their whole gradient.
         let mut dx_coarse: Vec<f64> = Vec::new();
         for l in (0..LEVELS).rev() {
             let d = self.dims[l];
@@ -637,34 +661,41 @@ impl Target {
             let (plane, vplane) = (d.h * d.w, d.hv() * d.wv());
             let coarse_plane = d.pooled().h * d.pooled().w;
             let mut dx = vec![0.0; CHANNELS * plane];
+            let Some((lit, v)) = fwd.lit[l]
+                .map(|w| (w, w.touching(d)))
+                .filter(|(_, v)| !v.is_empty())
+            else {
+                dx_coarse = dx;
+                continue;
+            };
+            let read = v.read();
             for c in 0..CHANNELS {
-                let x = &fwd.xs[l][c * plane..(c + 1) * plane];
-                let y = &t.y[c * plane..(c + 1) * plane];
-                let [mu_x, e_xx, e_xy] = moments(x, y, d, &self.gauss);
+                let x = read.crop(&fwd.xs[l][c * plane..(c + 1) * plane], d);
+                let y = read.crop(&t.y[c * plane..(c + 1) * plane], d);
+                let [mu_x, e_xx, e_xy] = moments(&x, &y, read.dims(), &self.gauss);
                 let scale = coef[l][c] / vplane as f64;
-                let mut gmap = [vec![0.0; vplane], vec![0.0; vplane], vec![0.0; vplane]];
-                for i in 0..vplane {
-                    let p = pixel_terms(
-                        mu_x[i],
-                        e_xx[i],
-                        e_xy[i],
-                        t.mu_y[c * vplane + i],
-                        t.sigma_yy[c * vplane + i],
-                    );
-                    let d_term = if l == LEVELS - 1 { p.d_ssim } else { p.d_cs };
-                    for q in 0..3 {
-                        gmap[q][i] = scale * d_term[q];
+                let mut gmap = [0; 3].map(|_| vec![0.0; v.rows() * v.cols()]);
+                for row in 0..v.rows() {
+                    for col in 0..v.cols() {
+                        let i = row * v.cols() + col;
+                        let at = c * vplane + (v.r0 + row) * d.wv() + v.c0 + col;
+                        let p = pixel_terms(mu_x[i], e_xx[i], e_xy[i], t.mu_y[at], t.sigma_yy[at]);
+                        let d_term = if l == LEVELS - 1 { p.d_ssim } else { p.d_cs };
+                        for q in 0..3 {
+                            gmap[q][i] = scale * d_term[q];
+                        }
                     }
                 }
-                let [g_mu, g_xx, g_xy] = gmap.map(|m| blur_transposed(&m, d, &self.gauss));
-                for row in 0..d.h {
-                    for col in 0..d.w {
-                        let i = row * d.w + col;
-                        let mut v = g_mu[i] + 2.0 * x[i] * g_xx[i] + y[i] * g_xy[i];
+                let [g_mu, g_xx, g_xy] =
+                    gmap.map(|m| blur_transposed(&m, read.dims(), &self.gauss));
+                for row in lit.r0..lit.r1 {
+                    for col in lit.c0..lit.c1 {
+                        let i = (row - read.r0) * read.cols() + col - read.c0;
+                        let mut g = g_mu[i] + 2.0 * x[i] * g_xx[i] + y[i] * g_xy[i];
                         if l + 1 < LEVELS {
-                            v += 0.25 * dx_coarse[c * coarse_plane + pool_parent(row, col, d)];
+                            g += 0.25 * dx_coarse[c * coarse_plane + pool_parent(row, col, d)];
                         }
-                        dx[c * plane + i] = v;
+                        dx[c * plane + row * d.w + col] = g;
                     }
                 }
             }
@@ -693,6 +724,7 @@ impl Target {
             Extent::Lit => Window::support(&xs[0], d0),
         };
         let mut means = [[0.0; CHANNELS]; LEVELS];
+        let mut lits = [None; LEVELS];
         for (l, d) in self.dims.iter().copied().enumerate() {
             if l > 0 {
                 let below = self.dims[l - 1];
@@ -703,6 +735,7 @@ impl Target {
                 xs.push(next);
                 lit = lit.map(|w| w.pooled(below));
             }
+            lits[l] = lit;
             let t = &self.levels[l];
             let (plane, vplane) = (d.h * d.w, d.hv() * d.wv());
             let valid = lit.map(|w| w.touching(d)).filter(|w| !w.is_empty());
@@ -728,7 +761,11 @@ impl Target {
                 means[l][c] = sum / vplane as f64;
             }
         }
-        Ok(Forward { xs, means })
+        Ok(Forward {
+            xs,
+            lit: lits,
+            means,
+        })
     }
 }
 

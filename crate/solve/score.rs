@@ -444,13 +444,15 @@ impl GradientScorer for CpuScorer<'_> {
         let (w_rgb, w_sem) = self.setup.weights();
         let plane = img.rgb.len();
         let mut d_attr = vec![0.0f32; 6 * plane];
-        let (ms_rgb, g_rgb) = self.loss.rgb.ms_ssim_grad(&planar(&img.rgb), variant)?;
+        // Only covered pixels carry a pose gradient, and the lit box holds all of them but
+        // covered pixels of pure black at its edge, whose triangles (black corners) have none.
+        let (ms_rgb, g_rgb) = self.loss.rgb.ms_ssim_grad_lit(&planar(&img.rgb), variant)?;
         for (d, g) in d_attr[..3 * plane].iter_mut().zip(&g_rgb) {
             *d = -w_rgb * *g as f32;
         }
         let mut ms_sem = None;
         if let (Some(t), Some(w)) = (&self.loss.sem, w_sem) {
-            let (m, g) = t.ms_ssim_grad(&planar(&img.sem), variant)?;
+            let (m, g) = t.ms_ssim_grad_lit(&planar(&img.sem), variant)?;
             for (d, g) in d_attr[3 * plane..].iter_mut().zip(&g) {
                 *d = -w * *g as f32;
             }
