@@ -13,3 +13,5 @@ cargo test
 cargo build --lib --release --target wasm32-unknown-unknown
 wasm-bindgen --target web --out-dir www/pkg target/wasm32-unknown-unknown/release/refpose.wasm
 echo "wasm: $(du -h www/pkg/refpose_bg.wasm | cut -f1) www/pkg/refpose_bg.wasm"
+# The browser build runs: the tract extractor on a sample picture in V8 (one repetition).
+node tests/bench/wasm_features.mjs 224 1

@@ -59,3 +59,16 @@ fn uniform_grid_covers_rotations_better_than_the_paper_sampler() {
     // A near-uniform grid of 4200 rotations leaves no rotation much further than ~13 degrees.
     assert!(grid.max_deg < 15.0, "{grid:?}");
 }
+
+#[test]
+fn the_fast_configurations_grid_covers_as_documented() {
+    use refpose::solve::config::Sampler;
+    use refpose::solve::SearchConfig;
+    let Sampler::Uniform { count } = SearchConfig::fast().sampler else {
+        panic!("the fast configuration samples a uniform grid");
+    };
+    let c = coverage(&uniform_grid(count), 3000, 1);
+    println!("uniform grid ({count}): {c:?}");
+    // The figures that `SearchConfig::fast` quotes (median 12, max 22 degrees).
+    assert!(c.median_deg < 12.5 && c.max_deg < 22.5, "{c:?}");
+}

@@ -13,6 +13,13 @@ if ! ls /usr/share/vulkan/icd.d/lvp_icd.*.json >/dev/null 2>&1; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq mesa-vulkan-drivers >/dev/null
 fi
 
+# Node runs the browser build's smoke test and benchmark (V8, the engine of Chromium).
+if ! command -v node >/dev/null 2>&1; then
+  echo "setup: installing nodejs"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq nodejs >/dev/null
+fi
+
 # The wasm32 target and the wasm-bindgen CLI that matches the wasm-bindgen crate (=0.2.130).
 if ! rustup target list --installed | grep -qx wasm32-unknown-unknown; then
   echo "setup: adding the wasm32-unknown-unknown target"

@@ -15,8 +15,8 @@ use std::path::PathBuf;
 /// Who renders (and, for the solver, scores).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub(crate) enum Device {
-    /// The GPU loss kernels on a hardware adapter; GPU rendering with the loss on the CPU cores on a
-    /// software one (lavapipe); the CPU twins when there is no adapter.
+    /// The GPU kernels on a hardware adapter; the CPU twins on a software one (lavapipe) or when
+    /// there is no adapter.
     Auto,
     /// wgpu (Vulkan natively) renders and scores.
     Gpu,
@@ -35,7 +35,7 @@ impl Device {
             Device::Auto => match GpuContext::new_blocking() {
                 Ok(c) => Ok(Some(c)),
                 Err(e) => {
-                    eprintln!("note: {e}\nnote: falling back to the CPU twins (slow)");
+                    eprintln!("note: {e}\nnote: falling back to the CPU twins");
                     Ok(None)
                 }
             },

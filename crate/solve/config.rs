@@ -84,20 +84,23 @@ impl SearchConfig {
         }
     }
 
-    /// The product default: the same candidates at half resolution on a sparser mesh, the best re-scored
-    /// at full resolution, then a finer local grid around the best.
+    /// The product default: a uniform grid of 1000 rotations (median / max 12 / 22 degrees from a
+    /// random rotation to the nearest) at half resolution on a mesh of every fourth pixel, the best
+    /// 24 re-scored at full resolution, then a finer local grid around the best 3 (rings at 3.5 and
+    /// 7 degrees). Sized for the search to fit 5 s on a 2-core machine without a GPU (BENCHMARKS.md).
     pub fn fast() -> Self {
         Self {
             name: "fast".into(),
+            sampler: Sampler::Uniform { count: 1000 },
             coarse: Some(Coarse {
                 halvings: 1,
-                stride: 2,
-                keep: 48,
+                stride: 4,
+                keep: 24,
             }),
             local: Some(Local {
                 seeds: 3,
-                axes: 12,
-                radius_deg: 6.0,
+                axes: 8,
+                radius_deg: 7.0,
             }),
             ..Self::paper()
         }

@@ -17,20 +17,20 @@ use crate::Error;
 pub enum Backend<'a> {
     /// wgpu renders and scores.
     Gpu(&'a GpuContext),
-    /// wgpu renders, the CPU cores score (and refine): fastest on software adapters.
+    /// wgpu renders, the CPU cores score (and refine).
     Hybrid(&'a GpuContext),
-    /// The CPU twins (slow; for tests and machines without a GPU adapter).
+    /// The CPU twins: the rasterizer and the MS-SSIM on the CPU cores.
     Cpu,
 }
 
 impl<'a> Backend<'a> {
-    /// The fastest backend for a context: the GPU loss kernels on a hardware adapter, GPU rendering with the
-    /// loss on the CPU cores on a software one (whose compute runs on one thread), the CPU twins without one.
+    /// The fastest backend for a context: the GPU kernels on a hardware adapter, the CPU twins on a
+    /// software adapter or without one. On lavapipe the loss kernels run on one thread, and a render
+    /// read back costs more than the CPU rasterizer's (BENCHMARKS.md, "Search and refinement").
     pub fn auto(ctx: Option<&'a GpuContext>) -> Self {
         match ctx {
-            Some(c) if c.adapter_info.device_type == wgpu::DeviceType::Cpu => Backend::Hybrid(c),
-            Some(c) => Backend::Gpu(c),
-            None => Backend::Cpu,
+            Some(c) if c.adapter_info.device_type != wgpu::DeviceType::Cpu => Backend::Gpu(c),
+            _ => Backend::Cpu,
         }
     }
 
