@@ -190,8 +190,8 @@ pub fn packed_offsets(dims: &[LevelDims; LEVELS]) -> ([usize; LEVELS], usize) {
 
 /// The target at every level with the statistics that do not depend on `x`.
 struct TargetLevel {
-    /// `[3][h][w]`.
-    y: Vec<f64>,
+    /// `[3][h][w]`: a box of the whole image.
+    y: Boxed,
     /// Blur of y, `[3][hv][wv]`.
     mu_y: Vec<f64>,
     /// Blur of y² minus mu_y², `[3][hv][wv]`.
@@ -212,27 +212,54 @@ pub struct Target {
     levels: Vec<TargetLevel>,
 }
 
-/// The values of one pixel of a level's maps that the loss and its gradient need.
+/// The derivatives at one pixel of a level's maps that the gradient needs.
 struct PixelTerms {
-    /// Contrast-structure term.
-    cs: f64,
-    /// Luminance term times cs.
-    ssim: f64,
     /// d(cs)/d(mu_x, e_xx, e_xy).
     d_cs: [f64; 3],
     /// d(ssim)/d(mu_x, e_xx, e_xy).
     d_ssim: [f64; 3],
 }
 
-/// cs and ssim at one pixel from the blurred moments (e_xx = blur(x²), e_xy = blur(xy)) and their
-/// derivatives; the WGSL twin is `pixel_terms` in `msssim_level.wgsl`.
-fn pixel_terms(mu_x: f64, e_xx: f64, e_xy: f64, mu_y: f64, sigma_yy: f64) -> PixelTerms {
+/// The contrast-structure and luminance ratios at one pixel, with their denominators.
+struct Ratios {
+    cs: f64,
+    den_cs: f64,
+    lum: f64,
+    den_l: f64,
+}
+
+fn ratios(mu_x: f64, e_xx: f64, e_xy: f64, mu_y: f64, sigma_yy: f64) -> Ratios {
     let sigma_xx = e_xx - mu_x * mu_x;
     let sigma_xy = e_xy - mu_x * mu_y;
     let den_cs = sigma_xx + sigma_yy + C2;
-    let cs = (2.0 * sigma_xy + C2) / den_cs;
     let den_l = mu_x * mu_x + mu_y * mu_y + C1;
-    let lum = (2.0 * mu_x * mu_y + C1) / den_l;
+    Ratios {
+        cs: (2.0 * sigma_xy + C2) / den_cs,
+        den_cs,
+        lum: (2.0 * mu_x * mu_y + C1) / den_l,
+        den_l,
+    }
+}
+
+/// The term a valid-map pixel adds to its level's mean: cs, or ssim (= lum * cs) at the last level.
+fn level_term(l: usize, mu_x: f64, e_xx: f64, e_xy: f64, mu_y: f64, sigma_yy: f64) -> f64 {
+    let r = ratios(mu_x, e_xx, e_xy, mu_y, sigma_yy);
+    if l == LEVELS - 1 {
+        r.lum * r.cs
+    } else {
+        r.cs
+    }
+}
+
+/// The derivatives of cs and ssim at one pixel from the blurred moments (e_xx = blur(x²),
+/// e_xy = blur(xy)); with [`level_term`], the WGSL twin of `pixel_terms` in `msssim_level.wgsl`.
+fn pixel_terms(mu_x: f64, e_xx: f64, e_xy: f64, mu_y: f64, sigma_yy: f64) -> PixelTerms {
+    let Ratios {
+        cs,
+        den_cs,
+        lum,
+        den_l,
+    } = ratios(mu_x, e_xx, e_xy, mu_y, sigma_yy);
     // sigma_xy = e_xy - mu_x mu_y and sigma_xx = e_xx - mu_x² carry the mu_x dependence.
     let d_cs = [
         (2.0 * mu_x * cs - 2.0 * mu_y) / den_cs,
@@ -241,12 +268,7 @@ fn pixel_terms(mu_x: f64, e_xx: f64, e_xy: f64, mu_y: f64, sigma_yy: f64) -> Pix
     ];
     let d_lum = 2.0 * (mu_y - mu_x * lum) / den_l;
     let d_ssim = [d_lum * cs + lum * d_cs[0], lum * d_cs[1], lum * d_cs[2]];
-    PixelTerms {
-        cs,
-        ssim: lum * cs,
-        d_cs,
-        d_ssim,
-    }
+    PixelTerms { d_cs, d_ssim }
 }
 
 /// Rows `r0..r1` and columns `c0..c1` of a plane (half-open).
@@ -291,7 +313,7 @@ impl Window {
 
     /// The bounding box of the pixels of a `[3][h][w]` image that are not zero in some channel
     /// (None when all are zero).
-    fn support(img: &[f64], d: LevelDims) -> Option<Self> {
+    fn support(img: &[f32], d: LevelDims) -> Option<Self> {
         let mut b: Option<Self> = None;
         for plane in img.chunks_exact(d.h * d.w) {
             for (row, line) in plane.chunks_exact(d.w).enumerate() {
@@ -342,14 +364,6 @@ impl Window {
             c1: self.c1 + WIN - 1,
             ..self
         }
-    }
-
-    /// This window of one `[h][w]` plane, as a plane of its own.
-    fn crop(self, plane: &[f64], d: LevelDims) -> Vec<f64> {
-        (self.r0..self.r1)
-            .flat_map(|row| &plane[row * d.w + self.c0..row * d.w + self.c1])
-            .copied()
-            .collect()
     }
 
     /// This window's size as a level's.
@@ -441,36 +455,79 @@ fn blur_transposed(map: &[f64], d: LevelDims, gauss: &[f64; WIN]) -> Vec<f64> {
     out
 }
 
-/// 2x2 average pooling of all channels with padding (h%2, w%2) counted as zeros (`msssim_pool.wgsl`),
-/// for the cells that pixels of `win` fall into; the other cells are zero, as they are when the
-/// image is zero outside `win`.
-fn pool(src: &[f64], d: LevelDims, win: Window) -> Vec<f64> {
-    let n = d.pooled();
-    let (ph, pw) = (d.h % 2, d.w % 2);
-    let cells = win.pooled(d);
-    let mut dst = vec![0.0; CHANNELS * n.h * n.w];
-    for c in 0..CHANNELS {
-        for row in cells.r0..cells.r1 {
-            for col in cells.c0..cells.c1 {
-                let mut sum = 0.0;
-                for a in 0..2 {
-                    for b in 0..2 {
-                        // Padded coordinates 2row+a, 2col+b; the image starts at (ph, pw).
-                        let (r, q) = (2 * row + a, 2 * col + b);
-                        if r >= ph && r - ph < d.h && q >= pw && q - pw < d.w {
-                            sum += src[(c * d.h + r - ph) * d.w + q - pw];
-                        }
-                    }
-                }
-                dst[(c * n.h + row) * n.w + col] = 0.25 * sum;
+/// One level of an image that is zero outside a window: the window's pixels, `[3][rows][cols]`.
+/// A rendered object needs only its box at every level; the target is a box of the whole image.
+struct Boxed {
+    win: Window,
+    data: Vec<f64>,
+}
+
+impl Boxed {
+    /// The pixels of `win` of a `[3][h][w]` image (`img` holds 3 * h * w values).
+    fn of(img: &[f32], d: LevelDims, win: Window) -> Self {
+        let plane = d.h * d.w;
+        let mut data = Vec::with_capacity(CHANNELS * win.rows() * win.cols());
+        for c in 0..CHANNELS {
+            for row in win.r0..win.r1 {
+                let start = c * plane + row * d.w;
+                data.extend(
+                    img[start + win.c0..start + win.c1]
+                        .iter()
+                        .map(|&v| f64::from(v)),
+                );
             }
         }
+        Self { win, data }
     }
-    dst
+
+    /// Channel `c` over the window `read` of the level, as a plane of its own (zero outside the box).
+    fn crop(&self, c: usize, read: Window) -> Vec<f64> {
+        let w = self.win;
+        let mut out = vec![0.0; read.rows() * read.cols()];
+        let (c0, c1) = (read.c0.max(w.c0), read.c1.min(w.c1));
+        if c0 < c1 {
+            for row in read.r0.max(w.r0)..read.r1.min(w.r1) {
+                let src = (c * w.rows() + row - w.r0) * w.cols();
+                let dst = (row - read.r0) * read.cols();
+                out[dst + c0 - read.c0..dst + c1 - read.c0]
+                    .copy_from_slice(&self.data[src + c0 - w.c0..src + c1 - w.c0]);
+            }
+        }
+        out
+    }
+
+    /// 2x2 average pooling of all channels with padding (h%2, w%2) counted as zeros
+    /// (`msssim_pool.wgsl`), into the cells of the next level that this box's pixels fall into (the
+    /// others are zero).
+    fn pooled(&self, d: LevelDims) -> Self {
+        let (ph, pw) = (d.h % 2, d.w % 2);
+        let (w, cells) = (self.win, self.win.pooled(d));
+        let mut data = vec![0.0; CHANNELS * cells.rows() * cells.cols()];
+        for c in 0..CHANNELS {
+            for row in cells.r0..cells.r1 {
+                for col in cells.c0..cells.c1 {
+                    let mut sum = 0.0;
+                    for a in 0..2 {
+                        for b in 0..2 {
+                            // Padded coordinates 2row+a, 2col+b; the image starts at (ph, pw).
+                            let (r, q) = (2 * row + a, 2 * col + b);
+                            if r >= ph + w.r0 && r - ph < w.r1 && q >= pw + w.c0 && q - pw < w.c1 {
+                                sum += self.data
+                                    [(c * w.rows() + r - ph - w.r0) * w.cols() + q - pw - w.c0];
+                            }
+                        }
+                    }
+                    data[(c * cells.rows() + row - cells.r0) * cells.cols() + col - cells.c0] =
+                        0.25 * sum;
+                }
+            }
+        }
+        Self { win: cells, data }
+    }
 }
 
 /// The pooled cell a pixel of a level falls into, as an index into the next level's plane
-/// (the adjoint of [`pool`] gives every pixel a quarter of its cell's gradient).
+/// (the adjoint of [`Boxed::pooled`] gives every pixel a quarter of its cell's gradient).
 fn pool_parent(row: usize, col: usize, d: LevelDims) -> usize {
     let n = d.pooled();
     ((row + d.h % 2) / 2) * n.w + (col + d.w % 2) / 2
@@ -541,20 +598,10 @@ enum Extent {
 
 /// A rendered image's pyramid and per-level means.
 struct Forward {
-    /// `xs[l]` is `[3][h_l][w_l]`.
-    xs: Vec<Vec<f64>>,
-    /// The box of each level that holds the lit pixels (the whole image for [`Extent::Whole`]).
-    lit: [Option<Window>; LEVELS],
+    /// Each level of x in the box that holds its lit pixels (the whole image for
+    /// [`Extent::Whole`]); None when nothing is lit.
+    xs: Vec<Option<Boxed>>,
     means: [[f64; CHANNELS]; LEVELS],
-}
-
-/// The term a valid-map pixel adds to its level's mean: cs, or ssim at the last level.
-fn level_term(l: usize, p: &PixelTerms) -> f64 {
-    if l == LEVELS - 1 {
-        p.ssim
-    } else {
-        p.cs
-    }
 }
 
 /// Blurred moments of one channel of x against the target at one level: (mu_x, e_xx, e_xy).
@@ -573,9 +620,10 @@ impl Target {
     pub fn new(y: &[f32], height: usize, width: usize) -> Result<Self, MsSsimError> {
         let dims = pyramid(height, width)?;
         let gauss = gaussian();
-        let mut ys = vec![to_f64(y, height, width)?];
+        check_len(y, height, width)?;
+        let mut ys = vec![Boxed::of(y, dims[0], Window::image(dims[0]))];
         for l in 1..LEVELS {
-            ys.push(pool(&ys[l - 1], dims[l - 1], Window::image(dims[l - 1])));
+            ys.push(ys[l - 1].pooled(dims[l - 1]));
         }
         let levels = ys
             .into_iter()
@@ -587,7 +635,7 @@ impl Target {
                 let mut sigma_yy = Vec::with_capacity(CHANNELS * d.hv() * d.wv());
                 let mut blank = Vec::with_capacity(CHANNELS);
                 for c in 0..CHANNELS {
-                    let yc = &y[c * plane..(c + 1) * plane];
+                    let yc = &y.data[c * plane..(c + 1) * plane];
                     let yy: Vec<f64> = yc.iter().map(|v| v * v).collect();
                     let mu = blur_valid(yc, d, &gauss);
                     let e_yy = blur_valid(&yy, d, &gauss);
@@ -595,7 +643,7 @@ impl Target {
                     let terms: Vec<f64> = mu
                         .iter()
                         .zip(&sigma)
-                        .map(|(&m, &s)| level_term(l, &pixel_terms(0.0, 0.0, 0.0, m, s)))
+                        .map(|(&m, &s)| level_term(l, 0.0, 0.0, 0.0, m, s))
                         .collect();
                     blank.push(summed_area(&terms, d));
                     sigma_yy.extend(sigma);
@@ -661,17 +709,18 @@ impl Target {
             let (plane, vplane) = (d.h * d.w, d.hv() * d.wv());
             let coarse_plane = d.pooled().h * d.pooled().w;
             let mut dx = vec![0.0; CHANNELS * plane];
-            let Some((lit, v)) = fwd.lit[l]
-                .map(|w| (w, w.touching(d)))
+            let Some((bx, v)) = fwd.xs[l]
+                .as_ref()
+                .map(|b| (b, b.win.touching(d)))
                 .filter(|(_, v)| !v.is_empty())
             else {
                 dx_coarse = dx;
                 continue;
             };
-            let read = v.read();
+            let (lit, read) = (bx.win, v.read());
             for c in 0..CHANNELS {
-                let x = read.crop(&fwd.xs[l][c * plane..(c + 1) * plane], d);
-                let y = read.crop(&t.y[c * plane..(c + 1) * plane], d);
+                let x = bx.crop(c, read);
+                let y = t.y.crop(c, read);
                 let [mu_x, e_xx, e_xy] = moments(&x, &y, read.dims(), &self.gauss);
                 let scale = coef[l][c] / vplane as f64;
                 let mut gmap = [0; 3].map(|_| vec![0.0; v.rows() * v.cols()]);
@@ -709,7 +758,7 @@ impl Target {
         let (_, len) = packed_offsets(&self.dims);
         let mut out = Vec::with_capacity(len);
         for t in &self.levels {
-            for v in t.y.iter().chain(&t.mu_y).chain(&t.sigma_yy) {
+            for v in t.y.data.iter().chain(&t.mu_y).chain(&t.sigma_yy) {
                 out.push(*v as f32);
             }
         }
@@ -718,59 +767,57 @@ impl Target {
 
     fn forward(&self, x: &[f32], extent: Extent) -> Result<Forward, MsSsimError> {
         let d0 = self.dims[0];
-        let mut xs = vec![to_f64(x, d0.h, d0.w)?];
-        let mut lit = match extent {
+        check_len(x, d0.h, d0.w)?;
+        let lit = match extent {
             Extent::Whole => Some(Window::image(d0)),
-            Extent::Lit => Window::support(&xs[0], d0),
+            Extent::Lit => Window::support(x, d0),
         };
+        let mut xs = vec![lit.map(|w| Boxed::of(x, d0, w))];
         let mut means = [[0.0; CHANNELS]; LEVELS];
-        let mut lits = [None; LEVELS];
         for (l, d) in self.dims.iter().copied().enumerate() {
             if l > 0 {
                 let below = self.dims[l - 1];
-                let next = lit.map_or_else(
-                    || vec![0.0; CHANNELS * d.h * d.w],
-                    |w| pool(&xs[l - 1], below, w),
-                );
+                let next = xs[l - 1].as_ref().map(|b| b.pooled(below));
                 xs.push(next);
-                lit = lit.map(|w| w.pooled(below));
             }
-            lits[l] = lit;
             let t = &self.levels[l];
-            let (plane, vplane) = (d.h * d.w, d.hv() * d.wv());
-            let valid = lit.map(|w| w.touching(d)).filter(|w| !w.is_empty());
-            for c in 0..CHANNELS {
-                let blank = &t.blank[c];
+            let vplane = d.hv() * d.wv();
+            let valid = xs[l]
+                .as_ref()
+                .map(|b| b.win.touching(d))
+                .filter(|w| !w.is_empty());
+            for (c, (blank, mean)) in t.blank.iter().zip(&mut means[l]).enumerate() {
                 let mut sum = window_sum(blank, d, Window::valid(d));
-                if let Some(v) = valid {
+                if let (Some(v), Some(bx)) = (valid, &xs[l]) {
                     let read = v.read();
-                    let x = read.crop(&xs[l][c * plane..(c + 1) * plane], d);
-                    let y = read.crop(&t.y[c * plane..(c + 1) * plane], d);
+                    let x = bx.crop(c, read);
+                    let y = t.y.crop(c, read);
                     let [mu_x, e_xx, e_xy] = moments(&x, &y, read.dims(), &self.gauss);
                     sum -= window_sum(blank, d, v);
                     for row in 0..v.rows() {
                         for col in 0..v.cols() {
                             let i = row * v.cols() + col;
                             let at = c * vplane + (v.r0 + row) * d.wv() + v.c0 + col;
-                            let p =
-                                pixel_terms(mu_x[i], e_xx[i], e_xy[i], t.mu_y[at], t.sigma_yy[at]);
-                            sum += level_term(l, &p);
+                            sum += level_term(
+                                l,
+                                mu_x[i],
+                                e_xx[i],
+                                e_xy[i],
+                                t.mu_y[at],
+                                t.sigma_yy[at],
+                            );
                         }
                     }
                 }
-                means[l][c] = sum / vplane as f64;
+                *mean = sum / vplane as f64;
             }
         }
-        Ok(Forward {
-            xs,
-            lit: lits,
-            means,
-        })
+        Ok(Forward { xs, means })
     }
 }
 
-/// Checks the length of a `[3][height][width]` image and widens it.
-fn to_f64(img: &[f32], height: usize, width: usize) -> Result<Vec<f64>, MsSsimError> {
+/// Checks the length of a `[3][height][width]` image.
+fn check_len(img: &[f32], height: usize, width: usize) -> Result<(), MsSsimError> {
     let expected = CHANNELS * height * width;
     if img.len() != expected {
         return Err(MsSsimError::Length {
@@ -780,7 +827,7 @@ fn to_f64(img: &[f32], height: usize, width: usize) -> Result<Vec<f64>, MsSsimEr
             width,
         });
     }
-    Ok(img.iter().map(|&v| f64::from(v)).collect())
+    Ok(())
 }
 
 #[cfg(test)]
