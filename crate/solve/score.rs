@@ -125,6 +125,25 @@ impl<'a> GpuLoss<'a> {
         })
     }
 
+    /// Records `record` into one encoder inside the error scopes, with views of the RGB and the
+    /// semantic targets, and submits it.
+    async fn submit(
+        &self,
+        record: impl FnOnce(&mut wgpu::CommandEncoder, [&wgpu::TextureView; 2]) -> Result<(), GpuError>,
+    ) -> Result<(), Error> {
+        let ctx = self.ctx;
+        let rgb_view = self.targets.rgb.create_view(&Default::default());
+        let sem_view = self.targets.sem.create_view(&Default::default());
+        ctx.scoped(|| -> Result<(), GpuError> {
+            let mut enc = ctx.device.create_command_encoder(&Default::default());
+            record(&mut enc, [&rgb_view, &sem_view])?;
+            ctx.queue.submit([enc.finish()]);
+            Ok(())
+        })
+        .await??;
+        Ok(())
+    }
+
     /// Tiles `0..count` of the targets as an MS-SSIM batch.
     fn batch<'v>(&self, view: &'v wgpu::TextureView, count: u32) -> AtlasBatch<'v> {
         AtlasBatch {
@@ -156,31 +175,22 @@ impl<'a> GpuScorer<'a> {
             .collect();
         let cap = core.targets.layout.capacity;
         let count = poses.len() as u32;
-        let rgb_view = core.targets.rgb.create_view(&Default::default());
-        let sem_view = core.targets.sem.create_view(&Default::default());
-        ctx.scoped(|| -> Result<(), GpuError> {
-            let mut enc = ctx.device.create_command_encoder(&Default::default());
-            core.raster.encode(
-                ctx,
-                &mut enc,
-                &core.mesh,
-                &core.setup.k,
-                &poses,
-                &core.targets,
-            )?;
+        core.submit(|enc, [rgb_view, sem_view]| {
+            let (mesh, k) = (&core.mesh, &core.setup.k);
+            core.raster
+                .encode(ctx, enc, mesh, k, &poses, &core.targets)?;
             let slot = |offset_elems| OutSlot {
                 buffer: &core.values,
                 offset_elems,
             };
             core.rgb
-                .encode(ctx, &mut enc, &core.batch(&rgb_view, count), slot(0))?;
+                .encode(ctx, enc, &core.batch(rgb_view, count), slot(0))?;
             if let Some(sem) = &core.sem {
-                sem.encode(ctx, &mut enc, &core.batch(&sem_view, count), slot(cap))?;
+                sem.encode(ctx, enc, &core.batch(sem_view, count), slot(cap))?;
             }
-            ctx.queue.submit([enc.finish()]);
             Ok(())
         })
-        .await??;
+        .await?;
         let v = read_f32(ctx, &core.values, 2 * cap as usize).await?;
         let sem = core.sem.as_ref().map(|_| &v[cap as usize..]);
         Ok((0..count as usize)
@@ -230,53 +240,36 @@ impl GradientScorer for GpuGradientScorer<'_> {
         let ctx = core.ctx;
         let plane = core.setup.target.width * core.setup.target.height;
         let (w_rgb, w_sem) = core.setup.weights();
-        let rgb_view = core.targets.rgb.create_view(&Default::default());
-        let sem_view = core.targets.sem.create_view(&Default::default());
-        ctx.scoped(|| -> Result<(), GpuError> {
-            let mut enc = ctx.device.create_command_encoder(&Default::default());
-            core.raster.encode_ids(
-                ctx,
-                &mut enc,
-                &core.mesh,
-                &core.setup.k,
-                pose,
-                &core.targets,
-            )?;
+        core.submit(|enc, [rgb_view, sem_view]| {
+            let (mesh, k) = (&core.mesh, &core.setup.k);
+            core.raster
+                .encode_ids(ctx, enc, mesh, k, pose, &core.targets)?;
             let slot = |buffer, offset_elems| OutSlot {
                 buffer,
                 offset_elems,
             };
             core.rgb.encode_grad(
                 ctx,
-                &mut enc,
-                &core.batch(&rgb_view, 1),
+                enc,
+                &core.batch(rgb_view, 1),
                 slot(&core.values, 0),
                 slot(&self.grads, 0),
             )?;
             if let Some(sem) = &core.sem {
                 sem.encode_grad(
                     ctx,
-                    &mut enc,
-                    &core.batch(&sem_view, 1),
+                    enc,
+                    &core.batch(sem_view, 1),
                     slot(&core.values, 1),
                     slot(&self.grads, 3 * plane),
                 )?;
             }
             let scale = [-w_rgb, -w_sem.unwrap_or(0.0)];
-            self.backward.encode(
-                ctx,
-                &mut enc,
-                &core.mesh,
-                &core.setup.k,
-                pose,
-                &core.targets,
-                &self.grads,
-                scale,
-            )?;
-            ctx.queue.submit([enc.finish()]);
+            self.backward
+                .encode(ctx, enc, mesh, k, pose, &core.targets, &self.grads, scale)?;
             Ok(())
         })
-        .await??;
+        .await?;
         let v = read_f32(ctx, &core.values, 2).await?;
         let g = read_f32(ctx, &self.backward.total, TERMS).await?;
         let loss = core.setup.loss(v[0], core.sem.as_ref().map(|_| v[1]));
