@@ -2,6 +2,7 @@
 
 pub mod atlas;
 pub mod context;
+mod layout;
 pub mod msssim;
 pub mod readback;
 

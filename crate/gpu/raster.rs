@@ -227,16 +227,7 @@ fn layout_entry(
     visibility: wgpu::ShaderStages,
     ty: wgpu::BufferBindingType,
 ) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility,
-        ty: wgpu::BindingType::Buffer {
-            ty,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
+    super::layout::buffer_entry(binding, visibility, ty, false, 0)
 }
 
 fn uniform_buffer(ctx: &GpuContext, label: &str, size: usize) -> wgpu::Buffer {

@@ -2,6 +2,7 @@
 //! floats.
 
 use super::context::{GpuContext, GpuError};
+use super::layout::{buffer_entry, unfilterable_texture_entry};
 use super::raster::{camera_shader, GpuMesh, RenderTargets};
 use crate::geometry::{Intrinsics, Pose};
 use crate::render::{CameraUniform, Culling, PoseUniform};
@@ -59,16 +60,7 @@ impl RasterBackward {
             "raster_backward.wgsl",
             include_str!("../../shaders/raster_backward.wgsl"),
         );
-        let buf = |binding, ty| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty,
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
+        let buf = |binding, ty| buffer_entry(binding, wgpu::ShaderStages::COMPUTE, ty, false, 0);
         let uniform = wgpu::BufferBindingType::Uniform;
         let read = wgpu::BufferBindingType::Storage { read_only: true };
         let write = wgpu::BufferBindingType::Storage { read_only: false };
@@ -80,16 +72,7 @@ impl RasterBackward {
                 buf(2, uniform),
                 buf(3, read),
                 buf(4, read),
-                wgpu::BindGroupLayoutEntry {
-                    binding: 5,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
-                        view_dimension: wgpu::TextureViewDimension::D2,
-                        multisampled: false,
-                    },
-                    count: None,
-                },
+                unfilterable_texture_entry(5),
                 buf(6, read),
                 buf(7, write),
                 buf(8, write),

@@ -3,10 +3,9 @@
 //! dynamic offset; group 1 holds what changes per call (the chunk's parameters at a dynamic
 //! offset, the caller's atlas and output buffer).
 
-use std::num::NonZeroU64;
-
 use super::plan::{ChunkUniform, LevelUniform, BLOCK_H, BLOCK_W, TILE};
 use crate::cpu::msssim::{gaussian, Variant, C1, C2, LEVELS};
+use crate::gpu::layout::{self, unfilterable_texture_entry};
 
 const COMMON: &str = include_str!("../../../shaders/msssim_common.wgsl");
 const GATHER: &str = include_str!("../../../shaders/msssim_gather.wgsl");
@@ -58,16 +57,7 @@ fn buffer_entry(
     dynamic: bool,
     min: u64,
 ) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty,
-            has_dynamic_offset: dynamic,
-            min_binding_size: NonZeroU64::new(min),
-        },
-        count: None,
-    }
+    layout::buffer_entry(binding, wgpu::ShaderStages::COMPUTE, ty, dynamic, min)
 }
 
 impl Kernels {
@@ -92,16 +82,7 @@ impl Kernels {
             label: Some("msssim call"),
             entries: &[
                 buffer_entry(0, Uniform, true, std::mem::size_of::<ChunkUniform>() as u64),
-                wgpu::BindGroupLayoutEntry {
-                    binding: 1,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
-                        view_dimension: wgpu::TextureViewDimension::D2,
-                        multisampled: false,
-                    },
-                    count: None,
-                },
+                unfilterable_texture_entry(1),
                 buffer_entry(2, rw, false, 4),
             ],
         });
