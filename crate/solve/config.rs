@@ -86,7 +86,7 @@ impl SearchConfig {
 
     /// The product default: a uniform grid of 1000 rotations (median / max 12 / 22 degrees from a
     /// random rotation to the nearest) at half resolution on a mesh of every fourth pixel, the best
-    /// 24 re-scored at full resolution, then a finer local grid around the best 3 (rings at 3.5 and
+    /// 96 re-scored at full resolution, then a finer local grid around the best 4 (rings at 3.5 and
     /// 7 degrees). Sized for the search to fit 5 s on a 2-core machine without a GPU (BENCHMARKS.md).
     pub fn fast() -> Self {
         Self {
@@ -95,10 +95,10 @@ impl SearchConfig {
             coarse: Some(Coarse {
                 halvings: 1,
                 stride: 4,
-                keep: 24,
+                keep: 96,
             }),
             local: Some(Local {
-                seeds: 3,
+                seeds: 4,
                 axes: 8,
                 radius_deg: 7.0,
             }),
