@@ -69,6 +69,6 @@ fn the_fast_configurations_grid_covers_as_documented() {
     };
     let c = coverage(&uniform_grid(count), 3000, 1);
     println!("uniform grid ({count}): {c:?}");
-    // The figures that `SearchConfig::fast` quotes (median 12, max 22 degrees).
-    assert!(c.median_deg < 12.5 && c.max_deg < 22.5, "{c:?}");
+    // The figures that `SearchConfig::fast` quotes (median 9.8, max 17 degrees).
+    assert!(c.median_deg < 10.0 && c.max_deg < 17.5, "{c:?}");
 }

@@ -84,14 +84,14 @@ impl SearchConfig {
         }
     }
 
-    /// The product default: a uniform grid of 1000 rotations (median / max 12 / 22 degrees from a
+    /// The product default: a uniform grid of 2000 rotations (median / max 9.8 / 17 degrees from a
     /// random rotation to the nearest) at half resolution on a mesh of every fourth pixel, the best
     /// 96 re-scored at full resolution, then a finer local grid around the best 4 (rings at 3.5 and
     /// 7 degrees). Sized for the search to fit 5 s on a 2-core machine without a GPU (BENCHMARKS.md).
     pub fn fast() -> Self {
         Self {
             name: "fast".into(),
-            sampler: Sampler::Uniform { count: 1000 },
+            sampler: Sampler::Uniform { count: 2000 },
             coarse: Some(Coarse {
                 halvings: 1,
                 stride: 4,
