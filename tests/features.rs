@@ -4,7 +4,7 @@
 mod common;
 
 use glam::DVec3;
-use refpose::capture::bop::{BopScene, DepthDir};
+use refpose::capture::bop::BopScene;
 use refpose::capture::Mask;
 use refpose::crop::Rgb;
 use refpose::features::{
@@ -12,7 +12,6 @@ use refpose::features::{
     SemanticMaps,
 };
 use refpose::geometry::rotation::SplitMix64;
-use refpose::mesh::MeshOptions;
 use refpose::protocol::PaperPair;
 use serde_json::Value;
 use std::path::PathBuf;
@@ -229,15 +228,7 @@ fn reference_and_query_maps_agree_on_corresponding_pixels() {
                     p["query"].as_u64().expect("q"),
                 );
                 let id = obj.parse().expect("object id");
-                let pair = PaperPair::load(
-                    &scene,
-                    r as u32,
-                    q as u32,
-                    id,
-                    DepthDir::DepthRender,
-                    &MeshOptions::default(),
-                )
-                .unwrap_or_else(|e| panic!("{e}"));
+                let pair = common::paper_pair(&scene, id, r as u32, q as u32);
                 pairs.push((
                     format!("LM-O obj {obj} {r}->{q} ({:.0} deg)", f(&p["angle"])),
                     pair,

@@ -267,8 +267,7 @@ fn gpu_id_render_matches_the_cpu_twin() {
 /// the best pose seen) and the rotation error in most of a fixed set of cases.
 #[test]
 fn refinement_reduces_loss_and_error_from_perturbed_poses() {
-    use refpose::capture::bop::{BopScene, DepthDir};
-    use refpose::mesh::MeshOptions;
+    use refpose::capture::bop::BopScene;
     use refpose::solve::estimate::{refine_rotation, Backend};
     use refpose::solve::refine::RefineConfig;
     let mut cases: Vec<(PaperPair, DVec3, f64)> = vec![
@@ -283,16 +282,7 @@ fn refinement_reduces_loss_and_error_from_perturbed_poses() {
             (11, 322, 41, DVec3::new(1.0, 0.0, 0.2), 9.0),
             (10, 703, 1157, DVec3::new(-0.5, 0.5, 0.5), 5.0),
         ] {
-            let pair = PaperPair::load(
-                &scene,
-                r,
-                q,
-                obj,
-                DepthDir::DepthRender,
-                &MeshOptions::default(),
-            )
-            .expect("pair");
-            cases.push((pair, axis, deg));
+            cases.push((common::paper_pair(&scene, obj, r, q), axis, deg));
         }
     }
     let cfg = SearchConfig::paper();
@@ -332,22 +322,13 @@ fn refinement_reduces_loss_and_error_from_perturbed_poses() {
 
 #[test]
 fn full_gradient_matches_finite_differences_on_lmo_pairs() {
-    use refpose::capture::bop::{BopScene, DepthDir};
-    use refpose::mesh::MeshOptions;
+    use refpose::capture::bop::BopScene;
     let Some(lmo) = common::shared_lmo() else {
         return;
     };
     let scene = BopScene::open(&lmo, 2).expect("scene");
     for (obj, r, q) in [(12, 310, 266), (11, 322, 41)] {
-        let pair = PaperPair::load(
-            &scene,
-            r,
-            q,
-            obj,
-            DepthDir::DepthRender,
-            &MeshOptions::default(),
-        )
-        .expect("pair");
+        let pair = common::paper_pair(&scene, obj, r, q);
         for err in check_full_chain(&pair, &[(DVec3::new(0.4, -1.0, 0.2), 7.0)]) {
             assert!(err <= 0.05, "object {obj} {r} -> {q}: relative error {err}");
         }

@@ -3,7 +3,7 @@
 mod common;
 
 use glam::{DMat3, DVec3};
-use refpose::capture::bop::{BopScene, DepthDir};
+use refpose::capture::bop::BopScene;
 use refpose::capture::Mask;
 use refpose::cpu;
 use refpose::geometry::rotation::random_rotations;
@@ -270,15 +270,7 @@ fn real_lmo_pairs_overlap_the_query_mask_at_the_gt_pose() {
         (12, 754, 918),
     ];
     for (obj, r, q) in pairs {
-        let pair = PaperPair::load(
-            &scene,
-            r,
-            q,
-            obj,
-            DepthDir::DepthRender,
-            &MeshOptions::default(),
-        )
-        .unwrap_or_else(|e| panic!("{obj} {r}->{q}: {e}"));
+        let pair = common::paper_pair(&scene, obj, r, q);
         let render =
             gpu_render(&pair.mesh, &pair.loss_k(), &[pair.query_gt], Culling::Paper).remove(0);
         let iou = render.coverage().iou(&pair.query.crop2.mask);

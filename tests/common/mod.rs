@@ -12,18 +12,23 @@ pub(crate) fn sample() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("www/sample")
 }
 
-/// The sample's pair: LM-O scene 2, object 5, reference 1107, query 79.
-pub(crate) fn sample_pair() -> PaperPair {
-    let scene = BopScene::open(&sample(), 2).expect("bundled sample opens");
+/// A pair of a scene under the paper protocol: rendered depth, the default mesh.
+pub(crate) fn paper_pair(scene: &BopScene, obj: u32, reference: u32, query: u32) -> PaperPair {
     PaperPair::load(
-        &scene,
-        1107,
-        79,
-        5,
+        scene,
+        reference,
+        query,
+        obj,
         DepthDir::DepthRender,
         &MeshOptions::default(),
     )
-    .expect("sample pair loads")
+    .unwrap_or_else(|e| panic!("object {obj} {reference} -> {query} loads: {e}"))
+}
+
+/// The sample's pair: LM-O scene 2, object 5, reference 1107, query 79.
+pub(crate) fn sample_pair() -> PaperPair {
+    let scene = BopScene::open(&sample(), 2).expect("bundled sample opens");
+    paper_pair(&scene, 5, 1107, 79)
 }
 
 /// `../shared/data/lmo-scene2/lmo`, or None with a printed reason (the caller then skips).
