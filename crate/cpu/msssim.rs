@@ -480,6 +480,11 @@ impl Boxed {
         Self { win, data }
     }
 
+    /// The valid-map pixels of the level whose windows overlap this box (None if there are none).
+    fn touched(&self, d: LevelDims) -> Option<Window> {
+        Some(self.win.touching(d)).filter(|v| !v.is_empty())
+    }
+
     /// Channel `c` over the window `read` of the level, as a plane of its own (zero outside the box).
     fn crop(&self, c: usize, read: Window) -> Vec<f64> {
         let w = self.win;
@@ -690,6 +695,31 @@ impl Target {
         self.gradient(x, variant, Extent::Lit)
     }
 
+    /// Channel `c` of x against the target at the valid-map pixels `v` of level `l`: calls `pixel`
+    /// with each pixel's index (row-major over `v`) and (mu_x, e_xx, e_xy, mu_y, sigma_yy), and
+    /// returns the crops of x and y those pixels read.
+    fn window_moments(
+        &self,
+        l: usize,
+        c: usize,
+        x: &Boxed,
+        v: Window,
+        mut pixel: impl FnMut(usize, [f64; 5]),
+    ) -> [Vec<f64>; 2] {
+        let (d, t) = (self.dims[l], &self.levels[l]);
+        let read = v.read();
+        let (x, y) = (x.crop(c, read), t.y.crop(c, read));
+        let [mu_x, e_xx, e_xy] = moments(&x, &y, read.dims(), &self.gauss);
+        for row in 0..v.rows() {
+            for col in 0..v.cols() {
+                let i = row * v.cols() + col;
+                let at = (c * d.hv() + v.r0 + row) * d.wv() + v.c0 + col;
+                pixel(i, [mu_x[i], e_xx[i], e_xy[i], t.mu_y[at], t.sigma_yy[at]]);
+            }
+        }
+        [x, y]
+    }
+
     fn gradient(
         &self,
         x: &[f32],
@@ -705,36 +735,25 @@ impl Target {
         let mut dx_coarse: Vec<f64> = Vec::new();
         for l in (0..LEVELS).rev() {
             let d = self.dims[l];
-            let t = &self.levels[l];
             let (plane, vplane) = (d.h * d.w, d.hv() * d.wv());
             let coarse_plane = d.pooled().h * d.pooled().w;
             let mut dx = vec![0.0; CHANNELS * plane];
-            let Some((bx, v)) = fwd.xs[l]
-                .as_ref()
-                .map(|b| (b, b.win.touching(d)))
-                .filter(|(_, v)| !v.is_empty())
-            else {
+            let Some((bx, v)) = fwd.xs[l].as_ref().and_then(|b| Some((b, b.touched(d)?))) else {
                 dx_coarse = dx;
                 continue;
             };
             let (lit, read) = (bx.win, v.read());
             for c in 0..CHANNELS {
-                let x = bx.crop(c, read);
-                let y = t.y.crop(c, read);
-                let [mu_x, e_xx, e_xy] = moments(&x, &y, read.dims(), &self.gauss);
                 let scale = coef[l][c] / vplane as f64;
                 let mut gmap = [0; 3].map(|_| vec![0.0; v.rows() * v.cols()]);
-                for row in 0..v.rows() {
-                    for col in 0..v.cols() {
-                        let i = row * v.cols() + col;
-                        let at = c * vplane + (v.r0 + row) * d.wv() + v.c0 + col;
-                        let p = pixel_terms(mu_x[i], e_xx[i], e_xy[i], t.mu_y[at], t.sigma_yy[at]);
+                let [x, y] =
+                    self.window_moments(l, c, bx, v, |i, [mu_x, e_xx, e_xy, mu_y, sigma_yy]| {
+                        let p = pixel_terms(mu_x, e_xx, e_xy, mu_y, sigma_yy);
                         let d_term = if l == LEVELS - 1 { p.d_ssim } else { p.d_cs };
                         for q in 0..3 {
                             gmap[q][i] = scale * d_term[q];
                         }
-                    }
-                }
+                    });
                 let [g_mu, g_xx, g_xy] =
                     gmap.map(|m| blur_transposed(&m, read.dims(), &self.gauss));
                 for row in lit.r0..lit.r1 {
@@ -782,32 +801,14 @@ impl Target {
             }
             let t = &self.levels[l];
             let vplane = d.hv() * d.wv();
-            let valid = xs[l]
-                .as_ref()
-                .map(|b| b.win.touching(d))
-                .filter(|w| !w.is_empty());
+            let touched = xs[l].as_ref().and_then(|b| Some((b, b.touched(d)?)));
             for (c, (blank, mean)) in t.blank.iter().zip(&mut means[l]).enumerate() {
                 let mut sum = window_sum(blank, d, Window::valid(d));
-                if let (Some(v), Some(bx)) = (valid, &xs[l]) {
-                    let read = v.read();
-                    let x = bx.crop(c, read);
-                    let y = t.y.crop(c, read);
-                    let [mu_x, e_xx, e_xy] = moments(&x, &y, read.dims(), &self.gauss);
+                if let Some((bx, v)) = touched {
                     sum -= window_sum(blank, d, v);
-                    for row in 0..v.rows() {
-                        for col in 0..v.cols() {
-                            let i = row * v.cols() + col;
-                            let at = c * vplane + (v.r0 + row) * d.wv() + v.c0 + col;
-                            sum += level_term(
-                                l,
-                                mu_x[i],
-                                e_xx[i],
-                                e_xy[i],
-                                t.mu_y[at],
-                                t.sigma_yy[at],
-                            );
-                        }
-                    }
+                    self.window_moments(l, c, bx, v, |_, [mu_x, e_xx, e_xy, mu_y, sigma_yy]| {
+                        sum += level_term(l, mu_x, e_xx, e_xy, mu_y, sigma_yy);
+                    });
                 }
                 *mean = sum / vplane as f64;
             }
