@@ -1,7 +1,8 @@
 //! Object crops: the image is cut around the object's mask box and K follows by the same affine.
 //!
-//! Paper protocol (DESIGN.md §1 step 2): crop 1 (S x S, for the mesh and the features) and crop 2
-//! (480 x 360, for rendering and the loss). Product mode: one square crop that never cuts a tall object.
+//! Two levels in both modes: crop 1 for the mesh and the features, crop 2 for rendering and the loss.
+//! Paper protocol (DESIGN.md §1 step 2): crop 1 is S x S, crop 2 480 x 360. Product mode: squares of side
+//! 1.5 * max(w, h) around the mask box, so a tall object is never cut off.
 
 use crate::capture::{DepthMap, Frame, Mask, Plane};
 use crate::geometry::{Affine2, Intrinsics};
@@ -10,6 +11,13 @@ use thiserror::Error;
 
 /// Width and height of the paper's crop 2, where rendering and the loss happen.
 pub const PAPER_LOSS_SIZE: (u32, u32) = (480, 360);
+
+/// Side of the product mode's crop 2: about the paper's pixel count (416^2 vs 480 x 360), square.
+pub const PRODUCT_LOSS_SIDE: u32 = 416;
+
+/// Largest side of the product mode's crop 1: the mesh has one vertex per crop-1 pixel of the object, so
+/// a phone capture's 2000-pixel object is brought down to at most this.
+pub const PRODUCT_MESH_SIDE: u32 = 640;
 
 /// An RGB image with channels in [0, 1].
 pub type Rgb = Plane<[f32; 3]>;
@@ -47,12 +55,12 @@ pub struct Crop {
     pub from_frame: Affine2,
 }
 
-/// The paper's two crop levels.
+/// The two crop levels of a frame.
 #[derive(Debug, Clone)]
-pub struct PaperCrops {
-    /// S x S crop of box1: mesh and features.
+pub struct Crops {
+    /// Mesh and features (paper: S x S crop of box1; product: a square at the image's scale).
     pub crop1: Crop,
-    /// 480 x 360 crop of crop 1: rendering and loss.
+    /// Rendering and loss (paper: 480 x 360 from crop 1; product: 416 x 416).
     pub crop2: Crop,
 }
 
@@ -81,7 +89,7 @@ fn checked_bbox(frame: &Frame) -> Result<(u32, u32, u32, u32), CropError> {
 }
 
 /// The paper's crop chain.
-pub fn paper_crops(frame: &Frame) -> Result<PaperCrops, CropError> {
+pub fn paper_crops(frame: &Frame) -> Result<Crops, CropError> {
     let (x0, y0, w, h) = checked_bbox(frame)?;
     let m = (0.5 * w.max(h) as f64) as i64;
     let (x0, y0, w, h) = (x0 as i64, y0 as i64, w as i64, h as i64);
@@ -115,7 +123,18 @@ pub fn paper_crops(frame: &Frame) -> Result<PaperCrops, CropError> {
     );
     let mut crop2 = warp_frame(&crop1.rgb, &crop1.mask, None, &crop1.k, &a2, w2, h2);
     crop2.from_frame = a2.after(&a1);
-    Ok(PaperCrops { crop1, crop2 })
+    Ok(Crops { crop1, crop2 })
+}
+
+/// Product mode: crop 1 at the image's scale (at most [`PRODUCT_MESH_SIDE`]) and crop 2 at
+/// [`PRODUCT_LOSS_SIDE`], both straight from the frame (one resampling each).
+pub fn product_crops(frame: &Frame) -> Result<Crops, CropError> {
+    let (_, _, w, h) = checked_bbox(frame)?;
+    let native = (1.5 * w.max(h) as f64).ceil() as u32;
+    Ok(Crops {
+        crop1: product_crop(frame, native.min(PRODUCT_MESH_SIDE))?,
+        crop2: product_crop(frame, PRODUCT_LOSS_SIDE)?,
+    })
 }
 
 /// Product mode: a square of side 1.5 * max(w, h) around the mask box centre, warped to `side` x `side`.

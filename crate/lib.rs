@@ -18,6 +18,7 @@ pub mod picture;
 pub mod protocol;
 pub mod render;
 pub mod solve;
+pub mod translation;
 
 pub use error::Error;
 

@@ -158,6 +158,16 @@ impl Mesh {
         })
     }
 
+    /// Mean vertex position (metres, mesh frame); the origin for a mesh without vertices.
+    pub fn centroid(&self) -> glam::DVec3 {
+        let sum: glam::DVec3 = self
+            .positions
+            .iter()
+            .map(|p| glam::Vec3::from(*p).as_dvec3())
+            .sum();
+        sum / self.positions.len().max(1) as f64
+    }
+
     /// The same mesh with positions mapped by `pose` (e.g. into the object model frame).
     pub fn transformed(&self, pose: &Pose) -> Self {
         let mut out = self.clone();

@@ -1,25 +1,63 @@
-//! The paper protocol for one BOP pair: GT visible masks, the crops of DESIGN.md §1 step 2, the mesh moved
-//! into the object's model frame with the reference GT pose, and the query's GT translation.
+//! One BOP pair prepared under a protocol.
+//!
+//! - *paper* (to reproduce the paper's numbers): GT visible masks, the paper's crops, the mesh moved into
+//!   the object's model frame with the reference GT pose, and the query's GT translation.
+//! - *product* (only what a user has: both masks, the reference's depth, both K): square crops, the mesh in
+//!   the reference camera frame with its centroid at the origin (so the identity is the reference view and a
+//!   candidate rotation is the relative rotation itself), and the translation estimated from the masks.
+//!
+//! Both keep the GT poses, for scoring only: the estimate sees the mesh, the crops and `translation`.
 
 use crate::capture::bop::{BopFrame, BopScene, DepthDir};
-use crate::crop::{paper_crops, PaperCrops};
+use crate::crop::{paper_crops, product_crops, Crops};
 use crate::features::{FeatureExtractor, SemanticMaps};
 use crate::geometry::{Intrinsics, Pose};
 use crate::mesh::{Mesh, MeshOptions};
 use crate::Error;
+use glam::{DMat3, DVec3};
+use serde::{Deserialize, Serialize};
+
+/// How a pair is prepared and how much ground truth the estimate may use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Protocol {
+    /// GT masks and GT query translation; the mesh in the object's model frame.
+    #[default]
+    Paper,
+    /// Masks only; the mesh in the reference camera frame; the translation from the masks.
+    Product,
+}
+
+impl std::str::FromStr for Protocol {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "paper" => Ok(Self::Paper),
+            "product" => Ok(Self::Product),
+            _ => Err(format!("unknown protocol {s:?}: use paper or product")),
+        }
+    }
+}
 
 /// A reference/query pair prepared for render-and-compare.
 #[derive(Debug, Clone)]
-pub struct PaperPair {
+pub struct BopPair {
+    /// The protocol it was prepared under.
+    pub protocol: Protocol,
     /// Reference crops (crop 1 carries depth).
-    pub reference: PaperCrops,
+    pub reference: Crops,
     /// Query crops.
-    pub query: PaperCrops,
-    /// The reference mesh in the object model frame: p_m = R_r^T (p_c - t_r).
+    pub query: Crops,
+    /// The reference mesh in the frame the search rotates.
     pub mesh: Mesh,
-    /// Reference GT model-to-camera pose.
+    /// Reference camera frame -> mesh frame (paper: the inverse reference GT pose; product: minus the
+    /// mesh's centroid).
+    pub mesh_frame: Pose,
+    /// The query translation renders use: GT (paper) or estimated from the masks (product).
+    pub translation: DVec3,
+    /// Reference GT model-to-camera pose (scoring only).
     pub reference_gt: Pose,
-    /// Query GT model-to-camera pose.
+    /// Query GT model-to-camera pose (scoring only).
     pub query_gt: Pose,
     /// How the mesh was built.
     pub mesh_options: MeshOptions,
@@ -27,7 +65,7 @@ pub struct PaperPair {
     pub semantic: Option<SemanticMaps>,
 }
 
-impl PaperPair {
+impl BopPair {
     /// Loads and prepares image `reference` (with depth from `depth_dir`) and image `query` of object `obj`.
     pub fn load(
         scene: &BopScene,
@@ -36,14 +74,33 @@ impl PaperPair {
         obj: u32,
         depth_dir: DepthDir,
         mesh: &MeshOptions,
+        protocol: Protocol,
     ) -> Result<Self, Error> {
         let r: BopFrame = scene.frame(reference, obj, Some(depth_dir))?;
         let q: BopFrame = scene.frame(query, obj, None)?;
-        let reference_crops = paper_crops(&r.frame)?;
-        let query_crops = paper_crops(&q.frame)?;
+        let crops = match protocol {
+            Protocol::Paper => paper_crops,
+            Protocol::Product => product_crops,
+        };
+        let (reference_crops, query_crops) = (crops(&r.frame)?, crops(&q.frame)?);
         let camera_mesh = Mesh::build(&reference_crops.crop1, mesh)?;
+        let (mesh_frame, translation) = match protocol {
+            Protocol::Paper => (r.gt.inverse(), q.gt.t),
+            Protocol::Product => {
+                let centre = camera_mesh.centroid();
+                let t = crate::translation::from_masks(&r.frame, centre, &q.frame)?;
+                let frame = Pose {
+                    r: DMat3::IDENTITY,
+                    t: -centre,
+                };
+                (frame, t)
+            }
+        };
         Ok(Self {
-            mesh: camera_mesh.transformed(&r.gt.inverse()),
+            protocol,
+            mesh: camera_mesh.transformed(&mesh_frame),
+            mesh_frame,
+            translation,
             reference: reference_crops,
             query: query_crops,
             reference_gt: r.gt,
@@ -67,8 +124,7 @@ impl PaperPair {
             stride,
             ..self.mesh_options
         };
-        let mut mesh =
-            Mesh::build(&self.reference.crop1, &opts)?.transformed(&self.reference_gt.inverse());
+        let mut mesh = Mesh::build(&self.reference.crop1, &opts)?.transformed(&self.mesh_frame);
         if let Some(maps) = &self.semantic {
             mesh.set_semantic(&maps.reference);
         }
@@ -80,9 +136,22 @@ impl PaperPair {
         self.query.crop2.k
     }
 
-    /// Ground-truth relative rotation R_q R_r^T as a pose with the query's GT translation, for a mesh in the
-    /// reference camera frame; in the model frame the same render is `query_gt`.
-    pub fn gt_relative(&self) -> Pose {
-        self.query_gt.after(&self.reference_gt.inverse())
+    /// The pose of the mesh that reproduces the query exactly: R_q R_r^T applied in the reference camera
+    /// frame, brought into the mesh frame (paper protocol: `query_gt` itself).
+    pub fn gt_pose(&self) -> Pose {
+        self.query_gt
+            .after(&self.reference_gt.inverse())
+            .after(&self.mesh_frame.inverse())
+    }
+
+    /// The relative rotation (reference camera -> query camera) of an estimated mesh rotation `r`.
+    pub fn relative_rotation(&self, r: &DMat3) -> DMat3 {
+        *r * self.mesh_frame.r
+    }
+
+    /// The query's model-to-camera rotation implied by an estimated mesh rotation `r` (for scoring against
+    /// `query_gt`: its geodesic error equals the relative rotation's).
+    pub fn query_rotation(&self, r: &DMat3) -> DMat3 {
+        self.relative_rotation(r) * self.reference_gt.r
     }
 }

@@ -10,6 +10,7 @@ use refpose::eval::report::{PairRecord, Report, Seconds, StageErrors};
 use refpose::eval::run::{evaluate_pair, EvalSettings};
 use refpose::geometry::geodesic_deg;
 use refpose::mesh::MeshOptions;
+use refpose::protocol::Protocol;
 use refpose::solve::config::Sampler;
 use refpose::solve::estimate::Backend;
 use refpose::solve::SearchConfig;
@@ -153,6 +154,7 @@ fn a_sample_pair_evaluates_deterministically_on_the_gpu() {
         search,
         depth_dir: DepthDir::DepthRender,
         mesh: MeshOptions::default(),
+        protocol: Protocol::Paper,
     };
     let spec = PairSpec {
         obj: 5,

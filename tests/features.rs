@@ -12,7 +12,7 @@ use refpose::features::{
     SemanticMaps,
 };
 use refpose::geometry::rotation::SplitMix64;
-use refpose::protocol::PaperPair;
+use refpose::protocol::BopPair;
 use serde_json::Value;
 use std::path::PathBuf;
 
@@ -180,7 +180,7 @@ fn pearson(a: &[f64], b: &[f64]) -> f64 {
 
 /// Per channel: (correlation of corresponding values, correlation with the query values shuffled), over
 /// the mesh vertices whose GT projection lands inside the query's crop-2 mask.
-fn correspondence(pair: &PaperPair, ex: &FeatureExtractor) -> ([f64; 3], [f64; 3], usize) {
+fn correspondence(pair: &BopPair, ex: &FeatureExtractor) -> ([f64; 3], [f64; 3], usize) {
     let maps = SemanticMaps::compute(ex, &pair.reference.crop1, &pair.query)
         .unwrap_or_else(|e| panic!("{e}"));
     let mut mesh = pair.mesh.clone();

@@ -4,7 +4,7 @@ mod common;
 
 use refpose::capture::bop::{BopScene, DepthDir};
 use refpose::mesh::MeshOptions;
-use refpose::protocol::PaperPair;
+use refpose::protocol::{BopPair, Protocol};
 use std::path::{Path, PathBuf};
 
 fn copy_dir(src: &Path, dst: &Path) {
@@ -28,15 +28,16 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-fn load(dir: &Path) -> Result<PaperPair, refpose::Error> {
+fn load(dir: &Path) -> Result<BopPair, refpose::Error> {
     let scene = BopScene::open(dir, 2)?;
-    PaperPair::load(
+    BopPair::load(
         &scene,
         1107,
         79,
         5,
         DepthDir::DepthRender,
         &MeshOptions::default(),
+        Protocol::Paper,
     )
 }
 
@@ -94,13 +95,14 @@ fn malformed_json_names_file_and_field() {
 #[test]
 fn absent_object_lists_the_objects_present() {
     let scene = BopScene::open(&scratch("obj"), 2).expect("open");
-    let e = PaperPair::load(
+    let e = BopPair::load(
         &scene,
         1107,
         79,
         9,
         DepthDir::DepthRender,
         &MeshOptions::default(),
+        Protocol::Paper,
     )
     .expect_err("no object 9")
     .to_string();

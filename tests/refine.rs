@@ -1,21 +1,23 @@
-//! Refinement: analytic pose gradients against central finite differences of the full loss, and
-//! refinement from perturbed poses on real pairs.
+//! Refinement: analytic pose gradients (rotation and translation) against central finite differences of
+//! the full loss, and refinement from perturbed poses on real pairs, under both protocols.
 
 mod common;
 
 use glam::{DMat3, DVec3};
 use refpose::geometry::{geodesic_deg, Pose};
-use refpose::protocol::PaperPair;
+use refpose::protocol::BopPair;
 use refpose::solve::refine::{quaternion_gradient, quaternion_of, rotation_of, GradientScorer};
 use refpose::solve::score::{CpuScorer, ScoreSetup};
 use refpose::solve::search::Scorer;
 use refpose::solve::target::LossTarget;
 use refpose::solve::SearchConfig;
 
-fn perturbed(pair: &PaperPair, axis: DVec3, deg: f64) -> Pose {
+/// The GT pose of the pair's mesh turned by `deg` about `axis`.
+fn perturbed(pair: &BopPair, axis: DVec3, deg: f64) -> Pose {
+    let gt = pair.gt_pose();
     Pose {
-        r: DMat3::from_axis_angle(axis.normalize(), deg.to_radians()) * pair.query_gt.r,
-        t: pair.query_gt.t,
+        r: DMat3::from_axis_angle(axis.normalize(), deg.to_radians()) * gt.r,
+        t: gt.t,
     }
 }
 
@@ -46,8 +48,9 @@ fn fd_quaternion(q: [f64; 4], h: f64, mut f: impl FnMut([f64; 4]) -> f64) -> Vec
 /// The full chain (MS-SSIM backward, rasterizer backward, quaternion) against central differences of the
 /// full loss with the visibility of the start pose held fixed, which is the function the gradient
 /// differentiates. Differences of the true loss are printed beside it: they also contain the silhouette
-/// jumps that this gradient, like the paper's, leaves out.
-fn check_full_chain(pair: &PaperPair, cases: &[(DVec3, f64)]) -> Vec<f64> {
+/// jumps that this gradient, like the paper's, leaves out. Returns the relative errors of the rotation
+/// and of the translation gradient of each case.
+fn check_full_chain(pair: &BopPair, cases: &[(DVec3, f64)]) -> Vec<(f64, f64)> {
     use refpose::cpu::msssim::Target;
     use refpose::cpu::raster::render_with_ids;
     use refpose::cpu::raster_backward::interpolate_fixed;
@@ -59,7 +62,7 @@ fn check_full_chain(pair: &PaperPair, cases: &[(DVec3, f64)]) -> Vec<f64> {
     let setup = ScoreSetup {
         mesh: &pair.mesh,
         k,
-        t: pair.query_gt.t,
+        t: pair.gt_pose().t,
         target: &target,
         config: &cfg,
     };
@@ -79,36 +82,61 @@ fn check_full_chain(pair: &PaperPair, cases: &[(DVec3, f64)]) -> Vec<f64> {
                 t: pose.t,
             })
         };
-        let frozen = fd_quaternion(q, 1e-4, |qq| {
-            let img = interpolate_fixed(&camera, &at(qq), &pair.mesh, &ids);
+        let frozen_loss = |p: &PoseUniform| {
+            let img = interpolate_fixed(&camera, p, &pair.mesh, &ids);
             1.0 - y.ms_ssim(&planar(&img.rgb), cfg.variant).expect("ms-ssim")
-        });
+        };
+        let frozen = fd_quaternion(q, 1e-3, |qq| frozen_loss(&at(qq)));
+        let h = 1e-4;
+        let frozen_t: Vec<f64> = (0..3)
+            .map(|i| {
+                let mut step = DVec3::ZERO;
+                step[i] = h;
+                let moved = |s: DVec3| {
+                    frozen_loss(&PoseUniform::from(&Pose {
+                        r: pose.r,
+                        t: pose.t + s,
+                    }))
+                };
+                (moved(step) - moved(-step)) / (2.0 * h)
+            })
+            .collect();
+        let err_t = rel_err(&grad.d_t, &frozen_t);
         let full = fd_quaternion(q, 2e-3, |qq| {
             pollster::block_on(scorer.losses(&[rotation_of(qq)])).expect("loss")[0] as f64
         });
         let err = rel_err(&analytic, &frozen);
         println!(
             "axis {axis} {deg} deg: loss {loss:.5}\n  analytic     {analytic:?}\n  fd (frozen)  {frozen:?}  rel err {err:.4}\n  \
-             fd (true)    {full:?}  rel err {:.4}",
-            rel_err(&analytic, &full)
+             fd (true)    {full:?}  rel err {:.4}\n  dL/dt        {:?}\n  fd (frozen)  {frozen_t:?}  rel err {err_t:.4}",
+            rel_err(&analytic, &full),
+            grad.d_t
         );
-        assert!(geodesic_deg(&pose.r, &pair.query_gt.r) > 5.0);
-        errors.push(err);
+        assert!(geodesic_deg(&pose.r, &pair.gt_pose().r) > 5.0);
+        errors.push((err, err_t));
     }
     errors
 }
 
 #[test]
 fn full_gradient_matches_finite_differences_on_the_sample() {
-    let pair = common::sample_pair();
-    for err in check_full_chain(
-        &pair,
-        &[
-            (DVec3::new(1.0, 0.3, 0.0), 6.0),
-            (DVec3::new(-0.2, 1.0, 0.5), 8.0),
-        ],
-    ) {
-        assert!(err <= 0.05, "relative error {err}");
+    use refpose::protocol::Protocol;
+    let scene = refpose::capture::bop::BopScene::open(&common::sample(), 2).expect("sample");
+    for protocol in [Protocol::Paper, Protocol::Product] {
+        let pair = common::pair(&scene, 5, 1107, 79, protocol);
+        for (err, err_t) in check_full_chain(
+            &pair,
+            &[
+                (DVec3::new(1.0, 0.3, 0.0), 6.0),
+                (DVec3::new(-0.2, 1.0, 0.5), 8.0),
+            ],
+        ) {
+            assert!(err <= 0.05, "{protocol:?}: rotation, relative error {err}");
+            assert!(
+                err_t <= 0.05,
+                "{protocol:?}: translation, relative error {err_t}"
+            );
+        }
     }
 }
 
@@ -270,7 +298,7 @@ fn refinement_reduces_loss_and_error_from_perturbed_poses() {
     use refpose::capture::bop::BopScene;
     use refpose::solve::estimate::{refine_rotation, Backend};
     use refpose::solve::refine::RefineConfig;
-    let mut cases: Vec<(PaperPair, DVec3, f64)> = vec![
+    let mut cases: Vec<(BopPair, DVec3, f64)> = vec![
         (common::sample_pair(), DVec3::new(1.0, 0.3, 0.0), 6.0),
         (common::sample_pair(), DVec3::new(-0.2, 1.0, 0.5), 8.0),
         (common::sample_pair(), DVec3::new(0.1, 0.2, 1.0), 10.0),
@@ -329,8 +357,15 @@ fn full_gradient_matches_finite_differences_on_lmo_pairs() {
     let scene = BopScene::open(&lmo, 2).expect("scene");
     for (obj, r, q) in [(12, 310, 266), (11, 322, 41)] {
         let pair = common::paper_pair(&scene, obj, r, q);
-        for err in check_full_chain(&pair, &[(DVec3::new(0.4, -1.0, 0.2), 7.0)]) {
-            assert!(err <= 0.05, "object {obj} {r} -> {q}: relative error {err}");
+        for (err, err_t) in check_full_chain(&pair, &[(DVec3::new(0.4, -1.0, 0.2), 7.0)]) {
+            assert!(
+                err <= 0.05,
+                "object {obj} {r} -> {q}: rotation, relative error {err}"
+            );
+            assert!(
+                err_t <= 0.05,
+                "object {obj} {r} -> {q}: translation, relative error {err_t}"
+            );
         }
     }
 }

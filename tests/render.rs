@@ -10,7 +10,7 @@ use refpose::geometry::rotation::random_rotations;
 use refpose::geometry::{Intrinsics, Pose};
 use refpose::gpu::raster::{GpuMesh, Rasterizer};
 use refpose::mesh::{Mesh, MeshOptions};
-use refpose::protocol::PaperPair;
+use refpose::protocol::BopPair;
 use refpose::render::{CameraUniform, Culling, PoseUniform, Rendered};
 
 fn gpu_render(mesh: &Mesh, k: &Intrinsics, poses: &[Pose], culling: Culling) -> Vec<Rendered> {
@@ -46,7 +46,7 @@ fn interior(mesh: &Mesh, width: u32, height: u32) -> Mask {
 }
 
 /// Fraction of covered interior pixels whose RGB is within `tol` of the crop, and the interior's coverage.
-fn reproduction(r: &Rendered, pair: &PaperPair, mesh: &Mesh) -> (f64, f64) {
+fn reproduction(r: &Rendered, pair: &BopPair, mesh: &Mesh) -> (f64, f64) {
     let crop = &pair.reference.crop1;
     let inner = interior(mesh, crop.rgb.width, crop.rgb.height);
     let (mut inner_n, mut covered, mut close) = (0usize, 0usize, 0usize);
@@ -70,7 +70,7 @@ fn reproduction(r: &Rendered, pair: &PaperPair, mesh: &Mesh) -> (f64, f64) {
     )
 }
 
-fn camera_frame_mesh(pair: &PaperPair) -> Mesh {
+fn camera_frame_mesh(pair: &BopPair) -> Mesh {
     Mesh::build(&pair.reference.crop1, &MeshOptions::default()).expect("mesh")
 }
 

@@ -64,6 +64,18 @@ impl Mask {
     pub fn count(&self) -> usize {
         self.data.iter().filter(|&&m| m).count()
     }
+
+    /// Mean pixel coordinates (pixel centres) of the set pixels, or `None` for an empty mask.
+    pub fn centroid(&self) -> Option<glam::DVec2> {
+        let mut sum = glam::DVec2::ZERO;
+        let mut n = 0usize;
+        for (i, _) in self.data.iter().enumerate().filter(|(_, &m)| m) {
+            let w = self.width as usize;
+            sum += glam::DVec2::new((i % w) as f64, (i / w) as f64);
+            n += 1;
+        }
+        (n > 0).then(|| sum / n as f64)
+    }
 }
 
 /// One image of an object: the reference (with depth) or the query (without).

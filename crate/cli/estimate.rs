@@ -1,5 +1,6 @@
 //! `refpose estimate`: the rotation of a BOP query relative to a BOP reference, under the paper protocol
-//! (GT masks, GT query translation), with the error against the GT relative rotation.
+//! (GT masks, GT query translation) or the product protocol (masks only), with the error against the GT
+//! relative rotation.
 
 use super::features::ModelArgs;
 use super::pair_args::PairArgs;
@@ -8,6 +9,7 @@ use super::CliResult;
 use clap::Args;
 use refpose::clock::now_s;
 use refpose::geometry::geodesic_deg;
+use refpose::protocol::Protocol;
 use refpose::solve::estimate::estimate;
 use refpose::solve::SearchConfig;
 use serde_json::json;
@@ -49,7 +51,7 @@ fn rows(m: &glam::DMat3) -> [[f64; 3]; 3] {
 }
 
 pub(crate) fn run(a: EstimateArgs) -> CliResult {
-    let mut cfg = SearchConfig::named(&a.config)?;
+    let mut cfg = SearchConfig::named(&a.config)?.for_protocol(a.pair.protocol);
     if a.no_refine {
         cfg.refine = None;
     }
@@ -65,24 +67,28 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
     let backend = a.device.backend(ctx.as_ref());
     let est = pollster::block_on(estimate(backend, &pair, &cfg))?;
     let result = &est.search;
-    let r_ref_t = pair.reference_gt.r.transpose();
-    let err = |r: &glam::DMat3| geodesic_deg(r, &pair.query_gt.r);
+    let relative = |r: &glam::DMat3| rows(&pair.relative_rotation(r));
+    let err = |r: &glam::DMat3| geodesic_deg(&pair.query_rotation(r), &pair.query_gt.r);
     let top: Vec<_> = result
         .top
         .iter()
-        .map(|h| json!({"relative_rotation": rows(&(h.rotation * r_ref_t)), "loss": h.loss, "error_deg": err(&h.rotation)}))
+        .map(|h| json!({"relative_rotation": relative(&h.rotation), "loss": h.loss, "error_deg": err(&h.rotation)}))
         .collect();
+    let t_final = est.refined.as_ref().map_or(pair.translation, |r| r.pose.t);
+    let gt_t = pair.gt_pose().t;
     let out = json!({
         "pair": {"bop": a.pair.bop, "scene": a.pair.scene, "obj": a.pair.obj, "ref": a.reference, "query": a.query,
-                 "depth_dir": a.pair.depth_dir, "protocol": "paper"},
+                 "depth_dir": a.pair.depth_dir, "protocol": a.pair.protocol},
         "config": cfg,
         "device": backend.name(),
-        "relative_rotation": rows(&(est.rotation() * r_ref_t)),
+        "relative_rotation": relative(&est.rotation()),
         "loss": est.loss(),
         "error_deg": err(&est.rotation()),
-        "init": {"relative_rotation": rows(&(result.best.rotation * r_ref_t)), "loss": result.best.loss,
+        "init": {"relative_rotation": relative(&result.best.rotation), "loss": result.best.loss,
                  "error_deg": err(&result.best.rotation)},
         "refine_history": est.refined.as_ref().map(|r| &r.history),
+        "translation": {"start": pair.translation.to_array(), "final": t_final.to_array(),
+                        "gt": gt_t.to_array(), "final_error_mm": 1e3 * (t_final - gt_t).length()},
         "gt_angle_deg": geodesic_deg(&pair.reference_gt.r, &pair.query_gt.r),
         "top_k": top,
         "semantic": !a.no_semantic,
@@ -107,7 +113,14 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
             est.loss()
         );
     }
-    let rel = rows(&(est.rotation() * r_ref_t));
+    if a.pair.protocol == Protocol::Product {
+        println!(
+            "  translation from the masks: error {:.1} mm, after refinement {:.1} mm",
+            1e3 * (pair.translation - gt_t).length(),
+            1e3 * (t_final - gt_t).length()
+        );
+    }
+    let rel = relative(&est.rotation());
     println!(
         "  relative rotation (reference camera -> query camera), rows: {:?}",
         rel.map(|r| r.map(|v| (v * 1e6).round() / 1e6))

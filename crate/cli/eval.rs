@@ -12,6 +12,7 @@ use refpose::eval::pairs::{generate, read_pairs_file, shard, PairSpec};
 use refpose::eval::report::Report;
 use refpose::eval::run::{evaluate_pair, EvalSettings};
 use refpose::mesh::MeshOptions;
+use refpose::protocol::Protocol;
 use refpose::render::Culling;
 use refpose::solve::SearchConfig;
 use serde_json::json;
@@ -39,9 +40,10 @@ pub(crate) struct EvalArgs {
     /// Seed of the pair generator.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// paper (GT masks and translation) or product (only what a user has).
+    /// paper (GT masks and translation, the mesh in the model frame) or product (masks only: the mesh in
+    /// the reference camera frame, the translation estimated from the masks and refined).
     #[arg(long, default_value = "paper")]
-    protocol: String,
+    protocol: Protocol,
     /// Search configuration: paper, fast or a JSON file (the "config" of a --json result).
     #[arg(long, default_value = "paper")]
     config: String,
@@ -149,18 +151,10 @@ fn save(report: &Report, json_out: Option<&Path>, csv_out: Option<&Path>) -> Cli
 }
 
 pub(crate) fn run(a: EvalArgs) -> CliResult {
-    if a.protocol != "paper" {
-        return Err(format!(
-            "--protocol {:?} is not available yet: the product protocol needs mask-based translation and \
-             reference-frame search (the real-captures issue); use --protocol paper",
-            a.protocol
-        )
-        .into());
-    }
     if a.no_rgb && a.no_semantic {
         return Err("--no-rgb and --no-semantic together leave no loss term".into());
     }
-    let mut search = SearchConfig::named(&a.config)?;
+    let mut search = SearchConfig::named(&a.config)?.for_protocol(a.protocol);
     search.culling = a.culling;
     if a.no_refine {
         search.refine = None;
@@ -183,6 +177,7 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
         search: search.clone(),
         depth_dir: a.depth_dir,
         mesh: MeshOptions::default(),
+        protocol: a.protocol,
     };
     let extractor = if a.no_semantic {
         None

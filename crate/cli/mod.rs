@@ -35,9 +35,9 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Render a reference mesh at another image's ground-truth pose, beside that image's crop.
     Render(render::RenderArgs),
-    /// Estimate the rotation of a BOP query relative to a BOP reference (paper protocol).
+    /// Estimate the rotation of a BOP query relative to a BOP reference (paper or product protocol).
     Estimate(estimate::EstimateArgs),
-    /// Evaluate on BOP pairs under the paper protocol: table, JSON, CSV.
+    /// Evaluate on BOP pairs under the paper or product protocol: table, JSON, CSV.
     Eval(eval::EvalArgs),
     /// Join the JSON reports of `eval --shard` runs.
     EvalMerge(eval::EvalMergeArgs),

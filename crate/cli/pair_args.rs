@@ -3,7 +3,7 @@
 use clap::Args;
 use refpose::capture::bop::{BopScene, DepthDir};
 use refpose::mesh::MeshOptions;
-use refpose::protocol::PaperPair;
+use refpose::protocol::{BopPair, Protocol};
 use std::path::PathBuf;
 
 /// Where a pair comes from.
@@ -27,16 +27,28 @@ pub(crate) struct PairArgs {
     /// Long-edge filter ratio (4; 10 for YCB-V).
     #[arg(long, default_value_t = 4.0)]
     pub(crate) edge_ratio: f64,
+    /// paper (GT masks and translation, the mesh in the model frame) or product (masks only: the mesh in
+    /// the reference camera frame, the translation estimated from the masks).
+    #[arg(long, default_value = "paper")]
+    pub(crate) protocol: Protocol,
 }
 
 impl PairArgs {
-    /// Opens the scene and prepares the pair `reference` -> `query` under the paper protocol.
-    pub(crate) fn load(&self, reference: u32, query: u32) -> Result<PaperPair, refpose::Error> {
+    /// Opens the scene and prepares the pair `reference` -> `query` under the chosen protocol.
+    pub(crate) fn load(&self, reference: u32, query: u32) -> Result<BopPair, refpose::Error> {
         let scene = BopScene::open(&self.bop, self.scene)?;
         let opts = MeshOptions {
             stride: self.stride,
             edge_ratio: self.edge_ratio,
         };
-        PaperPair::load(&scene, reference, query, self.obj, self.depth_dir, &opts)
+        BopPair::load(
+            &scene,
+            reference,
+            query,
+            self.obj,
+            self.depth_dir,
+            &opts,
+            self.protocol,
+        )
     }
 }

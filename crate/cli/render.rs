@@ -7,7 +7,7 @@ use refpose::geometry::Pose;
 use refpose::gpu::raster::{GpuMesh, Rasterizer};
 use refpose::gpu::GpuContext;
 use refpose::picture;
-use refpose::protocol::PaperPair;
+use refpose::protocol::BopPair;
 use refpose::render::{CameraUniform, Culling, PoseUniform, Rendered};
 use refpose::solve::estimate::Backend;
 use std::path::PathBuf;
@@ -76,7 +76,7 @@ pub(crate) struct RenderArgs {
 /// Renders the pair's mesh (model frame) at `pose` at the loss size: on the GPU when a context is given,
 /// else with the CPU twin.
 pub(crate) fn render_at(
-    pair: &PaperPair,
+    pair: &BopPair,
     pose: &Pose,
     culling: Culling,
     ctx: Option<&GpuContext>,
@@ -105,7 +105,7 @@ pub(crate) fn run(a: RenderArgs) -> CliResult {
         Device::Cpu => None,
         _ => Some(GpuContext::new_blocking()?),
     };
-    let r = render_at(&pair, &pair.query_gt, a.culling, ctx.as_ref())?;
+    let r = render_at(&pair, &pair.gt_pose(), a.culling, ctx.as_ref())?;
     let iou = r.coverage().iou(&pair.query.crop2.mask);
     let img = picture::side_by_side(&[&r.rgb_image(), &picture::to_image(&pair.query.crop2.rgb)]);
     picture::save(&img, &a.out)?;

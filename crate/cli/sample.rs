@@ -4,7 +4,7 @@
 use super::pair_args::PairArgs;
 use clap::Args;
 use refpose::capture::bop::DepthDir;
-use refpose::protocol::PaperPair;
+use refpose::protocol::BopPair;
 use std::path::PathBuf;
 
 /// Object of the bundled sample (LM-O can).
@@ -26,7 +26,7 @@ pub(crate) struct SampleArgs {
 
 impl SampleArgs {
     /// Loads the pair under the paper protocol with a mesh of the given pixel stride.
-    pub(crate) fn load(&self, stride: u32) -> Result<PaperPair, refpose::Error> {
+    pub(crate) fn load(&self, stride: u32) -> Result<BopPair, refpose::Error> {
         PairArgs {
             bop: self.bop.clone(),
             scene: 2,
@@ -34,6 +34,7 @@ impl SampleArgs {
             depth_dir: DepthDir::DepthRender,
             stride,
             edge_ratio: 4.0,
+            protocol: refpose::protocol::Protocol::Paper,
         }
         .load(self.reference, self.query)
     }

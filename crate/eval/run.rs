@@ -1,4 +1,4 @@
-//! Runs the paper protocol on one pair and records its errors and timings.
+//! Runs one pair under a protocol and records its errors and timings.
 
 use super::metrics::Symmetries;
 use super::pairs::PairSpec;
@@ -8,7 +8,7 @@ use crate::clock::now_s;
 use crate::features::FeatureExtractor;
 use crate::geometry::geodesic_deg;
 use crate::mesh::MeshOptions;
-use crate::protocol::PaperPair;
+use crate::protocol::{BopPair, Protocol};
 use crate::solve::estimate::{estimate, Backend};
 use crate::solve::SearchConfig;
 use crate::Error;
@@ -22,9 +22,11 @@ pub struct EvalSettings {
     pub depth_dir: DepthDir,
     /// Mesh construction.
     pub mesh: MeshOptions,
+    /// How pairs are prepared.
+    pub protocol: Protocol,
 }
 
-/// Estimates one pair under the paper protocol (with semantic maps when `extractor` is given) and scores it
+/// Estimates one pair under the settings' protocol (with semantic maps when `extractor` is given) and scores it
 /// against the ground truth.
 pub async fn evaluate_pair(
     backend: Backend<'_>,
@@ -35,13 +37,14 @@ pub async fn evaluate_pair(
     symmetries: &Symmetries,
 ) -> Result<PairRecord, Error> {
     let t0 = now_s();
-    let mut pair = PaperPair::load(
+    let mut pair = BopPair::load(
         scene,
         spec.reference,
         spec.query,
         spec.obj,
         settings.depth_dir,
         &settings.mesh,
+        settings.protocol,
     )?;
     let tf = now_s();
     if let Some(ext) = extractor {
@@ -51,9 +54,12 @@ pub async fn evaluate_pair(
     let est = estimate(backend, &pair, &settings.search).await?;
     let t2 = now_s();
     let gt = &pair.query_gt.r;
-    let errors = |r: &glam::DMat3| StageErrors {
-        plain: geodesic_deg(r, gt),
-        symmetric: symmetries.error_deg(spec.obj, r, gt),
+    let errors = |r: &glam::DMat3| {
+        let r = pair.query_rotation(r);
+        StageErrors {
+            plain: geodesic_deg(&r, gt),
+            symmetric: symmetries.error_deg(spec.obj, &r, gt),
+        }
     };
     Ok(PairRecord {
         pair: spec,

@@ -20,7 +20,7 @@ pub use grid::{FeatureGrid, Foreground, MIN_FOREGROUND_CELLS};
 pub use pca::{Pca, COMPONENTS};
 
 use crate::capture::Mask;
-use crate::crop::{warp_rgb, Crop, PaperCrops, Rgb};
+use crate::crop::{warp_rgb, Crop, Crops, Rgb};
 use crate::geometry::Affine2;
 use thiserror::Error;
 
@@ -162,7 +162,7 @@ impl CropFeatures {
 }
 
 /// The crop-1 -> crop-2 affine of a paper crop chain (both crops know their map from the frame).
-fn crop1_to_crop2(crops: &PaperCrops) -> Affine2 {
+fn crop1_to_crop2(crops: &Crops) -> Affine2 {
     let (a1, a2) = (crops.crop1.from_frame, crops.crop2.from_frame);
     let scale = a2.scale / a1.scale;
     Affine2 {
@@ -187,7 +187,7 @@ impl SemanticMaps {
     pub fn compute(
         extractor: &FeatureExtractor,
         reference: &Crop,
-        query: &PaperCrops,
+        query: &Crops,
     ) -> Result<Self, FeaturesError> {
         let r = CropFeatures::extract(extractor, reference, "reference")?;
         let q = CropFeatures::extract(extractor, &query.crop1, "query")?;

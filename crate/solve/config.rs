@@ -106,6 +106,15 @@ impl SearchConfig {
         }
     }
 
+    /// The configuration as a protocol runs it: the product protocol refines the translation it estimated
+    /// from the masks; the paper protocol keeps the GT translation.
+    pub fn for_protocol(mut self, protocol: crate::protocol::Protocol) -> Self {
+        if let Some(r) = &mut self.refine {
+            r.translation = protocol == crate::protocol::Protocol::Product;
+        }
+        self
+    }
+
     /// A configuration by name, or read from a JSON file (the `config` object that `estimate
     /// --json` and `eval --json` write), so that any reported result can be rerun exactly.
     pub fn named(name: &str) -> Result<Self, String> {

@@ -9,7 +9,7 @@ use crate::clock::now_s;
 use crate::geometry::Pose;
 use crate::gpu::GpuContext;
 use crate::mesh::Mesh;
-use crate::protocol::PaperPair;
+use crate::protocol::BopPair;
 use crate::Error;
 
 /// Who renders and scores.
@@ -105,17 +105,17 @@ impl Estimate {
 }
 
 /// The query's crop 2 and, when the pair has semantic maps, the query's map.
-fn loss_target(pair: &PaperPair) -> LossTarget {
+fn loss_target(pair: &BopPair) -> LossTarget {
     LossTarget::new(
         &pair.query.crop2.rgb,
         pair.semantic.as_ref().map(|m| &m.query),
     )
 }
 
-/// Refines `start` for a paper-protocol pair at the loss resolution.
+/// Refines `start` at the loss resolution.
 pub async fn refine_rotation(
     backend: Backend<'_>,
-    pair: &PaperPair,
+    pair: &BopPair,
     cfg: &SearchConfig,
     refine_cfg: &RefineConfig,
     start: &Pose,
@@ -124,7 +124,7 @@ pub async fn refine_rotation(
     let setup = ScoreSetup {
         mesh: &pair.mesh,
         k: pair.loss_k(),
-        t: pair.query_gt.t,
+        t: pair.translation,
         target: &target,
         config: cfg,
     };
@@ -138,10 +138,10 @@ pub async fn refine_rotation(
     }
 }
 
-/// Search, then refinement if configured, for a paper-protocol pair (GT query translation).
+/// Search, then refinement if configured, at the pair's translation.
 pub async fn estimate(
     backend: Backend<'_>,
-    pair: &PaperPair,
+    pair: &BopPair,
     cfg: &SearchConfig,
 ) -> Result<Estimate, Error> {
     let search = estimate_rotation(backend, pair, cfg).await?;
@@ -150,7 +150,7 @@ pub async fn estimate(
         Some(r) => {
             let start = Pose {
                 r: search.best.rotation,
-                t: pair.query_gt.t,
+                t: pair.translation,
             };
             Some(refine_rotation(backend, pair, cfg, r, &start).await?)
         }
@@ -163,15 +163,15 @@ pub async fn estimate(
     })
 }
 
-/// Searches the query's rotation for a paper-protocol pair (GT query translation).
+/// Searches the mesh's rotation at the pair's translation.
 pub async fn estimate_rotation(
     backend: Backend<'_>,
-    pair: &PaperPair,
+    pair: &BopPair,
     cfg: &SearchConfig,
 ) -> Result<SearchResult, Error> {
     let target = loss_target(pair);
     let k = pair.loss_k();
-    let t = pair.query_gt.t;
+    let t = pair.translation;
     let coarse_inputs = cfg
         .coarse
         .map(|c| -> Result<CoarseInputs, Error> {

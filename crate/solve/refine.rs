@@ -33,6 +33,14 @@ pub struct RefineConfig {
     pub min_lr: f64,
     /// Refine the translation as well (product mode; the paper protocol uses the GT translation).
     pub translation: bool,
+    /// Adam learning rate of the translation (metres). Smaller than the rotation's: 1 cm at 1 m moves
+    /// the object by about ten pixels of the loss image.
+    #[serde(default = "default_translation_lr")]
+    pub translation_lr: f64,
+}
+
+fn default_translation_lr() -> f64 {
+    0.002
 }
 
 impl Default for RefineConfig {
@@ -49,6 +57,7 @@ impl Default for RefineConfig {
             threshold: 1e-4,
             min_lr: 1e-3,
             translation: false,
+            translation_lr: default_translation_lr(),
         }
     }
 }
@@ -228,7 +237,8 @@ pub async fn refine<S: GradientScorer>(
         let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
         q = q.map(|v| v / norm);
         if cfg.translation {
-            adam_t.update(&mut t, &grad.d_t, plateau.lr, cfg);
+            let lr = plateau.lr * cfg.translation_lr / cfg.lr;
+            adam_t.update(&mut t, &grad.d_t, lr, cfg);
         }
         plateau.step(loss as f64, cfg);
     }

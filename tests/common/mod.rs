@@ -4,7 +4,7 @@
 use refpose::capture::bop::{BopScene, DepthDir};
 use refpose::gpu::GpuContext;
 use refpose::mesh::MeshOptions;
-use refpose::protocol::PaperPair;
+use refpose::protocol::{BopPair, Protocol};
 use std::path::PathBuf;
 
 /// The bundled sample (always present).
@@ -12,21 +12,33 @@ pub(crate) fn sample() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("www/sample")
 }
 
-/// A pair of a scene under the paper protocol: rendered depth, the default mesh.
-pub(crate) fn paper_pair(scene: &BopScene, obj: u32, reference: u32, query: u32) -> PaperPair {
-    PaperPair::load(
+/// A pair of a scene under `protocol`: rendered depth, the default mesh.
+pub(crate) fn pair(
+    scene: &BopScene,
+    obj: u32,
+    reference: u32,
+    query: u32,
+    protocol: Protocol,
+) -> BopPair {
+    BopPair::load(
         scene,
         reference,
         query,
         obj,
         DepthDir::DepthRender,
         &MeshOptions::default(),
+        protocol,
     )
-    .unwrap_or_else(|e| panic!("object {obj} {reference} -> {query} loads: {e}"))
+    .unwrap_or_else(|e| panic!("object {obj} {reference} -> {query} ({protocol:?}) loads: {e}"))
+}
+
+/// A pair of a scene under the paper protocol: rendered depth, the default mesh.
+pub(crate) fn paper_pair(scene: &BopScene, obj: u32, reference: u32, query: u32) -> BopPair {
+    pair(scene, obj, reference, query, Protocol::Paper)
 }
 
 /// The sample's pair: LM-O scene 2, object 5, reference 1107, query 79.
-pub(crate) fn sample_pair() -> PaperPair {
+pub(crate) fn sample_pair() -> BopPair {
     let scene = BopScene::open(&sample(), 2).expect("bundled sample opens");
     paper_pair(&scene, 5, 1107, 79)
 }

@@ -1,0 +1,128 @@
+//! The product protocol: only what a user has (both masks, the reference's depth, both K). The mesh stays
+//! in the reference camera frame, the translation comes from the masks, and the rotation found is the
+//! relative rotation itself.
+
+mod common;
+
+use glam::DVec3;
+use refpose::capture::bop::BopScene;
+use refpose::geometry::{geodesic_deg, Pose};
+use refpose::protocol::{BopPair, Protocol};
+use refpose::render::{CameraUniform, PoseUniform};
+use refpose::solve::estimate::{estimate, refine_rotation, Backend};
+use refpose::solve::SearchConfig;
+
+fn product_sample() -> BopPair {
+    let scene = BopScene::open(&common::sample(), 2).expect("sample");
+    common::pair(&scene, 5, 1107, 79, Protocol::Product)
+}
+
+/// IoU of the mesh rendered at its GT pose with the query's loss-crop mask, and the relative error of the
+/// translation estimated from the masks.
+fn placement(pair: &BopPair) -> (f64, f64) {
+    let gt = pair.gt_pose();
+    let culling = refpose::render::Culling::Paper;
+    let render = refpose::cpu::raster::render(
+        &pair.mesh,
+        &CameraUniform::new(&pair.loss_k(), culling),
+        &PoseUniform::from(&gt),
+        culling,
+    );
+    let iou = render.coverage().iou(&pair.query.crop2.mask);
+    (iou, (pair.translation - gt.t).length() / gt.t.length())
+}
+
+#[test]
+fn the_gt_pose_reproduces_the_query_and_the_masks_place_the_object() {
+    let pair = product_sample();
+    // The identity rotation is the reference view: the GT mesh rotation is the GT relative rotation.
+    let rel = pair.query_gt.r * pair.reference_gt.r.transpose();
+    assert!(geodesic_deg(&pair.gt_pose().r, &rel) < 1e-4);
+    assert!(geodesic_deg(&pair.query_rotation(&rel), &pair.query_gt.r) < 1e-4);
+    assert!(pair.mesh.centroid().length() < 1e-5, "the mesh is centred");
+    let (iou, t_err) = placement(&pair);
+    println!("sample: IoU {iou:.3} at the GT pose, translation from the masks off by {t_err:.4} of the distance");
+    assert!(iou >= 0.8, "IoU {iou}");
+    assert!(t_err < 0.03, "translation off by {t_err}");
+}
+
+#[test]
+fn real_lmo_pairs_are_placed_from_their_masks() {
+    let Some(lmo) = common::shared_lmo() else {
+        return;
+    };
+    let scene = BopScene::open(&lmo, 2).expect("scene");
+    // Well-visible instances (visib_fract > 0.9, mask_agreement > 0.9), the ones the render test uses.
+    for (obj, r, q) in [
+        (12, 310, 266),
+        (11, 322, 41),
+        (10, 703, 1157),
+        (12, 754, 918),
+    ] {
+        let pair = common::pair(&scene, obj, r, q, Protocol::Product);
+        let (iou, t_err) = placement(&pair);
+        println!(
+            "object {obj} {r} -> {q}: IoU {iou:.3}, translation off by {t_err:.4} of the distance"
+        );
+        assert!(iou >= 0.8, "object {obj} {r} -> {q}: IoU {iou}");
+        // The visible area changes with the view (the glue turned edge-on), so the distance from the
+        // area ratio is only a start.
+        assert!(
+            t_err < 0.15,
+            "object {obj} {r} -> {q}: translation off by {t_err}"
+        );
+    }
+}
+
+/// Refinement moves the translation as well: from the masks' estimate and a rotation 6 degrees off, both
+/// errors shrink.
+#[test]
+fn refinement_corrects_rotation_and_translation_together() {
+    let pair = product_sample();
+    let cfg = SearchConfig::fast().for_protocol(Protocol::Product);
+    let refine_cfg = cfg.refine.expect("fast refines");
+    assert!(refine_cfg.translation);
+    let gt = pair.gt_pose();
+    let start = Pose {
+        r: glam::DMat3::from_axis_angle(DVec3::new(1.0, 0.3, 0.0).normalize(), 6f64.to_radians())
+            * gt.r,
+        t: pair.translation,
+    };
+    let r = pollster::block_on(refine_rotation(
+        Backend::Cpu,
+        &pair,
+        &cfg,
+        &refine_cfg,
+        &start,
+    ))
+    .expect("refine");
+    let (e0, e1) = (
+        geodesic_deg(&start.r, &gt.r),
+        geodesic_deg(&r.pose.r, &gt.r),
+    );
+    let (d0, d1) = ((start.t - gt.t).length(), (r.pose.t - gt.t).length());
+    println!(
+        "rotation {e0:.2} -> {e1:.2} deg, translation {:.1} -> {:.1} mm",
+        1e3 * d0,
+        1e3 * d1
+    );
+    assert!(r.loss < r.history[0].loss);
+    assert!(e1 < e0, "rotation error {e0} -> {e1}");
+    assert!(d1 < d0, "translation error {d0} -> {d1}");
+}
+
+/// The whole product pipeline on the sample: search over the reference camera frame's rotations, then
+/// refinement, with no ground truth.
+#[test]
+fn the_sample_pair_is_estimated_without_ground_truth() {
+    let pair = product_sample();
+    let cfg = SearchConfig::fast().for_protocol(Protocol::Product);
+    let est = pollster::block_on(estimate(Backend::Cpu, &pair, &cfg)).expect("estimate");
+    let err = geodesic_deg(&pair.query_rotation(&est.rotation()), &pair.query_gt.r);
+    let init = geodesic_deg(
+        &pair.query_rotation(&est.search.best.rotation),
+        &pair.query_gt.r,
+    );
+    println!("sample under the product protocol: init {init:.2} deg, refined {err:.2} deg");
+    assert!(err < 5.0, "error {err} deg");
+}
