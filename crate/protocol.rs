@@ -9,7 +9,8 @@
 //! Both keep the GT poses, for scoring only: the estimate sees the mesh, the crops and `translation`.
 
 use crate::capture::bop::{BopFrame, BopScene, DepthDir};
-use crate::crop::{paper_crops, product_crops, Crops};
+use crate::capture::Frame;
+use crate::crop::{paper_crops, product_crops, CropError, Crops};
 use crate::features::{FeatureExtractor, SemanticMaps};
 use crate::geometry::{Intrinsics, Pose};
 use crate::mesh::{Mesh, MeshOptions};
@@ -39,9 +40,44 @@ impl std::str::FromStr for Protocol {
     }
 }
 
-/// A reference/query pair prepared for render-and-compare.
+/// Where the mesh and the query translation come from.
+#[derive(Debug, Clone, Copy)]
+pub enum Placement {
+    /// The paper protocol's oracle: the reference GT pose moves the mesh into the model frame, and the
+    /// query's GT translation is used as is.
+    Paper {
+        /// Reference model-to-camera pose.
+        reference_gt: Pose,
+        /// Query translation (metres).
+        query_translation: DVec3,
+    },
+    /// Product mode: no ground truth.
+    Product,
+}
+
+impl Protocol {
+    /// A frame's two crop levels under this protocol.
+    pub fn crops(self, frame: &Frame) -> Result<Crops, CropError> {
+        match self {
+            Protocol::Paper => paper_crops(frame),
+            Protocol::Product => product_crops(frame),
+        }
+    }
+}
+
+impl Placement {
+    /// The protocol this placement belongs to.
+    pub fn protocol(&self) -> Protocol {
+        match self {
+            Placement::Paper { .. } => Protocol::Paper,
+            Placement::Product => Protocol::Product,
+        }
+    }
+}
+
+/// A reference/query pair prepared for render-and-compare: all that an estimate sees.
 #[derive(Debug, Clone)]
-pub struct BopPair {
+pub struct Pair {
     /// The protocol it was prepared under.
     pub protocol: Protocol,
     /// Reference crops (crop 1 carries depth).
@@ -53,42 +89,33 @@ pub struct BopPair {
     /// Reference camera frame -> mesh frame (paper: the inverse reference GT pose; product: minus the
     /// mesh's centroid).
     pub mesh_frame: Pose,
-    /// The query translation renders use: GT (paper) or estimated from the masks (product).
+    /// The query translation renders start from: GT (paper) or estimated from the masks (product).
     pub translation: DVec3,
-    /// Reference GT model-to-camera pose (scoring only).
-    pub reference_gt: Pose,
-    /// Query GT model-to-camera pose (scoring only).
-    pub query_gt: Pose,
     /// How the mesh was built.
     pub mesh_options: MeshOptions,
     /// Semantic maps (reference crop 1 in the mesh, query crop 2 in the loss), when computed.
     pub semantic: Option<SemanticMaps>,
 }
 
-impl BopPair {
-    /// Loads and prepares image `reference` (with depth from `depth_dir`) and image `query` of object `obj`.
-    pub fn load(
-        scene: &BopScene,
-        reference: u32,
-        query: u32,
-        obj: u32,
-        depth_dir: DepthDir,
+impl Pair {
+    /// Crops both frames, builds the reference mesh and places it.
+    pub fn prepare(
+        reference: &Frame,
+        query: &Frame,
         mesh: &MeshOptions,
-        protocol: Protocol,
+        placement: Placement,
     ) -> Result<Self, Error> {
-        let r: BopFrame = scene.frame(reference, obj, Some(depth_dir))?;
-        let q: BopFrame = scene.frame(query, obj, None)?;
-        let crops = match protocol {
-            Protocol::Paper => paper_crops,
-            Protocol::Product => product_crops,
-        };
-        let (reference_crops, query_crops) = (crops(&r.frame)?, crops(&q.frame)?);
+        let protocol = placement.protocol();
+        let (reference_crops, query_crops) = (protocol.crops(reference)?, protocol.crops(query)?);
         let camera_mesh = Mesh::build(&reference_crops.crop1, mesh)?;
-        let (mesh_frame, translation) = match protocol {
-            Protocol::Paper => (r.gt.inverse(), q.gt.t),
-            Protocol::Product => {
+        let (mesh_frame, translation) = match placement {
+            Placement::Paper {
+                reference_gt,
+                query_translation,
+            } => (reference_gt.inverse(), query_translation),
+            Placement::Product => {
                 let centre = camera_mesh.centroid();
-                let t = crate::translation::from_masks(&r.frame, centre, &q.frame)?;
+                let t = crate::translation::from_masks(reference, centre, query)?;
                 let frame = Pose {
                     r: DMat3::IDENTITY,
                     t: -centre,
@@ -103,8 +130,6 @@ impl BopPair {
             translation,
             reference: reference_crops,
             query: query_crops,
-            reference_gt: r.gt,
-            query_gt: q.gt,
             mesh_options: *mesh,
             semantic: None,
         })
@@ -136,17 +161,71 @@ impl BopPair {
         self.query.crop2.k
     }
 
+    /// The relative rotation (reference camera -> query camera) of an estimated mesh rotation `r`.
+    pub fn relative_rotation(&self, r: &DMat3) -> DMat3 {
+        *r * self.mesh_frame.r
+    }
+}
+
+/// A BOP pair: the prepared pair and the ground truth that scores it.
+#[derive(Debug, Clone)]
+pub struct BopPair {
+    /// What the estimate sees.
+    pub pair: Pair,
+    /// Reference GT model-to-camera pose (scoring; the paper protocol also places the mesh with it).
+    pub reference_gt: Pose,
+    /// Query GT model-to-camera pose (scoring; the paper protocol also takes its translation).
+    pub query_gt: Pose,
+}
+
+impl std::ops::Deref for BopPair {
+    type Target = Pair;
+    fn deref(&self) -> &Pair {
+        &self.pair
+    }
+}
+
+impl BopPair {
+    /// Loads and prepares image `reference` (with depth from `depth_dir`) and image `query` of object `obj`.
+    pub fn load(
+        scene: &BopScene,
+        reference: u32,
+        query: u32,
+        obj: u32,
+        depth_dir: DepthDir,
+        mesh: &MeshOptions,
+        protocol: Protocol,
+    ) -> Result<Self, Error> {
+        let r: BopFrame = scene.frame(reference, obj, Some(depth_dir))?;
+        let q: BopFrame = scene.frame(query, obj, None)?;
+        let placement = match protocol {
+            Protocol::Paper => Placement::Paper {
+                reference_gt: r.gt,
+                query_translation: q.gt.t,
+            },
+            Protocol::Product => Placement::Product,
+        };
+        Ok(Self {
+            pair: Pair::prepare(&r.frame, &q.frame, mesh, placement)?,
+            reference_gt: r.gt,
+            query_gt: q.gt,
+        })
+    }
+
+    /// Computes the semantic maps (see [`Pair::with_semantic`]).
+    pub fn with_semantic(self, extractor: &FeatureExtractor) -> Result<Self, Error> {
+        Ok(Self {
+            pair: self.pair.with_semantic(extractor)?,
+            ..self
+        })
+    }
+
     /// The pose of the mesh that reproduces the query exactly: R_q R_r^T applied in the reference camera
     /// frame, brought into the mesh frame (paper protocol: `query_gt` itself).
     pub fn gt_pose(&self) -> Pose {
         self.query_gt
             .after(&self.reference_gt.inverse())
             .after(&self.mesh_frame.inverse())
-    }
-
-    /// The relative rotation (reference camera -> query camera) of an estimated mesh rotation `r`.
-    pub fn relative_rotation(&self, r: &DMat3) -> DMat3 {
-        *r * self.mesh_frame.r
     }
 
     /// The query's model-to-camera rotation implied by an estimated mesh rotation `r` (for scoring against

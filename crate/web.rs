@@ -1,11 +1,20 @@
-//! The wasm-bindgen API the web app calls. It grows with the pipeline: so far it opens the WebGPU
-//! context, decodes pictures and runs the feature extractor, so that a page (or Node, for the
-//! extractor's timing) can drive the browser build end to end.
+//! The wasm-bindgen API the web app calls (from a worker, so the page stays responsive): the WebGPU
+//! context, picture decoding, the feature extractor, and a product-mode session that prepares a pair,
+//! estimates its rotation on WebGPU (or the CPU twins) and draws its crops and renders.
 
-use crate::capture::decode;
+use crate::capture::{decode, upload, Frame};
 use crate::crop::{rgb_of, Rgb};
 use crate::features::{ExtractorOptions, FeatureExtractor};
+use crate::geometry::Pose;
 use crate::gpu::GpuContext;
+use crate::mesh::MeshOptions;
+use crate::protocol::{Pair, Placement};
+use crate::render::{CameraUniform, PoseUniform};
+use crate::solve::estimate::{estimate, Backend};
+use crate::solve::summary::Summary;
+use crate::solve::SearchConfig;
+use glam::{DMat3, DVec3};
+use std::rc::Rc;
 use wasm_bindgen::prelude::*;
 
 fn js_error(e: impl std::fmt::Display) -> JsValue {
@@ -77,5 +86,208 @@ impl Extractor {
     pub fn extract(&self, picture: &Picture) -> Result<String, JsValue> {
         let grid = self.0.extract(&picture.0).map_err(js_error)?;
         Ok(format!("{}x{}x{}", grid.h, grid.w, grid.c))
+    }
+}
+
+/// `[fx, fy, cx, cy]` from JavaScript.
+fn k4(k: &[f64]) -> Result<[f64; 4], JsValue> {
+    k.try_into().map_err(|_| {
+        js_error(format!(
+            "K must be 4 numbers [fx, fy, cx, cy], got {}",
+            k.len()
+        ))
+    })
+}
+
+/// The reference capture: RGB, depth, mask and K, decoded and checked.
+#[wasm_bindgen]
+pub struct Reference(Frame);
+
+#[wasm_bindgen]
+impl Reference {
+    /// `depth` is a 16-bit PNG whose raw values times `unit_m` are metres; `k` is [fx, fy, cx, cy] in
+    /// pixels of the RGB image.
+    #[wasm_bindgen(constructor)]
+    pub fn new(
+        rgb: &[u8],
+        depth: &[u8],
+        unit_m: f64,
+        mask: &[u8],
+        k: &[f64],
+    ) -> Result<Reference, JsValue> {
+        Ok(Reference(
+            upload::reference(rgb, depth, unit_m, mask, k4(k)?).map_err(js_error)?,
+        ))
+    }
+}
+
+/// The query capture: RGB, mask and K.
+#[wasm_bindgen]
+pub struct Query(Frame);
+
+#[wasm_bindgen]
+impl Query {
+    /// `k` is [fx, fy, cx, cy] in pixels of the RGB image.
+    #[wasm_bindgen(constructor)]
+    pub fn new(rgb: &[u8], mask: &[u8], k: &[f64]) -> Result<Query, JsValue> {
+        Ok(Query(
+            upload::query(rgb, mask, k4(k)?, "query").map_err(js_error)?,
+        ))
+    }
+}
+
+/// Row-major RGBA bytes of an RGB image (alpha opaque).
+fn rgba_of(img: &Rgb) -> Vec<u8> {
+    img.data
+        .iter()
+        .flat_map(|p| {
+            let [r, g, b] = p.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8);
+            [r, g, b, 255]
+        })
+        .collect()
+}
+
+/// One pair under the product protocol, from preparation to the estimate's pictures.
+#[wasm_bindgen]
+pub struct Session {
+    pair: Rc<Pair>,
+}
+
+#[wasm_bindgen]
+impl Session {
+    /// Crops both captures, builds the reference's 2.5D mesh and places it from the masks.
+    #[wasm_bindgen(constructor)]
+    pub fn new(reference: &Reference, query: &Query) -> Result<Session, JsValue> {
+        let pair = Pair::prepare(
+            &reference.0,
+            &query.0,
+            &MeshOptions::default(),
+            Placement::Product,
+        )
+        .map_err(js_error)?;
+        Ok(Session {
+            pair: Rc::new(pair),
+        })
+    }
+
+    /// Vertices and triangles of the mesh, "V vertices, T triangles".
+    #[wasm_bindgen(js_name = meshSize)]
+    pub fn mesh_size(&self) -> String {
+        let m = &self.pair.mesh;
+        format!(
+            "{} vertices, {} triangles",
+            m.positions.len(),
+            m.triangles.len()
+        )
+    }
+
+    /// Computes the semantic maps of both crops (PCA fitted on the reference) and adds the semantic term.
+    #[wasm_bindgen(js_name = addSemantic)]
+    pub fn add_semantic(&mut self, extractor: &Extractor) -> Result<(), JsValue> {
+        let pair = (*self.pair).clone().with_semantic(&extractor.0);
+        self.pair = Rc::new(pair.map_err(js_error)?);
+        Ok(())
+    }
+
+    /// Searches and refines with a named configuration (fast or paper) or a configuration's JSON, on
+    /// `device`: "gpu" (the WebGPU kernels), "cpu" (the CPU twins) or "auto" (WebGPU on a hardware adapter,
+    /// the CPU twins on a software one such as SwiftShader, where they are much faster, or without
+    /// WebGPU). Resolves to the JSON of a [`Summary`], whose note says when the device differs from
+    /// the one asked for.
+    pub fn estimate(&self, config: String, device: String) -> js_sys::Promise {
+        let pair = Rc::clone(&self.pair);
+        wasm_bindgen_futures::future_to_promise(async move {
+            let cfg = SearchConfig::from_name_or_json(&config)
+                .map_err(js_error)?
+                .for_protocol(pair.protocol);
+            let (ctx, mut note) = match device.as_str() {
+                "cpu" => (None, None),
+                "gpu" | "auto" => match GpuContext::new().await {
+                    Ok(c) => (Some(c), None),
+                    Err(e) => (None, Some(format!("{e}; the CPU twins ran instead"))),
+                },
+                _ => {
+                    return Err(js_error(format!(
+                        "unknown device {device:?}: use auto, gpu or cpu"
+                    )))
+                }
+            };
+            let backend = match (device.as_str(), &ctx) {
+                ("gpu", Some(c)) => Backend::Gpu(c),
+                (_, ctx) => Backend::auto(ctx.as_ref()),
+            };
+            if let (Backend::Cpu, Some(c)) = (backend, &ctx) {
+                note = Some(format!(
+                    "the WebGPU adapter is a software one ({}): the CPU twins are faster there",
+                    c.describe()
+                ));
+            }
+            let est = estimate(backend, &pair, &cfg).await.map_err(js_error)?;
+            let summary = Summary::new(&pair, &est, &cfg, backend.name(), note);
+            serde_json::to_string(&summary)
+                .map(|s| JsValue::from_str(&s))
+                .map_err(js_error)
+        })
+    }
+
+    /// Side lengths of the loss image (query crop 2): [width, height].
+    #[wasm_bindgen(js_name = lossSize)]
+    pub fn loss_size(&self) -> Vec<u32> {
+        let k = self.pair.loss_k();
+        vec![k.width, k.height]
+    }
+
+    /// Side lengths of the reference crop 1: [width, height].
+    #[wasm_bindgen(js_name = referenceSize)]
+    pub fn reference_size(&self) -> Vec<u32> {
+        let c = &self.pair.reference.crop1;
+        vec![c.rgb.width, c.rgb.height]
+    }
+
+    /// RGBA of a picture of the pair: "reference" (crop 1), "query" (crop 2), "reference-semantic",
+    /// "query-semantic".
+    pub fn picture(&self, which: &str) -> Result<Vec<u8>, JsValue> {
+        let sem = || {
+            self.pair
+                .semantic
+                .as_ref()
+                .ok_or_else(|| js_error("no semantic maps: call addSemantic first"))
+        };
+        Ok(match which {
+            "reference" => rgba_of(&self.pair.reference.crop1.rgb),
+            "query" => rgba_of(&self.pair.query.crop2.rgb),
+            "reference-semantic" => rgba_of(&sem()?.reference),
+            "query-semantic" => rgba_of(&sem()?.query),
+            _ => return Err(js_error(format!("unknown picture {which:?}"))),
+        })
+    }
+
+    /// RGBA (alpha = coverage) of the mesh rendered at a mesh pose (`rotation`: 9 numbers, row-major;
+    /// `translation`: 3, metres), at the loss size, by the CPU rasterizer.
+    pub fn render(&self, rotation: &[f64], translation: &[f64]) -> Result<Vec<u8>, JsValue> {
+        let (Ok(r), Ok(t)) = (
+            <[f64; 9]>::try_from(rotation),
+            <[f64; 3]>::try_from(translation),
+        ) else {
+            return Err(js_error(
+                "a pose is 9 rotation numbers (row-major) and 3 translation numbers",
+            ));
+        };
+        let pose = Pose {
+            r: DMat3::from_cols_array(&r).transpose(),
+            t: DVec3::from(t),
+        };
+        let culling = crate::render::Culling::Paper;
+        let img = crate::cpu::raster::render(
+            &self.pair.mesh,
+            &CameraUniform::new(&self.pair.loss_k(), culling),
+            &PoseUniform::from(&pose),
+            culling,
+        );
+        Ok(img
+            .rgb
+            .iter()
+            .flat_map(|p| p.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8))
+            .collect())
     }
 }

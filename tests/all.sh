@@ -9,9 +9,8 @@ mkdir -p "$XDG_RUNTIME_DIR"
 cargo fmt --check
 cargo clippy --all-targets -- -D warnings
 cargo test
-# The browser build: the same library for WebGPU, then its JS bindings.
-cargo build --lib --release --target wasm32-unknown-unknown
-wasm-bindgen --target web --out-dir www/pkg target/wasm32-unknown-unknown/release/refpose.wasm
-echo "wasm: $(du -h www/pkg/refpose_bg.wasm | cut -f1) www/pkg/refpose_bg.wasm"
-# The browser build runs: the tract extractor on a sample picture in V8 (one repetition).
+bash tests/build_web.sh
+# The browser build runs: the tract extractor on a sample picture in V8 (one repetition), then the web app
+# end to end in headless Chromium (WebGPU on SwiftShader, and without WebGPU).
 node tests/bench/wasm_features.mjs 224 1
+node tests/e2e/app.mjs all

@@ -138,7 +138,7 @@ fn wrong_depth_units_and_missing_depth_are_explained() {
     });
     let e = error_of(&d);
     assert!(
-        e.contains("depth units") && e.contains("depth_scale"),
+        e.contains("depth unit") && e.contains("depth_scale"),
         "{e}"
     );
 

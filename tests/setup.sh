@@ -20,6 +20,18 @@ if ! command -v node >/dev/null 2>&1; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq nodejs >/dev/null
 fi
 
+# Chromium (Debian's) and playwright-core drive the web app's end-to-end test; Chromium gives WebGPU
+# (SwiftShader) with --enable-unsafe-webgpu.
+if ! command -v chromium >/dev/null 2>&1; then
+  echo "setup: installing chromium"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium >/dev/null
+fi
+if [ ! -d node_modules/playwright-core ]; then
+  echo "setup: npm ci (playwright-core)"
+  npm ci --no-audit --no-fund >/dev/null
+fi
+
 # The wasm32 target and the wasm-bindgen CLI that matches the wasm-bindgen crate (=0.2.130).
 if ! rustup target list --installed | grep -qx wasm32-unknown-unknown; then
   echo "setup: adding the wasm32-unknown-unknown target"

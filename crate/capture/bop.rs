@@ -1,7 +1,7 @@
 //! BOP scenes: `scene_camera.json` (cam_K, depth_scale), `scene_gt.json` (cam_R_m2c row-major, cam_t_m2c mm),
 //! `rgb/`, `depth/` or `depth_render/`, `mask_visib/IMID_GTID.png`.
 
-use super::{decode, CaptureError, DepthMap, Frame};
+use super::{decode, CaptureError, Frame};
 use crate::geometry::{Intrinsics, Pose};
 use glam::DVec3;
 use serde_json::Value;
@@ -246,7 +246,11 @@ impl BopScene {
                     &p.display().to_string(),
                     depth_scale / 1000.0,
                 )?;
-                Some(check_depth(map, &p, rgb.dimensions())?)
+                Some(super::depth::check(
+                    map,
+                    &p.display().to_string(),
+                    rgb.dimensions(),
+                )?)
             }
         };
         Ok(BopFrame {
@@ -261,39 +265,4 @@ impl BopScene {
             gt_index,
         })
     }
-}
-
-/// Rejects depth whose size does not match the RGB image or whose values are implausible in metres.
-pub fn check_depth(
-    map: DepthMap,
-    path: &Path,
-    rgb_size: (u32, u32),
-) -> Result<DepthMap, CaptureError> {
-    if (map.width, map.height) != rgb_size {
-        return Err(CaptureError::Invalid(format!(
-            "{} is {}x{} but the RGB image is {}x{}: register depth to the RGB camera first",
-            path.display(),
-            map.width,
-            map.height,
-            rgb_size.0,
-            rgb_size.1
-        )));
-    }
-    let mut valid: Vec<f32> = map.data.iter().copied().filter(|&z| z > 0.0).collect();
-    if valid.is_empty() {
-        return Err(CaptureError::Invalid(format!(
-            "{} has no valid depth (all zeros)",
-            path.display()
-        )));
-    }
-    let mid = valid.len() / 2;
-    let median = *valid.select_nth_unstable_by(mid, f32::total_cmp).1;
-    if !(0.05..=50.0).contains(&median) {
-        return Err(CaptureError::Invalid(format!(
-            "{}: median depth is {median} m after depth_scale, which is not a plausible distance; \
-             check the depth units (BOP: raw * depth_scale = millimetres)",
-            path.display()
-        )));
-    }
-    Ok(map)
 }

@@ -2,6 +2,8 @@
 
 pub mod bop;
 pub mod decode;
+pub mod depth;
+pub mod upload;
 
 use crate::geometry::Intrinsics;
 use thiserror::Error;

@@ -9,6 +9,7 @@ use super::CliResult;
 use clap::Args;
 use refpose::clock::now_s;
 use refpose::geometry::geodesic_deg;
+use refpose::geometry::rotation::rows;
 use refpose::protocol::Protocol;
 use refpose::solve::estimate::estimate;
 use refpose::solve::SearchConfig;
@@ -43,11 +44,6 @@ pub(crate) struct EstimateArgs {
     /// Also write the full result as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
-}
-
-/// A rotation as row-major rows.
-fn rows(m: &glam::DMat3) -> [[f64; 3]; 3] {
-    [0, 1, 2].map(|i| m.row(i).to_array())
 }
 
 pub(crate) fn run(a: EstimateArgs) -> CliResult {

@@ -65,6 +65,11 @@ pub fn nearest_rotation(m: &DMat3) -> DMat3 {
     r
 }
 
+/// The rows of a rotation, as BOP and the reports write it (row-major).
+pub fn rows(m: &DMat3) -> [[f64; 3]; 3] {
+    [0, 1, 2].map(|i| m.row(i).to_array())
+}
+
 /// Geodesic angle between two rotations in degrees: acos(clamp((tr(A^T B) - 1) / 2)).
 pub fn geodesic_deg(a: &DMat3, b: &DMat3) -> f64 {
     let m = a.transpose() * *b;

@@ -112,10 +112,18 @@ impl GpuContext {
     /// One line that says which adapter runs the work, for logs and benchmark reports.
     pub fn describe(&self) -> String {
         let i = &self.adapter_info;
-        format!(
-            "{} ({:?}, {:?}, driver {})",
-            i.name, i.backend, i.device_type, i.driver_info
-        )
+        // Browsers may hide the adapter's name and driver.
+        let name = if i.name.is_empty() {
+            "unnamed adapter"
+        } else {
+            &i.name
+        };
+        let driver = if i.driver_info.is_empty() {
+            String::new()
+        } else {
+            format!(", driver {}", i.driver_info)
+        };
+        format!("{name} ({:?}, {:?}{driver})", i.backend, i.device_type)
     }
 
     /// Runs `f` inside validation and out-of-memory error scopes and turns a caught error into `GpuError`.

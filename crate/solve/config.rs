@@ -115,23 +115,48 @@ impl SearchConfig {
         self
     }
 
-    /// A configuration by name, or read from a JSON file (the `config` object that `estimate
-    /// --json` and `eval --json` write), so that any reported result can be rerun exactly.
-    pub fn named(name: &str) -> Result<Self, String> {
+    /// A built-in configuration: paper or fast.
+    pub fn by_name(name: &str) -> Option<Self> {
         match name {
-            "paper" => Ok(Self::paper()),
-            "fast" => Ok(Self::fast()),
-            path if path.ends_with(".json") => {
-                let text = std::fs::read_to_string(path)
-                    .map_err(|e| format!("cannot read the config file {path}: {e}"))?;
-                serde_json::from_str(&text).map_err(|e| {
-                    format!("{path} is not a search configuration (as `estimate --json` writes under \"config\"): {e}")
-                })
-            }
-            _ => Err(format!(
-                "unknown config {name:?}: use paper, fast or a JSON file (FILE.json)"
+            "paper" => Some(Self::paper()),
+            "fast" => Some(Self::fast()),
+            _ => None,
+        }
+    }
+
+    /// A configuration from its JSON (the `config` object that `estimate --json` and `eval --json`
+    /// write); `source` names it in the error.
+    pub fn from_json(text: &str, source: &str) -> Result<Self, String> {
+        serde_json::from_str(text).map_err(|e| {
+            format!("{source} is not a search configuration (as `estimate --json` writes under \"config\"): {e}")
+        })
+    }
+
+    /// A built-in configuration by name, or the JSON of one (what the web app passes).
+    pub fn from_name_or_json(s: &str) -> Result<Self, String> {
+        match Self::by_name(s) {
+            Some(c) => Ok(c),
+            None if s.trim_start().starts_with('{') => Self::from_json(s, "the configuration"),
+            None => Err(format!(
+                "unknown config {s:?}: use paper, fast or a configuration's JSON"
             )),
         }
+    }
+
+    /// A configuration by name, or read from a JSON file, so that any reported result can be rerun
+    /// exactly.
+    pub fn named(name: &str) -> Result<Self, String> {
+        if let Some(c) = Self::by_name(name) {
+            return Ok(c);
+        }
+        if !name.ends_with(".json") {
+            return Err(format!(
+                "unknown config {name:?}: use paper, fast or a JSON file (FILE.json)"
+            ));
+        }
+        let text = std::fs::read_to_string(name)
+            .map_err(|e| format!("cannot read the config file {name}: {e}"))?;
+        Self::from_json(&text, name)
     }
 }
 

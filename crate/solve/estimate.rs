@@ -9,7 +9,7 @@ use crate::clock::now_s;
 use crate::geometry::Pose;
 use crate::gpu::GpuContext;
 use crate::mesh::Mesh;
-use crate::protocol::BopPair;
+use crate::protocol::Pair;
 use crate::Error;
 
 /// Who renders and scores.
@@ -105,7 +105,7 @@ impl Estimate {
 }
 
 /// The query's crop 2 and, when the pair has semantic maps, the query's map.
-fn loss_target(pair: &BopPair) -> LossTarget {
+fn loss_target(pair: &Pair) -> LossTarget {
     LossTarget::new(
         &pair.query.crop2.rgb,
         pair.semantic.as_ref().map(|m| &m.query),
@@ -115,7 +115,7 @@ fn loss_target(pair: &BopPair) -> LossTarget {
 /// Refines `start` at the loss resolution.
 pub async fn refine_rotation(
     backend: Backend<'_>,
-    pair: &BopPair,
+    pair: &Pair,
     cfg: &SearchConfig,
     refine_cfg: &RefineConfig,
     start: &Pose,
@@ -141,7 +141,7 @@ pub async fn refine_rotation(
 /// Search, then refinement if configured, at the pair's translation.
 pub async fn estimate(
     backend: Backend<'_>,
-    pair: &BopPair,
+    pair: &Pair,
     cfg: &SearchConfig,
 ) -> Result<Estimate, Error> {
     let search = estimate_rotation(backend, pair, cfg).await?;
@@ -166,7 +166,7 @@ pub async fn estimate(
 /// Searches the mesh's rotation at the pair's translation.
 pub async fn estimate_rotation(
     backend: Backend<'_>,
-    pair: &BopPair,
+    pair: &Pair,
     cfg: &SearchConfig,
 ) -> Result<SearchResult, Error> {
     let target = loss_target(pair);

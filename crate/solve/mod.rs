@@ -5,6 +5,7 @@ pub mod estimate;
 pub mod refine;
 pub mod score;
 pub mod search;
+pub mod summary;
 pub mod target;
 
 pub use config::SearchConfig;
