@@ -2,10 +2,12 @@
 // - auto: WebGPU is present but software (SwiftShader), so the CPU twins run, and say why;
 // - kernels: the WebGPU kernels and the CPU twins, forced in turn on a small search (tests/e2e/small.json),
 //   give the same rotation and loss;
-// - no-webgpu: a browser without WebGPU says so and runs on the CPU.
-// Usage: node tests/e2e/app.mjs [auto|kernels|nogpu|all]   (screenshots in out/e2e/)
+// - no-webgpu: a browser without WebGPU says so and runs on the CPU;
+// - upload: the sample's files given through the form as a user's own captures; a wrong depth unit and a
+//   truncated mask are refused with messages that say what to fix.
+// Usage: node tests/e2e/app.mjs [auto|kernels|nogpu|upload|all]   (screenshots in out/e2e/)
 import { chromium } from 'playwright-core';
-import { mkdir, readFile } from 'node:fs/promises';
+import { mkdir, readFile, writeFile } from 'node:fs/promises';
 import { serve } from '../serve.mjs';
 
 const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
@@ -18,8 +20,29 @@ function check(ok, what) {
   console.log(`e2e: ok: ${what}`);
 }
 
+const SAMPLE = new URL('../../www/sample/test/000002/', import.meta.url);
+const sampleFile = (p) => new URL(p, SAMPLE).pathname;
+
+/** Fills the "own captures" form with the sample's files (K of each image from scene_camera.json). */
+async function fillOwn(page, { unit, queryMask }) {
+  const camera = JSON.parse(await readFile(sampleFile('scene_camera.json'), 'utf8'));
+  await page.locator('#own summary').click();
+  await page.setInputFiles('#ref-rgb', sampleFile('rgb/001107.png'));
+  await page.setInputFiles('#ref-depth', sampleFile('depth_render/001107.png'));
+  await page.setInputFiles('#ref-mask', sampleFile('mask_visib/001107_000000.png'));
+  await page.fill('#ref-unit', String(unit));
+  await page.setInputFiles('#q-rgb', sampleFile('rgb/000079.png'));
+  await page.setInputFiles('#q-mask', queryMask);
+  await page.uncheck('#q-same-k');
+  for (const [prefix, im] of [['ref', '1107'], ['q', '79']]) {
+    const k = camera[im].cam_K;
+    for (const [n, v] of [['fx', k[0]], ['fy', k[4]], ['cx', k[2]], ['cy', k[5]]]) await page.fill(`#${prefix}-${n}`, String(v));
+  }
+  await page.locator('#load-own').click();
+}
+
 /** Opens the app with `query`, waits for its result and returns what it shows. */
-async function runPage(base, name, { webgpu, query }) {
+async function runPage(base, name, { webgpu, query, before }) {
   const browser = await chromium.launch({
     executablePath: CHROMIUM,
     args: webgpu ? [...FLAGS, '--enable-unsafe-webgpu'] : FLAGS,
@@ -30,7 +53,8 @@ async function runPage(base, name, { webgpu, query }) {
     page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
     page.on('console', (m) => { if (m.type() === 'error') problems.push(`console: ${m.text()}`); });
     const t0 = Date.now();
-    await page.goto(`${base}/?run=1&${query}`);
+    await page.goto(`${base}/?${before ? '' : 'run=1&'}${query}`);
+    if (before) await before(page);
     const notice = await page.locator('#gpu').textContent();
     console.log(`e2e [${name}]: ${notice}`);
     // The page shows the worker's progress and keeps answering while it runs.
@@ -96,6 +120,47 @@ try {
     check(/no WebGPU|no adapter/.test(r.notice), '[no-webgpu] the page says that WebGPU is missing');
     check(/search on cpu/.test(r.details), '[no-webgpu] ran on the CPU');
     check(r.errorDeg < MAX_ERROR_DEG, `[no-webgpu] error ${r.errorDeg.toFixed(2)} deg < ${MAX_ERROR_DEG}`);
+  }
+  if (which === 'upload' || which === 'all') {
+    const own = await runPage(base, 'upload', {
+      webgpu: false,
+      query: 'config=fast',
+      before: async (page) => {
+        await page.locator('#run').waitFor({ state: 'visible' });
+        await page.waitForFunction(() => !document.getElementById('run').disabled);
+        await fillOwn(page, { unit: 0.001, queryMask: sampleFile('mask_visib/000079_000000.png') });
+        await page.waitForFunction(() => document.getElementById('pair-status').textContent.includes('your captures'));
+        await page.locator('#run').click();
+      },
+    });
+    // The files are the sample's, so its ground truth scores the result: R_q R_r^T, row-major.
+    const gt = JSON.parse(await readFile(sampleFile('scene_gt.json'), 'utf8'));
+    const [rr, rq] = [gt['1107'][0].cam_R_m2c, gt['79'][0].cam_R_m2c];
+    const rel = [0, 1, 2].flatMap((i) => [0, 1, 2].map((j) => [0, 1, 2].reduce((acc, k) => acc + rq[3 * i + k] * rr[3 * j + k], 0)));
+    const err = angleBetween(own.rows, rel);
+    check(err < MAX_ERROR_DEG, `[upload] the form's captures are estimated: ${err.toFixed(2)} deg from the ground truth`);
+    const browser = await chromium.launch({ executablePath: CHROMIUM, args: FLAGS });
+    try {
+      const page = await browser.newPage();
+      await page.goto(`${base}/`);
+      await page.waitForFunction(() => !document.getElementById('run').disabled);
+      const refused = async (what, options, pattern) => {
+        await fillOwn(page, options);
+        await page.locator('#run').click();
+        await page.locator('#error').waitFor({ state: 'visible', timeout: 60_000 });
+        const msg = await page.locator('#error').textContent();
+        check(pattern.test(msg), `[upload] ${what} is refused: "${msg}"`);
+      };
+      await refused('depth in millimetres read as metres', { unit: 1, queryMask: sampleFile('mask_visib/000079_000000.png') }, /depth unit/);
+      await page.reload();
+      await page.waitForFunction(() => !document.getElementById('run').disabled);
+      const mask = await readFile(sampleFile('mask_visib/000079_000000.png'));
+      await mkdir('out/e2e', { recursive: true });
+      await writeFile('out/e2e/truncated-mask.png', mask.subarray(0, mask.length >> 1));
+      await refused('a truncated mask', { unit: 0.001, queryMask: 'out/e2e/truncated-mask.png' }, /query mask is not a readable image/);
+    } finally {
+      await browser.close();
+    }
   }
 } finally {
   server.close();
