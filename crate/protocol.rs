@@ -3,7 +3,7 @@
 //! - *paper* (to reproduce the paper's numbers): GT visible masks, the paper's crops, the mesh moved into
 //!   the object's model frame with the reference GT pose, and the query's GT translation.
 //! - *product* (only what a user has: both masks, the reference's depth, both K): square crops, the mesh in
-//!   the reference camera frame with its centroid at the origin (so the identity is the reference view and a
+//!   the reference camera frame with the object's estimated centre at the origin (so the identity is the reference view and a
 //!   candidate rotation is the relative rotation itself), and the translation estimated from the masks.
 //!
 //! Both keep the GT poses, for scoring only: the estimate sees the mesh, the crops and `translation`.
@@ -87,7 +87,7 @@ pub struct Pair {
     /// The reference mesh in the frame the search rotates.
     pub mesh: Mesh,
     /// Reference camera frame -> mesh frame (paper: the inverse reference GT pose; product: minus the
-    /// mesh's centroid).
+    /// object's estimated centre).
     pub mesh_frame: Pose,
     /// The query translation renders start from: GT (paper) or estimated from the masks (product).
     pub translation: DVec3,
@@ -114,7 +114,7 @@ impl Pair {
                 query_translation,
             } => (reference_gt.inverse(), query_translation),
             Placement::Product => {
-                let centre = camera_mesh.centroid();
+                let centre = crate::translation::object_centre(&camera_mesh);
                 let t = crate::translation::from_masks(reference, centre, query)?;
                 let frame = Pose {
                     r: DMat3::IDENTITY,

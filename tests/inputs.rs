@@ -137,10 +137,7 @@ fn wrong_depth_units_and_missing_depth_are_explained() {
         v["1107"]["depth_scale"] = serde_json::json!(0.001)
     });
     let e = error_of(&d);
-    assert!(
-        e.contains("depth unit") && e.contains("depth_scale"),
-        "{e}"
-    );
+    assert!(e.contains("depth unit") && e.contains("depth_scale"), "{e}");
 
     let d = scratch("nodepth");
     std::fs::remove_file(d.join("depth_render/001107.png")).expect("rm");

@@ -39,7 +39,12 @@ fn the_gt_pose_reproduces_the_query_and_the_masks_place_the_object() {
     let rel = pair.query_gt.r * pair.reference_gt.r.transpose();
     assert!(geodesic_deg(&pair.gt_pose().r, &rel) < 1e-4);
     assert!(geodesic_deg(&pair.query_rotation(&rel), &pair.query_gt.r) < 1e-4);
-    assert!(pair.mesh.centroid().length() < 1e-5, "the mesh is centred");
+    // The mesh turns about the object's centre, behind its visible surface.
+    let c = pair.mesh.centroid();
+    assert!(
+        c.z < -0.005 && c.x.abs() < 0.01 && c.y.abs() < 0.01,
+        "surface centroid {c}"
+    );
     let (iou, t_err) = placement(&pair);
     println!("sample: IoU {iou:.3} at the GT pose, translation from the masks off by {t_err:.4} of the distance");
     assert!(iou >= 0.8, "IoU {iou}");
