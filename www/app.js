@@ -210,7 +210,7 @@ function overlay(query, render) {
   return { ...query, rgba: out };
 }
 
-function showResult({ summary, pictures, mesh }) {
+function showResult({ summary, pictures, mesh, times }) {
   const rot = summary.relative_rotation;
   const err = state.gt ? geodesicDeg(rot.rows, state.gt) : null;
   $('headline').textContent = `Turned ${rot.angle_deg.toFixed(1)}° about (${rot.axis.map((v) => v.toFixed(3)).join(', ')})` +
@@ -219,7 +219,8 @@ function showResult({ summary, pictures, mesh }) {
   const stages = summary.stages.map((s) => `${s.stage} ${s.candidates} rotations ${s.seconds.toFixed(2)} s`).join('; ');
   $('details').textContent = `Rotation from the reference camera to the query camera (rows). Loss ${summary.loss.toFixed(4)} ` +
     `(search ${summary.init.loss.toFixed(4)}); ${summary.config.name} search on ${summary.device}${summary.note ? ` (${summary.note})` : ''}; ` +
-    `mesh ${mesh}; ${stages}; refinement ${summary.refine_seconds.toFixed(2)} s.`;
+    `mesh ${mesh}; ${stages}; refinement ${summary.refine_seconds.toFixed(2)} s. In this tab: ` +
+    Object.entries(times).map(([k, v]) => `${k} ${v.toFixed(2)} s`).join(', ') + '.';
   $('topk').innerHTML = summary.top_k.map((h) => {
     const e = state.gt ? `, ${geodesicDeg(h.relative_rotation.rows, state.gt).toFixed(1)}° from GT` : '';
     return `<li>${h.relative_rotation.angle_deg.toFixed(1)}° turn, loss ${h.loss.toFixed(4)}${e}</li>`;

@@ -7,6 +7,14 @@ let extractor = null;
 
 const progress = (stage, fraction) => postMessage({ type: 'progress', stage, fraction });
 
+/** Runs `f` and records its seconds under `name` in `times`. */
+async function timed(times, name, f) {
+  const t0 = performance.now();
+  const out = await f();
+  times[name] = (performance.now() - t0) / 1000;
+  return out;
+}
+
 async function loadExtractor() {
   if (!extractor) {
     const res = await fetch('models/efficientnet-lite0-dense.onnx');
@@ -20,22 +28,25 @@ const picture = (session, which, size) => ({ width: size[0], height: size[1], rg
 
 async function run({ pair, config, semantic, device }) {
   await ready;
+  const times = {};
   progress('decoding the captures', 0.02);
   const r = pair.reference;
-  const reference = new Reference(r.rgb, r.depth, r.unit, r.mask, Float64Array.from(r.k));
-  const query = new Query(pair.query.rgb, pair.query.mask, Float64Array.from(pair.query.k));
+  const [reference, query] = await timed(times, 'decode', () => [
+    new Reference(r.rgb, r.depth, r.unit, r.mask, Float64Array.from(r.k)),
+    new Query(pair.query.rgb, pair.query.mask, Float64Array.from(pair.query.k)),
+  ]);
   progress('cropping and building the 2.5D mesh', 0.06);
-  const session = new Session(reference, query);
+  const session = await timed(times, 'mesh', () => new Session(reference, query));
   const mesh = session.meshSize();
   if (semantic) {
     progress('loading the feature model', 0.1);
-    const ex = await loadExtractor();
+    const ex = await timed(times, 'model', loadExtractor);
     progress('semantic maps of both crops (tract, on the CPU)', 0.15);
-    session.addSemantic(ex);
+    await timed(times, 'features', () => session.addSemantic(ex));
   }
   const where = { gpu: 'WebGPU', cpu: 'the CPU', auto: 'the fastest device' }[device];
   progress(`searching rotations and refining the best on ${where}`, 0.3);
-  const summary = JSON.parse(await session.estimate(config, device));
+  const summary = JSON.parse(await timed(times, 'estimate', () => session.estimate(config, device)));
   progress('drawing', 0.97);
   const loss = session.lossSize();
   const refSize = session.referenceSize();
@@ -50,7 +61,7 @@ async function run({ pair, config, semantic, device }) {
     pictures.qSem = picture(session, 'query-semantic', loss);
   }
   session.free();
-  return { summary, pictures, mesh };
+  return { summary, pictures, mesh, times };
 }
 
 onmessage = async (e) => {
