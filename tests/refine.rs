@@ -62,7 +62,6 @@ fn check_full_chain(pair: &BopPair, cases: &[(DVec3, f64)]) -> Vec<(f64, f64)> {
     let setup = ScoreSetup {
         mesh: &pair.mesh,
         k,
-        t: pair.gt_pose().t,
         target: &target,
         config: &cfg,
     };
@@ -103,7 +102,11 @@ fn check_full_chain(pair: &BopPair, cases: &[(DVec3, f64)]) -> Vec<(f64, f64)> {
             .collect();
         let err_t = rel_err(&grad.d_t, &frozen_t);
         let full = fd_quaternion(q, 2e-3, |qq| {
-            pollster::block_on(scorer.losses(&[rotation_of(qq)])).expect("loss")[0] as f64
+            pollster::block_on(scorer.losses(&[Pose {
+                r: rotation_of(qq),
+                t: pose.t,
+            }]))
+            .expect("loss")[0] as f64
         });
         let err = rel_err(&analytic, &frozen);
         println!(
@@ -230,7 +233,6 @@ fn gpu_gradient_matches_the_cpu_twin() {
     let setup = ScoreSetup {
         mesh: &pair.mesh,
         k: pair.loss_k(),
-        t: pair.query_gt.t,
         target: &target,
         config: &cfg,
     };

@@ -42,7 +42,6 @@ pub(crate) fn run(a: BenchRefineArgs) -> CliResult {
         let setup = ScoreSetup {
             mesh: &pair.mesh,
             k: pair.loss_k(),
-            t: pair.query_gt.t,
             target: &target,
             config: &cfg,
         };

@@ -3,13 +3,13 @@
 use super::config::SearchConfig;
 use super::refine::{refine, RefineConfig, Refined};
 use super::score::{CpuScorer, GpuGradientScorer, GpuScorer, HybridScorer, ScoreSetup};
-use super::search::{search, Scorer, SearchResult};
+use super::search::{search, Scorer, SearchResult, DEPTH_FACTORS};
 use super::target::LossTarget;
 use crate::clock::now_s;
 use crate::geometry::Pose;
 use crate::gpu::GpuContext;
 use crate::mesh::Mesh;
-use crate::protocol::Pair;
+use crate::protocol::{Pair, Protocol};
 use crate::Error;
 
 /// Who renders and scores.
@@ -60,11 +60,11 @@ enum AnyScorer<'a> {
 }
 
 impl Scorer for AnyScorer<'_> {
-    async fn losses(&mut self, rotations: &[glam::DMat3]) -> Result<Vec<f32>, Error> {
+    async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, Error> {
         match self {
-            AnyScorer::Gpu(s) => s.losses(rotations).await,
-            AnyScorer::Hybrid(s) => s.losses(rotations).await,
-            AnyScorer::Cpu(s) => s.losses(rotations).await,
+            AnyScorer::Gpu(s) => s.losses(poses).await,
+            AnyScorer::Hybrid(s) => s.losses(poses).await,
+            AnyScorer::Cpu(s) => s.losses(poses).await,
         }
     }
 }
@@ -124,7 +124,6 @@ pub async fn refine_rotation(
     let setup = ScoreSetup {
         mesh: &pair.mesh,
         k: pair.loss_k(),
-        t: pair.translation,
         target: &target,
         config: cfg,
     };
@@ -147,13 +146,7 @@ pub async fn estimate(
     let search = estimate_rotation(backend, pair, cfg).await?;
     let t0 = now_s();
     let refined = match &cfg.refine {
-        Some(r) => {
-            let start = Pose {
-                r: search.best.rotation,
-                t: pair.translation,
-            };
-            Some(refine_rotation(backend, pair, cfg, r, &start).await?)
-        }
+        Some(r) => Some(refine_rotation(backend, pair, cfg, r, &search.best.pose()).await?),
         None => None,
     };
     Ok(Estimate {
@@ -171,7 +164,6 @@ pub async fn estimate_rotation(
 ) -> Result<SearchResult, Error> {
     let target = loss_target(pair);
     let k = pair.loss_k();
-    let t = pair.translation;
     let coarse_inputs = cfg
         .coarse
         .map(|c| -> Result<CoarseInputs, Error> {
@@ -190,7 +182,6 @@ pub async fn estimate_rotation(
                 ScoreSetup {
                     mesh: &c.mesh,
                     k: k.scaled(c.scale),
-                    t,
                     target: &c.target,
                     config: cfg,
                 },
@@ -202,10 +193,14 @@ pub async fn estimate_rotation(
         ScoreSetup {
             mesh: &pair.mesh,
             k,
-            t,
             target: &target,
             config: cfg,
         },
     )?;
-    search(cfg, coarse.as_mut(), &mut fine).await
+    // The product protocol's translation is an estimate: its distance is searched as well.
+    let depths: &[f64] = match pair.protocol {
+        Protocol::Paper => &[],
+        Protocol::Product => &DEPTH_FACTORS,
+    };
+    search(cfg, coarse.as_mut(), &mut fine, pair.translation, depths).await
 }

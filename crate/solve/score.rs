@@ -17,7 +17,6 @@ use crate::gpu::{GpuContext, GpuError};
 use crate::mesh::Mesh;
 use crate::render::{CameraUniform, Culling, PoseUniform, Rendered};
 use crate::Error;
-use glam::{DMat3, DVec3};
 
 /// Bytes of one atlas texture a batch may use: keeps a batch's render targets well inside what a browser
 /// tab (and lavapipe) can allocate.
@@ -27,15 +26,13 @@ const ATLAS_BUDGET: u64 = 128 << 20;
 /// stays in cache and the adapter renders the next batch while the cores score this one.
 const HYBRID_ATLAS_BUDGET: u64 = 8 << 20;
 
-/// What a scorer needs besides the device: mesh, camera, translation, target and loss weights.
+/// What a scorer needs besides the device: mesh, camera, target and loss weights.
 #[derive(Debug, Clone)]
 pub struct ScoreSetup<'a> {
     /// The mesh to render.
     pub mesh: &'a Mesh,
     /// Intrinsics at the target's size.
     pub k: Intrinsics,
-    /// Translation of the mesh frame in the query camera (metres).
-    pub t: DVec3,
     /// The query images.
     pub target: &'a LossTarget,
     /// Loss variant and weights, culling rule.
@@ -166,19 +163,15 @@ impl<'a> GpuScorer<'a> {
     }
 
     /// Renders one batch (at most the atlas capacity) and runs the loss on it in one submission.
-    async fn batch(&self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
+    async fn batch(&self, poses: &[Pose]) -> Result<Vec<f32>, Error> {
         let core = &self.0;
         let ctx = core.ctx;
-        let poses: Vec<Pose> = rotations
-            .iter()
-            .map(|&r| Pose { r, t: core.setup.t })
-            .collect();
         let cap = core.targets.layout.capacity;
         let count = poses.len() as u32;
         core.submit(|enc, [rgb_view, sem_view]| {
             let (mesh, k) = (&core.mesh, &core.setup.k);
             core.raster
-                .encode(ctx, enc, mesh, k, &poses, &core.targets)?;
+                .encode(ctx, enc, mesh, k, poses, &core.targets)?;
             let slot = |offset_elems| OutSlot {
                 buffer: &core.values,
                 offset_elems,
@@ -200,9 +193,9 @@ impl<'a> GpuScorer<'a> {
 }
 
 impl Scorer for GpuScorer<'_> {
-    async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
-        let mut out = Vec::with_capacity(rotations.len());
-        for chunk in rotations.chunks(self.0.targets.layout.capacity as usize) {
+    async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, Error> {
+        let mut out = Vec::with_capacity(poses.len());
+        for chunk in poses.chunks(self.0.targets.layout.capacity as usize) {
             out.extend(self.batch(chunk).await?);
         }
         Ok(out)
@@ -350,13 +343,9 @@ impl<'a> HybridScorer<'a> {
 }
 
 impl HybridScorer<'_> {
-    /// Records and submits the render of `rotations` and the copy of the atlases; returns at once.
-    async fn submit(&self, rotations: &[DMat3]) -> Result<(), Error> {
+    /// Records and submits the render of `poses` and the copy of the atlases; returns at once.
+    async fn submit(&self, poses: &[Pose]) -> Result<(), Error> {
         let ctx = self.ctx;
-        let poses: Vec<Pose> = rotations
-            .iter()
-            .map(|&r| Pose { r, t: self.setup.t })
-            .collect();
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         ctx.scoped(|| {
             self.raster.encode(
@@ -364,7 +353,7 @@ impl HybridScorer<'_> {
                 &mut enc,
                 &self.mesh,
                 &self.setup.k,
-                &poses,
+                poses,
                 &self.targets,
             )
         })
@@ -376,9 +365,9 @@ impl HybridScorer<'_> {
 
 impl Scorer for HybridScorer<'_> {
     /// Pipelined: the adapter renders batch k + 1 while the CPU cores score batch k.
-    async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
-        let mut out = Vec::with_capacity(rotations.len());
-        let chunks: Vec<&[DMat3]> = rotations
+    async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, Error> {
+        let mut out = Vec::with_capacity(poses.len());
+        let chunks: Vec<&[Pose]> = poses
             .chunks(self.targets.layout.capacity as usize)
             .collect();
         if let Some(first) = chunks.first() {
@@ -414,13 +403,12 @@ impl<'a> CpuScorer<'a> {
         })
     }
 
-    fn render(&self, r: DMat3) -> Rendered {
+    fn render(&self, pose: &Pose) -> Rendered {
         let culling: Culling = self.setup.config.culling;
-        let pose = Pose { r, t: self.setup.t };
         crate::cpu::raster::render(
             self.setup.mesh,
             &CameraUniform::new(&self.setup.k, culling),
-            &PoseUniform::from(&pose),
+            &PoseUniform::from(pose),
             culling,
         )
     }
@@ -463,9 +451,9 @@ impl GradientScorer for CpuScorer<'_> {
 }
 
 impl Scorer for CpuScorer<'_> {
-    async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error> {
-        crate::parallel::map(rotations, |&r| {
-            let img = self.render(r);
+    async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, Error> {
+        crate::parallel::map(poses, |pose| {
+            let img = self.render(pose);
             self.loss
                 .loss(&self.setup, &[planar(&img.rgb), planar(&img.sem)])
         })

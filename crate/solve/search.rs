@@ -5,24 +5,37 @@ use super::config::{Sampler, SearchConfig};
 use crate::clock::now_s;
 use crate::geometry::rotation::geodesic_deg;
 use crate::geometry::sampler::{neighbourhood, paper_candidates, uniform_grid};
+use crate::geometry::Pose;
 use crate::Error;
-use glam::DMat3;
+use glam::{DMat3, DVec3};
 use serde::Serialize;
 
-/// Scores rotations of the mesh (at a fixed translation) against the query: lower is better.
+/// Scores poses of the mesh against the query: lower is better.
 #[allow(async_fn_in_trait)] // scorers are used on one thread (the browser has only one)
 pub trait Scorer {
-    /// Losses of `rotations`, in order.
-    async fn losses(&mut self, rotations: &[DMat3]) -> Result<Vec<f32>, Error>;
+    /// Losses of `poses`, in order.
+    async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, Error>;
 }
 
-/// A rotation and its loss.
+/// A pose and its loss.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Hypothesis {
     /// Rotation of the mesh frame into the query camera.
     pub rotation: DMat3,
+    /// Translation of the mesh frame in the query camera (metres).
+    pub translation: DVec3,
     /// Loss at full resolution.
     pub loss: f32,
+}
+
+impl Hypothesis {
+    /// The hypothesis as a pose.
+    pub fn pose(&self) -> Pose {
+        Pose {
+            r: self.rotation,
+            t: self.translation,
+        }
+    }
 }
 
 /// Wall time of one stage.
@@ -58,11 +71,15 @@ pub fn candidates(sampler: &Sampler) -> Vec<DMat3> {
     }
 }
 
-fn sorted(rotations: Vec<DMat3>, losses: Vec<f32>) -> Vec<Hypothesis> {
-    let mut h: Vec<Hypothesis> = rotations
+fn sorted(poses: Vec<Pose>, losses: Vec<f32>) -> Vec<Hypothesis> {
+    let mut h: Vec<Hypothesis> = poses
         .into_iter()
         .zip(losses)
-        .map(|(rotation, loss)| Hypothesis { rotation, loss })
+        .map(|(p, loss)| Hypothesis {
+            rotation: p.r,
+            translation: p.t,
+            loss,
+        })
         .collect();
     // NaN losses (a degenerate render) sort last.
     h.sort_by(|a, b| a.loss.total_cmp(&b.loss));
@@ -72,17 +89,17 @@ fn sorted(rotations: Vec<DMat3>, losses: Vec<f32>) -> Vec<Hypothesis> {
 async fn timed<S: Scorer>(
     scorer: &mut S,
     stage: &str,
-    rotations: Vec<DMat3>,
+    poses: Vec<Pose>,
     stages: &mut Vec<StageTime>,
 ) -> Result<Vec<Hypothesis>, Error> {
     let t0 = now_s();
-    let losses = scorer.losses(&rotations).await?;
+    let losses = scorer.losses(&poses).await?;
     stages.push(StageTime {
         stage: stage.into(),
-        candidates: rotations.len(),
+        candidates: poses.len(),
         seconds: now_s() - t0,
     });
-    Ok(sorted(rotations, losses))
+    Ok(sorted(poses, losses))
 }
 
 /// Greedy non-maximum suppression: the best hypotheses at least `MODE_SEPARATION_DEG` apart.
@@ -102,17 +119,27 @@ pub fn distinct_modes(sorted: &[Hypothesis], k: usize) -> Vec<Hypothesis> {
     out
 }
 
-/// Runs the search: `coarse` scores every candidate when the config has a coarse stage (it is not used
-/// otherwise), `fine` scores at the loss resolution.
+/// Rotations at one translation.
+fn at(rotations: impl IntoIterator<Item = DMat3>, t: DVec3) -> Vec<Pose> {
+    rotations.into_iter().map(|r| Pose { r, t }).collect()
+}
+
+/// Runs the search at translation `t`: `coarse` scores every candidate when the config has a coarse
+/// stage (it is not used otherwise), `fine` scores at the loss resolution. When `depths` is not empty
+/// (the product protocol, whose `t` is only an estimate), the best hypotheses are also scored with their
+/// translation scaled by each factor, which moves the object along its viewing ray (nearer or farther,
+/// the same pixel), and the local stage keeps each seed's best translation.
 pub async fn search<C: Scorer, F: Scorer>(
     cfg: &SearchConfig,
     coarse: Option<&mut C>,
     fine: &mut F,
+    t: DVec3,
+    depths: &[f64],
 ) -> Result<SearchResult, Error> {
     let mut stages = Vec::new();
     let all = candidates(&cfg.sampler);
     let pool = match (cfg.coarse, coarse) {
-        (Some(c), Some(scorer)) => timed(scorer, "coarse", all, &mut stages)
+        (Some(c), Some(scorer)) => timed(scorer, "coarse", at(all, t), &mut stages)
             .await?
             .into_iter()
             .take(c.keep)
@@ -120,12 +147,41 @@ pub async fn search<C: Scorer, F: Scorer>(
             .collect(),
         _ => all,
     };
-    let mut ranked = timed(fine, "full", pool, &mut stages).await?;
-    if let Some(local) = cfg.local {
-        let around: Vec<DMat3> = ranked
+    let mut ranked = timed(fine, "full", at(pool, t), &mut stages).await?;
+    let seeds = cfg.local.map_or(DEPTH_SEEDS, |l| l.seeds.max(DEPTH_SEEDS));
+    if !depths.is_empty() {
+        let scaled: Vec<Pose> = ranked
             .iter()
-            .take(local.seeds)
-            .flat_map(|h| neighbourhood(&h.rotation, local.axes, local.radius_deg))
+            .take(seeds)
+            .flat_map(|h| {
+                depths.iter().map(move |f| Pose {
+                    r: h.rotation,
+                    t: h.translation * *f,
+                })
+            })
+            .collect();
+        ranked.extend(timed(fine, "depth", scaled, &mut stages).await?);
+        ranked.sort_by(|a, b| a.loss.total_cmp(&b.loss));
+    }
+    if let Some(local) = cfg.local {
+        // One seed per rotation (the depth stage scored some rotations at several distances).
+        let mut seeds: Vec<&Hypothesis> = Vec::with_capacity(local.seeds);
+        for h in &ranked {
+            if seeds.len() == local.seeds {
+                break;
+            }
+            if seeds.iter().all(|s| s.rotation != h.rotation) {
+                seeds.push(h);
+            }
+        }
+        let around: Vec<Pose> = seeds
+            .iter()
+            .flat_map(|h| {
+                at(
+                    neighbourhood(&h.rotation, local.axes, local.radius_deg),
+                    h.translation,
+                )
+            })
             .collect();
         ranked.extend(timed(fine, "local", around, &mut stages).await?);
         ranked.sort_by(|a, b| a.loss.total_cmp(&b.loss));
@@ -135,4 +191,64 @@ pub async fn search<C: Scorer, F: Scorer>(
         Error::Config("the search has no candidate rotation: use a sampler with count > 0".into())
     })?;
     Ok(SearchResult { best, top, stages })
+}
+
+/// Hypotheses whose depth is searched when the translation is an estimate (at least; more when the
+/// local stage seeds more).
+pub const DEPTH_SEEDS: usize = 8;
+
+/// Distance factors of the depth stage: 4% steps over +-12%, the spread of the masks' estimate on the
+/// dev pairs (tests/product.rs).
+pub const DEPTH_FACTORS: [f64; 6] = [0.88, 0.92, 0.96, 1.04, 1.08, 1.12];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::config::{Coarse, Local};
+
+    /// A loss that is the distance to one pose: the angle in degrees plus the distance in centimetres.
+    struct Towards(Pose);
+
+    impl Scorer for Towards {
+        async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, Error> {
+            Ok(poses
+                .iter()
+                .map(|p| (geodesic_deg(&p.r, &self.0.r) + 100.0 * (p.t - self.0.t).length()) as f32)
+                .collect())
+        }
+    }
+
+    #[test]
+    fn the_depth_stage_finds_the_distance_and_the_local_stage_keeps_it() {
+        let mut cfg = SearchConfig::fast();
+        cfg.sampler = Sampler::Uniform { count: 300 };
+        cfg.coarse = Some(Coarse {
+            halvings: 1,
+            stride: 4,
+            keep: 20,
+        });
+        cfg.local = Some(Local {
+            seeds: 2,
+            axes: 8,
+            radius_deg: 7.0,
+        });
+        let start = DVec3::new(0.1, 0.0, 1.0);
+        let truth = Pose {
+            r: DMat3::from_axis_angle(DVec3::new(0.3, 1.0, 0.2).normalize(), 0.7),
+            t: start * 1.08,
+        };
+        let run = |depths: &[f64]| {
+            let (mut coarse, mut fine) = (Towards(truth), Towards(truth));
+            pollster::block_on(search(&cfg, Some(&mut coarse), &mut fine, start, depths))
+                .expect("search")
+        };
+        let fixed = run(&[]);
+        assert_eq!(fixed.best.translation, start);
+        assert!(fixed.stages.iter().all(|s| s.stage != "depth"));
+        let searched = run(&DEPTH_FACTORS);
+        assert!((searched.best.translation - truth.t).length() < 1e-12);
+        assert!(searched.best.loss < fixed.best.loss);
+        let local = searched.stages.iter().find(|s| s.stage == "local").expect("local");
+        assert_eq!(local.candidates, 2 * neighbourhood(&DMat3::IDENTITY, 8, 7.0).len());
+    }
 }
