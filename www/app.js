@@ -240,6 +240,7 @@ function showResult({ summary, pictures, mesh, times }) {
   draw('c-q-sem', pictures.qSem);
   $('result').hidden = false;
   $('result').dataset.errorDeg = err === null ? '' : String(err);
+  $('result').dataset.initRows = JSON.stringify(summary.init.relative_rotation.rows.flat());
 }
 
 // ---- Start ---------------------------------------------------------------------------------------------

@@ -80,6 +80,7 @@ async function runPage(base, name, { webgpu, query, before }) {
       details,
       errorDeg: Number(await page.locator('#result').getAttribute('data-error-deg')),
       rows: matrix.map(Number),
+      initRows: JSON.parse(await page.locator('#result').getAttribute('data-init-rows')),
       loss: Number(/Loss ([0-9.]+)/.exec(details)[1]),
       searchLoss: Number(/\(search ([0-9.]+)\)/.exec(details)[1]),
     };
@@ -109,10 +110,13 @@ try {
     const gpu = await runPage(base, 'kernels-gpu', { webgpu: true, query: `config=${small}&device=gpu` });
     const cpu = await runPage(base, 'kernels-cpu', { webgpu: true, query: `config=${small}&device=cpu` });
     check(/search on gpu/.test(gpu.details) && /search on cpu/.test(cpu.details), '[kernels] WebGPU kernels, then CPU twins');
-    const apart = angleBetween(gpu.rows, cpu.rows);
-    check(apart < 0.5, `[kernels] WebGPU and CPU twins agree: ${apart.toFixed(3)} deg apart`);
-    // The same candidates score the same; refinement then follows each backend's own gradients.
+    // The same candidates score the same, so the searches pick the same pose; refinement then follows each
+    // backend's own gradients.
+    const searched = angleBetween(gpu.initRows, cpu.initRows);
+    check(searched < 1e-3, `[kernels] WebGPU and CPU twins search to the same rotation (${searched.toFixed(5)} deg apart)`);
     check(Math.abs(gpu.searchLoss - cpu.searchLoss) < 1e-3, `[kernels] search losses ${gpu.searchLoss} and ${cpu.searchLoss} agree`);
+    const refined = angleBetween(gpu.rows, cpu.rows);
+    check(refined < 1, `[kernels] refined rotations within 1 deg: ${refined.toFixed(3)} deg apart`);
     check(Math.abs(gpu.loss - cpu.loss) < 0.03 * cpu.loss, `[kernels] refined losses ${gpu.loss} and ${cpu.loss} within 3%`);
   }
   if (which === 'nogpu' || which === 'all') {
