@@ -248,7 +248,14 @@ mod tests {
         let searched = run(&DEPTH_FACTORS);
         assert!((searched.best.translation - truth.t).length() < 1e-12);
         assert!(searched.best.loss < fixed.best.loss);
-        let local = searched.stages.iter().find(|s| s.stage == "local").expect("local");
-        assert_eq!(local.candidates, 2 * neighbourhood(&DMat3::IDENTITY, 8, 7.0).len());
+        let local = searched
+            .stages
+            .iter()
+            .find(|s| s.stage == "local")
+            .expect("local");
+        assert_eq!(
+            local.candidates,
+            2 * neighbourhood(&DMat3::IDENTITY, 8, 7.0).len()
+        );
     }
 }
