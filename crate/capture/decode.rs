@@ -2,7 +2,7 @@
 //! an out-of-memory abort.
 
 use super::{CaptureError, DepthMap, Mask};
-use image::{DynamicImage, ImageReader, Limits};
+use image::{DynamicImage, ImageDecoder, ImageError, ImageReader, Limits};
 use std::io::Cursor;
 
 /// Largest side accepted for any input image (pixels).
@@ -11,6 +11,10 @@ pub const MAX_SIDE: u32 = 8192;
 const MAX_ALLOC: u64 = 512 << 20;
 
 fn decode(bytes: &[u8], name: &str) -> Result<DynamicImage, CaptureError> {
+    let bad = |e: ImageError| CaptureError::Image {
+        path: name.into(),
+        reason: e.to_string(),
+    };
     let mut reader = ImageReader::new(Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| CaptureError::Image {
@@ -21,11 +25,15 @@ fn decode(bytes: &[u8], name: &str) -> Result<DynamicImage, CaptureError> {
     limits.max_image_width = Some(MAX_SIDE);
     limits.max_image_height = Some(MAX_SIDE);
     limits.max_alloc = Some(MAX_ALLOC);
-    reader.limits(limits);
-    reader.decode().map_err(|e| CaptureError::Image {
-        path: name.into(),
-        reason: e.to_string(),
-    })
+    reader.limits(limits.clone());
+    let mut decoder = reader.into_decoder().map_err(bad)?;
+    // The pixels' buffer, refused before it is allocated when it is too big.
+    limits.reserve(decoder.total_bytes()).map_err(bad)?;
+    // Phones store pictures in the sensor's axis with an EXIF orientation: frames are upright.
+    let orientation = decoder.orientation().map_err(bad)?;
+    let mut img = DynamicImage::from_decoder(decoder).map_err(bad)?;
+    img.apply_orientation(orientation);
+    Ok(img)
 }
 
 /// Reads a whole file, naming it in the error.
@@ -72,4 +80,42 @@ pub fn depth_u16(bytes: &[u8], name: &str, to_metres: f64) -> Result<DepthMap, C
             .map(|&v| (v as f64 * to_metres) as f32)
             .collect(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::ImageEncoder;
+
+    /// A 3x2 grey PNG (values 0, 40, ..., 200 row by row) with an EXIF orientation tag.
+    fn png_with_orientation(orientation: u8) -> Vec<u8> {
+        // Little-endian TIFF header, one IFD entry: tag 0x0112 (Orientation), SHORT, count 1.
+        let mut exif =
+            b"II\x2a\x00\x08\x00\x00\x00\x01\x00\x12\x01\x03\x00\x01\x00\x00\x00".to_vec();
+        exif.extend_from_slice(&[orientation, 0, 0, 0, 0, 0, 0, 0]);
+        let mut out = Vec::new();
+        let mut enc = image::codecs::png::PngEncoder::new(&mut out);
+        enc.set_exif_metadata(exif).expect("exif");
+        enc.write_image(
+            &[0, 40, 80, 120, 160, 200],
+            3,
+            2,
+            image::ExtendedColorType::L8,
+        )
+        .expect("encode");
+        out
+    }
+
+    #[test]
+    fn a_picture_taken_sideways_is_decoded_upright() {
+        // Orientation 6: the stored pixels must be turned 90 degrees clockwise to be upright.
+        let img = decode(&png_with_orientation(6), "sideways.png").expect("decodes");
+        assert_eq!((img.width(), img.height()), (2, 3));
+        let g = img.to_luma8();
+        // The stored bottom-left pixel (120) is the upright top-left one.
+        assert_eq!(g.get_pixel(0, 0).0[0], 120);
+        assert_eq!(g.get_pixel(1, 0).0[0], 0);
+        let plain = decode(&png_with_orientation(1), "plain.png").expect("decodes");
+        assert_eq!((plain.width(), plain.height()), (3, 2));
+    }
 }
