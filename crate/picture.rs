@@ -4,13 +4,15 @@ use crate::crop::Rgb;
 use crate::mesh::Mesh;
 use image::RgbImage;
 
+/// A channel in [0, 1] as an 8-bit value (clamped, rounded).
+pub fn byte(c: f32) -> u8 {
+    (c.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
 /// An RGB plane in [0, 1] as an 8-bit image.
 pub fn to_image(rgb: &Rgb) -> RgbImage {
     RgbImage::from_fn(rgb.width, rgb.height, |x, y| {
-        image::Rgb(
-            rgb.get(x, y)
-                .map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8),
-        )
+        image::Rgb(rgb.get(x, y).map(byte))
     })
 }
 

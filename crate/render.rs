@@ -144,7 +144,7 @@ impl Rendered {
     pub fn rgb_image(&self) -> image::RgbImage {
         image::RgbImage::from_fn(self.width, self.height, |x, y| {
             let p = self.rgb[(y * self.width + x) as usize];
-            image::Rgb([p[0], p[1], p[2]].map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8))
+            image::Rgb([p[0], p[1], p[2]].map(crate::picture::byte))
         })
     }
 }

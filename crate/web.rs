@@ -8,8 +8,8 @@ use crate::features::{ExtractorOptions, FeatureExtractor};
 use crate::geometry::Pose;
 use crate::gpu::GpuContext;
 use crate::mesh::MeshOptions;
+use crate::picture::byte;
 use crate::protocol::{Pair, Placement};
-use crate::render::{CameraUniform, PoseUniform};
 use crate::solve::estimate::{estimate, Backend};
 use crate::solve::summary::Summary;
 use crate::solve::SearchConfig;
@@ -141,7 +141,7 @@ fn rgba_of(img: &Rgb) -> Vec<u8> {
     img.data
         .iter()
         .flat_map(|p| {
-            let [r, g, b] = p.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8);
+            let [r, g, b] = p.map(byte);
             [r, g, b, 255]
         })
         .collect()
@@ -277,17 +277,12 @@ impl Session {
             r: DMat3::from_cols_array(&r).transpose(),
             t: DVec3::from(t),
         };
-        let culling = crate::render::Culling::Paper;
-        let img = crate::cpu::raster::render(
+        let img = crate::cpu::raster::render_at(
             &self.pair.mesh,
-            &CameraUniform::new(&self.pair.loss_k(), culling),
-            &PoseUniform::from(&pose),
-            culling,
+            &self.pair.loss_k(),
+            &pose,
+            crate::render::Culling::Paper,
         );
-        Ok(img
-            .rgb
-            .iter()
-            .flat_map(|p| p.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8))
-            .collect())
+        Ok(img.rgb.iter().flat_map(|p| p.map(byte)).collect())
     }
 }

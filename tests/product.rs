@@ -8,7 +8,6 @@ use glam::DVec3;
 use refpose::capture::bop::BopScene;
 use refpose::geometry::{geodesic_deg, Pose};
 use refpose::protocol::{BopPair, Protocol};
-use refpose::render::{CameraUniform, PoseUniform};
 use refpose::solve::estimate::{estimate, refine_rotation, Backend};
 use refpose::solve::SearchConfig;
 
@@ -21,12 +20,11 @@ fn product_sample() -> BopPair {
 /// translation estimated from the masks.
 fn placement(pair: &BopPair) -> (f64, f64) {
     let gt = pair.gt_pose();
-    let culling = refpose::render::Culling::Paper;
-    let render = refpose::cpu::raster::render(
+    let render = refpose::cpu::raster::render_at(
         &pair.mesh,
-        &CameraUniform::new(&pair.loss_k(), culling),
-        &PoseUniform::from(&gt),
-        culling,
+        &pair.loss_k(),
+        &gt,
+        refpose::render::Culling::Paper,
     );
     let iou = render.coverage().iou(&pair.query.crop2.mask);
     (iou, (pair.translation - gt.t).length() / gt.t.length())

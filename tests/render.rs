@@ -11,22 +11,13 @@ use refpose::geometry::{Intrinsics, Pose};
 use refpose::gpu::raster::{GpuMesh, Rasterizer};
 use refpose::mesh::{Mesh, MeshOptions};
 use refpose::protocol::BopPair;
-use refpose::render::{CameraUniform, Culling, PoseUniform, Rendered};
+use refpose::render::{Culling, Rendered};
 
 fn gpu_render(mesh: &Mesh, k: &Intrinsics, poses: &[Pose], culling: Culling) -> Vec<Rendered> {
     let ctx = common::gpu();
     let raster = Rasterizer::new(&ctx, culling);
     let m = GpuMesh::new(&ctx, mesh);
     pollster::block_on(raster.render(&ctx, &m, k, poses)).expect("GPU render")
-}
-
-fn cpu_render(mesh: &Mesh, k: &Intrinsics, pose: &Pose, culling: Culling) -> Rendered {
-    cpu::raster::render(
-        mesh,
-        &CameraUniform::new(k, culling),
-        &PoseUniform::from(pose),
-        culling,
-    )
 }
 
 /// Pixels whose 5x5 neighbourhood is entirely mesh vertices: away from silhouette edges and depth holes.
@@ -80,7 +71,7 @@ fn reference_at_its_own_pose_reproduces_its_crop() {
     let mesh = camera_frame_mesh(&pair);
     let k = pair.reference.crop1.k;
     let gpu = &gpu_render(&mesh, &k, &[Pose::IDENTITY], Culling::Paper)[0];
-    let cpu = cpu_render(&mesh, &k, &Pose::IDENTITY, Culling::Paper);
+    let cpu = cpu::raster::render_at(&mesh, &k, &Pose::IDENTITY, Culling::Paper);
     for (name, r) in [("gpu", gpu), ("cpu", &cpu)] {
         let (close, coverage) = reproduction(r, &pair, &mesh);
         println!("{name}: {:.4} of covered interior pixels within 2/255, interior coverage {coverage:.4}", close);
@@ -140,7 +131,7 @@ fn gpu_and_cpu_twin_agree() {
     for culling in [Culling::Paper, Culling::True, Culling::None] {
         let gpu = gpu_render(&mesh, &k, &poses, culling);
         for (i, (g, pose)) in gpu.iter().zip(&poses).enumerate() {
-            let c = cpu_render(&mesh, &k, pose, culling);
+            let c = cpu::raster::render_at(&mesh, &k, pose, culling);
             let (cov, close) = agreement(g, &c, 2e-3);
             println!("{culling:?} pose {i}: coverage agrees on {cov:.5}, attributes within 2e-3 on {close:.5}");
             // Tolerance: edge pixels may flip (vertex snapping, tie-breaking); values differ by float rounding.
@@ -208,7 +199,7 @@ fn culling_rules_on_a_synthetic_mesh() {
         (Culling::None, [0.0, 1.0, 0.0, 1.0]),
     ] {
         let gpu = gpu_render(&mesh, &k, &[Pose::IDENTITY], culling).remove(0);
-        let cpu = cpu_render(&mesh, &k, &Pose::IDENTITY, culling);
+        let cpu = cpu::raster::render_at(&mesh, &k, &Pose::IDENTITY, culling);
         assert_px(gpu.rgb[i], want, &format!("GPU {culling:?}"));
         assert_px(cpu.rgb[i], want, &format!("CPU {culling:?}"));
     }
@@ -223,7 +214,7 @@ fn culling_rules_on_a_synthetic_mesh() {
         (Culling::Paper, [0.0; 4]),
         (Culling::True, [0.0, 1.0, 0.0, 1.0]),
     ] {
-        let cpu = cpu_render(&mesh, &k, &flip, culling);
+        let cpu = cpu::raster::render_at(&mesh, &k, &flip, culling);
         let gpu = gpu_render(&mesh, &k, &[flip], culling).remove(0);
         assert_px(cpu.rgb[j], want, &format!("CPU turned {culling:?}"));
         assert_px(gpu.rgb[j], want, &format!("GPU turned {culling:?}"));

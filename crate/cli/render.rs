@@ -8,7 +8,7 @@ use refpose::gpu::raster::{GpuMesh, Rasterizer};
 use refpose::gpu::GpuContext;
 use refpose::picture;
 use refpose::protocol::BopPair;
-use refpose::render::{CameraUniform, Culling, PoseUniform, Rendered};
+use refpose::render::{Culling, Rendered};
 use refpose::solve::estimate::Backend;
 use std::path::PathBuf;
 
@@ -83,11 +83,8 @@ pub(crate) fn render_at(
 ) -> Result<Rendered, refpose::Error> {
     let k = pair.loss_k();
     match ctx {
-        None => Ok(refpose::cpu::raster::render(
-            &pair.mesh,
-            &CameraUniform::new(&k, culling),
-            &PoseUniform::from(pose),
-            culling,
+        None => Ok(refpose::cpu::raster::render_at(
+            &pair.mesh, &k, pose, culling,
         )),
         Some(ctx) => {
             let raster = Rasterizer::new(ctx, culling);

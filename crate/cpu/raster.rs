@@ -7,6 +7,7 @@
 //! instead of being clipped (objects are never that close to the camera).
 #![allow(clippy::needless_range_loop)] // index loops mirror the WGSL
 
+use crate::geometry::{Intrinsics, Pose};
 use crate::mesh::Mesh;
 use crate::render::{CameraUniform, Culling, PoseUniform, Rendered};
 use glam::{Vec2, Vec3, Vec4};
@@ -55,6 +56,16 @@ pub fn render(
     culling: Culling,
 ) -> Rendered {
     render_with_ids(mesh, camera, pose, culling).0
+}
+
+/// `render` with the uniforms made from intrinsics and a pose, as the GPU rasterizer makes them.
+pub fn render_at(mesh: &Mesh, k: &Intrinsics, pose: &Pose, culling: Culling) -> Rendered {
+    render(
+        mesh,
+        &CameraUniform::new(k, culling),
+        &PoseUniform::from(pose),
+        culling,
+    )
 }
 
 /// As `render`, plus per pixel the shaded triangle's index + 1 (0 where background), as `fs_ids` writes.

@@ -15,7 +15,7 @@ use crate::gpu::raster_backward::{RasterBackward, TERMS};
 use crate::gpu::readback::read_f32;
 use crate::gpu::{GpuContext, GpuError};
 use crate::mesh::Mesh;
-use crate::render::{CameraUniform, Culling, PoseUniform, Rendered};
+use crate::render::{CameraUniform, PoseUniform, Rendered};
 use crate::Error;
 
 /// Bytes of one atlas texture a batch may use: keeps a batch's render targets well inside what a browser
@@ -404,12 +404,11 @@ impl<'a> CpuScorer<'a> {
     }
 
     fn render(&self, pose: &Pose) -> Rendered {
-        let culling: Culling = self.setup.config.culling;
-        crate::cpu::raster::render(
+        crate::cpu::raster::render_at(
             self.setup.mesh,
-            &CameraUniform::new(&self.setup.k, culling),
-            &PoseUniform::from(pose),
-            culling,
+            &self.setup.k,
+            pose,
+            self.setup.config.culling,
         )
     }
 }
