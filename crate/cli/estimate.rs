@@ -70,7 +70,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
         .iter()
         .map(|h| json!({"relative_rotation": relative(&h.rotation), "loss": h.loss, "error_deg": err(&h.rotation)}))
         .collect();
-    let t_final = est.refined.as_ref().map_or(pair.translation, |r| r.pose.t);
+    let t_final = est.pose().t;
     let gt_t = pair.gt_pose().t;
     let out = json!({
         "pair": {"bop": a.pair.bop, "scene": a.pair.scene, "obj": a.pair.obj, "ref": a.reference, "query": a.query,
@@ -111,7 +111,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
     }
     if a.pair.protocol == Protocol::Product {
         println!(
-            "  translation from the masks: error {:.1} mm, after refinement {:.1} mm",
+            "  translation from the masks: error {:.1} mm, estimated {:.1} mm",
             1e3 * (pair.translation - gt_t).length(),
             1e3 * (t_final - gt_t).length()
         );

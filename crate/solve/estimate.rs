@@ -89,11 +89,16 @@ pub struct Estimate {
 }
 
 impl Estimate {
-    /// The final rotation: refined if refinement ran, else the search's best.
-    pub fn rotation(&self) -> glam::DMat3 {
+    /// The final pose: refined if refinement ran, else the search's best.
+    pub fn pose(&self) -> Pose {
         self.refined
             .as_ref()
-            .map_or(self.search.best.rotation, |r| r.pose.r)
+            .map_or(self.search.best.pose(), |r| r.pose)
+    }
+
+    /// The final rotation.
+    pub fn rotation(&self) -> glam::DMat3 {
+        self.pose().r
     }
 
     /// The final loss.

@@ -104,7 +104,7 @@ impl Summary {
             note,
             relative_rotation: Rotation::of(&pair.relative_rotation(&est.rotation())),
             loss: est.loss(),
-            mesh_pose: MeshPose::from(&est.refined.as_ref().map_or(best.pose(), |r| r.pose)),
+            mesh_pose: MeshPose::from(&est.pose()),
             init: candidate(&best.rotation, best.loss),
             top_k: est
                 .search
