@@ -102,21 +102,35 @@ async fn timed<S: Scorer>(
     Ok(sorted(poses, losses))
 }
 
-/// Greedy non-maximum suppression: the best hypotheses at least `MODE_SEPARATION_DEG` apart.
-pub fn distinct_modes(sorted: &[Hypothesis], k: usize) -> Vec<Hypothesis> {
+/// Greedy selection from best to worst: at most `k` hypotheses, each `apart` from all chosen before it.
+fn greedy(
+    sorted: &[Hypothesis],
+    k: usize,
+    apart: impl Fn(&Hypothesis, &Hypothesis) -> bool,
+) -> Vec<Hypothesis> {
     let mut out: Vec<Hypothesis> = Vec::with_capacity(k);
     for h in sorted {
         if out.len() == k {
             break;
         }
-        if out
-            .iter()
-            .all(|o| geodesic_deg(&o.rotation, &h.rotation) >= MODE_SEPARATION_DEG)
-        {
+        if out.iter().all(|o| apart(o, h)) {
             out.push(*h);
         }
     }
     out
+}
+
+/// Greedy non-maximum suppression: the best hypotheses at least `MODE_SEPARATION_DEG` apart.
+pub fn distinct_modes(sorted: &[Hypothesis], k: usize) -> Vec<Hypothesis> {
+    greedy(sorted, k, |a, b| {
+        geodesic_deg(&a.rotation, &b.rotation) >= MODE_SEPARATION_DEG
+    })
+}
+
+/// Adds newly scored hypotheses to the ranking, best first.
+fn merge(ranked: &mut Vec<Hypothesis>, scored: Vec<Hypothesis>) {
+    ranked.extend(scored);
+    ranked.sort_by(|a, b| a.loss.total_cmp(&b.loss));
 }
 
 /// Rotations at one translation.
@@ -148,8 +162,8 @@ pub async fn search<C: Scorer, F: Scorer>(
         _ => all,
     };
     let mut ranked = timed(fine, "full", at(pool, t), &mut stages).await?;
-    let seeds = cfg.local.map_or(DEPTH_SEEDS, |l| l.seeds.max(DEPTH_SEEDS));
     if !depths.is_empty() {
+        let seeds = cfg.local.map_or(DEPTH_SEEDS, |l| l.seeds.max(DEPTH_SEEDS));
         let scaled: Vec<Pose> = ranked
             .iter()
             .take(seeds)
@@ -160,20 +174,14 @@ pub async fn search<C: Scorer, F: Scorer>(
                 })
             })
             .collect();
-        ranked.extend(timed(fine, "depth", scaled, &mut stages).await?);
-        ranked.sort_by(|a, b| a.loss.total_cmp(&b.loss));
+        merge(
+            &mut ranked,
+            timed(fine, "depth", scaled, &mut stages).await?,
+        );
     }
     if let Some(local) = cfg.local {
         // One seed per rotation (the depth stage scored some rotations at several distances).
-        let mut seeds: Vec<&Hypothesis> = Vec::with_capacity(local.seeds);
-        for h in &ranked {
-            if seeds.len() == local.seeds {
-                break;
-            }
-            if seeds.iter().all(|s| s.rotation != h.rotation) {
-                seeds.push(h);
-            }
-        }
+        let seeds = greedy(&ranked, local.seeds, |a, b| a.rotation != b.rotation);
         let around: Vec<Pose> = seeds
             .iter()
             .flat_map(|h| {
@@ -183,8 +191,10 @@ pub async fn search<C: Scorer, F: Scorer>(
                 )
             })
             .collect();
-        ranked.extend(timed(fine, "local", around, &mut stages).await?);
-        ranked.sort_by(|a, b| a.loss.total_cmp(&b.loss));
+        merge(
+            &mut ranked,
+            timed(fine, "local", around, &mut stages).await?,
+        );
     }
     let top = distinct_modes(&ranked, cfg.top_k.max(1));
     let best = *top.first().ok_or_else(|| {
