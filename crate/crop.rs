@@ -129,17 +129,23 @@ pub fn paper_crops(frame: &Frame) -> Result<Crops, CropError> {
 /// Product mode: crop 1 at the image's scale (at most [`PRODUCT_MESH_SIDE`]) and crop 2 at
 /// [`PRODUCT_LOSS_SIDE`], both straight from the frame (one resampling each).
 pub fn product_crops(frame: &Frame) -> Result<Crops, CropError> {
-    let (_, _, w, h) = checked_bbox(frame)?;
-    let native = (1.5 * w.max(h) as f64).ceil() as u32;
+    let bbox = checked_bbox(frame)?;
+    let native = (1.5 * bbox.2.max(bbox.3) as f64).ceil() as u32;
+    let rgb = rgb_of(&frame.rgb);
     Ok(Crops {
-        crop1: product_crop(frame, native.min(PRODUCT_MESH_SIDE))?,
-        crop2: product_crop(frame, PRODUCT_LOSS_SIDE)?,
+        crop1: square_crop(frame, &rgb, bbox, native.min(PRODUCT_MESH_SIDE)),
+        crop2: square_crop(frame, &rgb, bbox, PRODUCT_LOSS_SIDE),
     })
 }
 
 /// Product mode: a square of side 1.5 * max(w, h) around the mask box centre, warped to `side` x `side`.
 pub fn product_crop(frame: &Frame, side: u32) -> Result<Crop, CropError> {
-    let (x0, y0, w, h) = checked_bbox(frame)?;
+    let bbox = checked_bbox(frame)?;
+    Ok(square_crop(frame, &rgb_of(&frame.rgb), bbox, side))
+}
+
+/// The product crop of a frame whose RGB (`rgb`, in [0, 1]) and mask box are already at hand.
+fn square_crop(frame: &Frame, rgb: &Rgb, (x0, y0, w, h): (u32, u32, u32, u32), side: u32) -> Crop {
     let box_side = 1.5 * w.max(h) as f64;
     let centre = DVec2::new(x0 as f64 + w as f64 / 2.0, y0 as f64 + h as f64 / 2.0);
     let a = Affine2::centre_to_centre(
@@ -147,15 +153,15 @@ pub fn product_crop(frame: &Frame, side: u32) -> Result<Crop, CropError> {
         DVec2::splat(side as f64 / 2.0),
         side as f64 / box_side,
     );
-    Ok(warp_frame(
-        &rgb_of(&frame.rgb),
+    warp_frame(
+        rgb,
         &frame.mask,
         frame.depth.as_ref(),
         &frame.k,
         &a,
         side,
         side,
-    ))
+    )
 }
 
 fn warp_frame(
