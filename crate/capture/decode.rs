@@ -17,10 +17,7 @@ fn decode(bytes: &[u8], name: &str) -> Result<DynamicImage, CaptureError> {
     };
     let mut reader = ImageReader::new(Cursor::new(bytes))
         .with_guessed_format()
-        .map_err(|e| CaptureError::Image {
-            path: name.into(),
-            reason: e.to_string(),
-        })?;
+        .map_err(|e| bad(ImageError::IoError(e)))?;
     let mut limits = Limits::default();
     limits.max_image_width = Some(MAX_SIDE);
     limits.max_image_height = Some(MAX_SIDE);

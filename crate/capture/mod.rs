@@ -69,10 +69,8 @@ impl Mask {
 
     /// Mean pixel coordinates (pixel centres) of the set pixels, or `None` for an empty mask.
     pub fn centroid(&self) -> Option<glam::DVec2> {
-        let mut sum = glam::DVec2::ZERO;
-        let mut n = 0usize;
+        let (w, mut sum, mut n) = (self.width as usize, glam::DVec2::ZERO, 0usize);
         for (i, _) in self.data.iter().enumerate().filter(|(_, &m)| m) {
-            let w = self.width as usize;
             sum += glam::DVec2::new((i % w) as f64, (i / w) as f64);
             n += 1;
         }
