@@ -6,7 +6,7 @@ mod common;
 use refpose::capture::bop::{BopScene, DepthDir};
 use refpose::eval::metrics::Symmetries;
 use refpose::eval::pairs::{generate, read_pairs_file, shard, without_in_plane, PairSpec};
-use refpose::eval::report::{PairRecord, Report, Seconds, StageErrors};
+use refpose::eval::report::{PairRecord, Report, Seconds, StageErrors, TranslationError};
 use refpose::eval::run::{evaluate_pair, EvalSettings};
 use refpose::geometry::geodesic_deg;
 use refpose::mesh::MeshOptions;
@@ -84,6 +84,10 @@ fn record(obj: u32, i: u32, err: f64) -> PairRecord {
         },
         refined: None,
         loss: 0.1,
+        translation: TranslationError {
+            mm: f64::from(i),
+            percent: 0.1 * f64::from(i),
+        },
         seconds: Seconds {
             total: 1.0,
             init: 0.5,
@@ -131,6 +135,9 @@ fn shard_reports_merge_into_the_whole() {
     let overall = whole.overall.clone().expect("overall");
     assert_eq!(overall.n, 12);
     assert!((overall.init.acc["10"] - 100.0 * 4.0 / 12.0).abs() < 1e-9);
+    // Millimetres 0..11: the median of an even count is the mean of the middle two.
+    assert!((overall.translation_median.mm - 5.5).abs() < 1e-9);
+    assert!((overall.translation_median.percent - 0.55).abs() < 1e-9);
     assert!(whole.table().contains("overall"));
     assert_eq!(whole.csv().lines().count(), 13);
     let mut other = Report::new(

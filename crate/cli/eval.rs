@@ -14,6 +14,7 @@ use refpose::eval::run::{evaluate_pair, EvalSettings};
 use refpose::mesh::MeshOptions;
 use refpose::protocol::Protocol;
 use refpose::render::Culling;
+use refpose::solve::align::Align;
 use refpose::solve::SearchConfig;
 use serde_json::json;
 use std::io::Write as _;
@@ -64,6 +65,9 @@ pub(crate) struct EvalArgs {
     /// Back-face rule: paper, true or none.
     #[arg(long, default_value = "paper")]
     culling: Culling,
+    /// Override the configuration's candidate placement (product protocol): none, box or moments.
+    #[arg(long)]
+    align: Option<Align>,
     /// Rasterizer and loss.
     #[arg(long, value_enum, default_value = "auto")]
     device: Device,
@@ -156,6 +160,9 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
     }
     let mut search = SearchConfig::named(&a.config)?.for_protocol(a.protocol);
     search.culling = a.culling;
+    if let Some(align) = a.align {
+        search.align = align;
+    }
     if a.no_refine {
         search.refine = None;
     }

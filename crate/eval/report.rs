@@ -31,6 +31,16 @@ pub struct Seconds {
     pub total: f64,
 }
 
+/// The final translation's error: where the estimate puts the mesh frame's origin against where the
+/// ground truth does (zero under the paper protocol, whose translation is the GT's).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct TranslationError {
+    /// Millimetres.
+    pub mm: f64,
+    /// Percent of the true distance.
+    pub percent: f64,
+}
+
 /// The outcome of one pair.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PairRecord {
@@ -44,6 +54,9 @@ pub struct PairRecord {
     pub refined: Option<StageErrors>,
     /// Final loss.
     pub loss: f32,
+    /// Final translation error (reports written before it was recorded read as zero).
+    #[serde(default)]
+    pub translation: TranslationError,
     /// Timings.
     pub seconds: Seconds,
 }
@@ -61,6 +74,9 @@ pub struct GroupStats {
     pub init_symmetric: Stats,
     /// Refined, symmetry-aware error.
     pub refined_symmetric: Option<Stats>,
+    /// Median final translation error.
+    #[serde(default)]
+    pub translation_median: TranslationError,
 }
 
 impl GroupStats {
@@ -75,7 +91,22 @@ impl GroupStats {
             refined: errs(&|r| r.refined.map(|e| e.plain)),
             init_symmetric: errs(&|r| Some(r.init.symmetric))?,
             refined_symmetric: errs(&|r| r.refined.map(|e| e.symmetric)),
+            translation_median: TranslationError {
+                mm: median(records.iter().map(|r| r.translation.mm)),
+                percent: median(records.iter().map(|r| r.translation.percent)),
+            },
         })
+    }
+}
+
+/// The median of some values (the mean of the two middle ones for an even count; 0 for none).
+pub fn median(values: impl Iterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = values.collect();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => 0.0,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
     }
 }
 
@@ -157,17 +188,21 @@ impl Report {
     /// The table printed after a run.
     pub fn table(&self) -> String {
         let mut s = String::new();
-        let row = |s: &mut String, name: &str, label: &str, st: &Stats| {
-            let _ = writeln!(
-                s,
-                "{name:<9} {label:<17} {:>4} {:>8.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2}",
-                st.n, st.mean_err, st.acc["30"], st.acc["15"], st.acc["10"], st.acc["5"]
-            );
-        };
+        let row =
+            |s: &mut String, name: &str, label: &str, st: &Stats, t: Option<&TranslationError>| {
+                let t = t.map_or(String::new(), |t| {
+                    format!(" {:>8.1} {:>7.2}", t.mm, t.percent)
+                });
+                let _ = writeln!(
+                    s,
+                    "{name:<9} {label:<17} {:>4} {:>8.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2}{t}",
+                    st.n, st.mean_err, st.acc["30"], st.acc["15"], st.acc["10"], st.acc["5"]
+                );
+            };
         let _ = writeln!(
             s,
-            "{:<9} {:<17} {:>4} {:>8} {:>7} {:>7} {:>7} {:>7}",
-            "object", "stage", "n", "mean", "@30", "@15", "@10", "@5"
+            "{:<9} {:<17} {:>4} {:>8} {:>7} {:>7} {:>7} {:>7} {:>8} {:>7}",
+            "object", "stage", "n", "mean", "@30", "@15", "@10", "@5", "t mm", "t %"
         );
         let groups = self
             .objects
@@ -175,16 +210,24 @@ impl Report {
             .map(|(k, g)| (k.to_string(), g))
             .chain(self.overall.iter().map(|g| ("overall".to_string(), g)));
         for (name, g) in groups {
-            row(&mut s, &name, "init", &g.init);
+            // The translation is the final pose's: on the last row of the group's two.
+            let t = &g.translation_median;
+            row(
+                &mut s,
+                &name,
+                "init",
+                &g.init,
+                g.refined.is_none().then_some(t),
+            );
             if let Some(r) = &g.refined {
-                row(&mut s, &name, "refined", r);
+                row(&mut s, &name, "refined", r, Some(t));
             }
             let symmetric =
                 name == "overall" || self.symmetric_objects.iter().any(|o| o.to_string() == name);
             if symmetric && !self.symmetric_objects.is_empty() {
-                row(&mut s, &name, "init (sym-aware)", &g.init_symmetric);
+                row(&mut s, &name, "init (sym-aware)", &g.init_symmetric, None);
                 if let Some(r) = &g.refined_symmetric {
-                    row(&mut s, &name, "refined (sym-aw.)", r);
+                    row(&mut s, &name, "refined (sym-aw.)", r, None);
                 }
             }
         }
@@ -200,7 +243,7 @@ impl Report {
     /// One CSV row per pair.
     pub fn csv(&self) -> String {
         let mut s = String::from(
-            "obj,ref,query,gt_angle_deg,init_err,init_err_sym,refined_err,refined_err_sym,loss,seconds_total\n",
+            "obj,ref,query,gt_angle_deg,init_err,init_err_sym,refined_err,refined_err_sym,loss,translation_mm,translation_pct,seconds_total\n",
         );
         for r in &self.pairs {
             let refined = r.refined.map_or((String::new(), String::new()), |e| {
@@ -208,7 +251,7 @@ impl Report {
             });
             let _ = writeln!(
                 s,
-                "{},{},{},{:.4},{:.4},{:.4},{},{},{:.6},{:.3}",
+                "{},{},{},{:.4},{:.4},{:.4},{},{},{:.6},{:.2},{:.3},{:.3}",
                 r.pair.obj,
                 r.pair.reference,
                 r.pair.query,
@@ -218,6 +261,8 @@ impl Report {
                 refined.0,
                 refined.1,
                 r.loss,
+                r.translation.mm,
+                r.translation.percent,
                 r.seconds.total
             );
         }

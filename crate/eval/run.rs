@@ -2,13 +2,14 @@
 
 use super::metrics::Symmetries;
 use super::pairs::PairSpec;
-use super::report::{PairRecord, Seconds, StageErrors};
+use super::report::{PairRecord, Seconds, StageErrors, TranslationError};
 use crate::capture::bop::{BopScene, DepthDir};
 use crate::clock::now_s;
 use crate::features::FeatureExtractor;
 use crate::geometry::geodesic_deg;
 use crate::mesh::MeshOptions;
 use crate::protocol::{BopPair, Protocol};
+use crate::solve::align::translation_error;
 use crate::solve::estimate::{estimate, Backend};
 use crate::solve::SearchConfig;
 use crate::Error;
@@ -61,12 +62,17 @@ pub async fn evaluate_pair(
             symmetric: symmetries.error_deg(spec.obj, &r, gt),
         }
     };
+    let (t_err, t_pct) = translation_error(est.pose().t, pair.gt_pose().t);
     Ok(PairRecord {
         pair: spec,
         gt_angle_deg: geodesic_deg(&pair.reference_gt.r, gt),
         init: errors(&est.search.best.rotation),
         refined: est.refined.as_ref().map(|r| errors(&r.pose.r)),
         loss: est.loss(),
+        translation: TranslationError {
+            mm: 1000.0 * t_err,
+            percent: t_pct,
+        },
         seconds: Seconds {
             prepare: tf - t0,
             features: t1 - tf,

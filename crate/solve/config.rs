@@ -1,6 +1,7 @@
 //! Configuration of the search as data: printed with every result, so a result can be reproduced from its
 //! JSON alone.
 
+use super::align::Align;
 use super::refine::RefineConfig;
 use crate::cpu::msssim::Variant;
 use crate::render::Culling;
@@ -65,6 +66,10 @@ pub struct SearchConfig {
     pub culling: Culling,
     /// Gradient refinement after the search (None: init only).
     pub refine: Option<RefineConfig>,
+    /// How each candidate's translation is chosen where the translation is an estimate (the product
+    /// protocol; the paper protocol's GT translation is never moved).
+    #[serde(default)]
+    pub align: Align,
 }
 
 impl SearchConfig {
@@ -81,6 +86,7 @@ impl SearchConfig {
             top_k: 5,
             culling: Culling::Paper,
             refine: Some(RefineConfig::default()),
+            align: Align::None,
         }
     }
 

@@ -1,5 +1,6 @@
 //! One pair, end to end: loss targets, scorers for each stage, the search.
 
+use super::align::{Align, Aligner};
 use super::config::SearchConfig;
 use super::refine::{refine, RefineConfig, Refined};
 use super::score::{CpuScorer, GpuGradientScorer, GpuScorer, HybridScorer, ScoreSetup};
@@ -11,6 +12,9 @@ use crate::gpu::GpuContext;
 use crate::mesh::Mesh;
 use crate::protocol::{Pair, Protocol};
 use crate::Error;
+
+/// Mesh pixel stride of the silhouettes that place candidates: their boxes and moments need no detail.
+const ALIGN_STRIDE: u32 = 4;
 
 /// Who renders and scores.
 #[derive(Debug, Clone, Copy)]
@@ -202,10 +206,27 @@ pub async fn estimate_rotation(
             config: cfg,
         },
     )?;
-    // The product protocol's translation is an estimate: its distance is searched as well.
-    let depths: &[f64] = match pair.protocol {
-        Protocol::Paper => &[],
-        Protocol::Product => &DEPTH_FACTORS,
+    // The product protocol's translation is an estimate: each candidate is placed on the query mask
+    // (when the config says how) and the distance is searched as well.
+    let (depths, align_mesh): (&[f64], _) = match pair.protocol {
+        Protocol::Paper => (&[], None),
+        Protocol::Product => (
+            &DEPTH_FACTORS,
+            (cfg.align != Align::None)
+                .then(|| pair.mesh_at_stride(ALIGN_STRIDE))
+                .transpose()?,
+        ),
     };
-    search(cfg, coarse.as_mut(), &mut fine, pair.translation, depths).await
+    let aligner = align_mesh
+        .as_ref()
+        .and_then(|m| Aligner::new(cfg.align, m, k, &pair.query.crop2.mask));
+    search(
+        cfg,
+        coarse.as_mut(),
+        &mut fine,
+        pair.translation,
+        depths,
+        aligner.as_ref(),
+    )
+    .await
 }

@@ -1,6 +1,7 @@
 //! The initial search (DESIGN.md §1 step 7): score candidate rotations without gradients, optionally
 //! coarse-to-fine, and keep the best hypotheses.
 
+use super::align::Aligner;
 use super::config::{Sampler, SearchConfig};
 use crate::clock::now_s;
 use crate::geometry::rotation::geodesic_deg;
@@ -138,30 +139,41 @@ fn at(rotations: impl IntoIterator<Item = DMat3>, t: DVec3) -> Vec<Pose> {
     rotations.into_iter().map(|r| Pose { r, t }).collect()
 }
 
-/// Runs the search at translation `t`: `coarse` scores every candidate when the config has a coarse
+/// Runs the search from translation `t`: `coarse` scores every candidate when the config has a coarse
 /// stage (it is not used otherwise), `fine` scores at the loss resolution. When `depths` is not empty
 /// (the product protocol, whose `t` is only an estimate), the best hypotheses are also scored with their
 /// translation scaled by each factor, which moves the object along its viewing ray (nearer or farther,
-/// the same pixel), and the local stage keeps each seed's best translation.
+/// the same pixel), and the local stage keeps each seed's best translation. With an `align`er every
+/// candidate is first placed where its silhouette fits the query mask.
 pub async fn search<C: Scorer, F: Scorer>(
     cfg: &SearchConfig,
     coarse: Option<&mut C>,
     fine: &mut F,
     t: DVec3,
     depths: &[f64],
+    align: Option<&Aligner<'_>>,
 ) -> Result<SearchResult, Error> {
     let mut stages = Vec::new();
-    let all = candidates(&cfg.sampler);
+    let mut all = at(candidates(&cfg.sampler), t);
+    if let Some(a) = align {
+        let t0 = now_s();
+        all = all.into_iter().map(|p| a.place(p)).collect();
+        stages.push(StageTime {
+            stage: "align".into(),
+            candidates: all.len(),
+            seconds: now_s() - t0,
+        });
+    }
     let pool = match (cfg.coarse, coarse) {
-        (Some(c), Some(scorer)) => timed(scorer, "coarse", at(all, t), &mut stages)
+        (Some(c), Some(scorer)) => timed(scorer, "coarse", all, &mut stages)
             .await?
             .into_iter()
             .take(c.keep)
-            .map(|h| h.rotation)
+            .map(|h| h.pose())
             .collect(),
         _ => all,
     };
-    let mut ranked = timed(fine, "full", at(pool, t), &mut stages).await?;
+    let mut ranked = timed(fine, "full", pool, &mut stages).await?;
     if !depths.is_empty() {
         let seeds = cfg.local.map_or(DEPTH_SEEDS, |l| l.seeds.max(DEPTH_SEEDS));
         let scaled: Vec<Pose> = ranked
@@ -249,8 +261,15 @@ mod tests {
         };
         let run = |depths: &[f64]| {
             let (mut coarse, mut fine) = (Towards(truth), Towards(truth));
-            pollster::block_on(search(&cfg, Some(&mut coarse), &mut fine, start, depths))
-                .expect("search")
+            pollster::block_on(search(
+                &cfg,
+                Some(&mut coarse),
+                &mut fine,
+                start,
+                depths,
+                None,
+            ))
+            .expect("search")
         };
         let fixed = run(&[]);
         assert_eq!(fixed.best.translation, start);
