@@ -1,7 +1,7 @@
 //! Frames from a user's files, as the web app receives them: RGB, a 16-bit depth PNG with its unit, an
 //! object mask and the camera's K (fx, fy, cx, cy for the RGB resolution, pixel centres at integers).
 
-use super::{decode, depth, CaptureError, Frame};
+use super::{decode, depth, CaptureError, Frame, Mask};
 use crate::geometry::Intrinsics;
 
 /// K for an RGB image of `width` x `height`, checked: positive focal lengths, principal point inside.
@@ -31,22 +31,38 @@ pub fn intrinsics(k: [f64; 4], width: u32, height: u32) -> Result<Intrinsics, Ca
 
 /// The query: RGB, its object mask and K.
 pub fn query(rgb: &[u8], mask: &[u8], k: [f64; 4], name: &str) -> Result<Frame, CaptureError> {
+    let mut frame = query_image(rgb, k, name)?;
+    set_mask(&mut frame, mask, name)?;
+    Ok(frame)
+}
+
+/// The query's RGB and K, checked, before it has a mask: the frame's mask is empty until [`set_mask`]
+/// (an uploaded mask) or a segmentation from a box fills it.
+pub fn query_image(rgb: &[u8], k: [f64; 4], name: &str) -> Result<Frame, CaptureError> {
     let rgb_img = decode::rgb(rgb, &format!("the {name} RGB image"))?;
     let (w, h) = rgb_img.dimensions();
+    Ok(Frame {
+        rgb: rgb_img,
+        depth: None,
+        k: intrinsics(k, w, h)?,
+        mask: Mask::new(w, h),
+        provenance: format!("the {name}"),
+    })
+}
+
+/// Decodes an uploaded mask and gives it to `frame` (the frame called `name`), checked to be aligned
+/// with the frame's RGB image.
+pub fn set_mask(frame: &mut Frame, mask: &[u8], name: &str) -> Result<(), CaptureError> {
     let mask = decode::mask(mask, &format!("the {name} mask"))?;
+    let (w, h) = frame.rgb.dimensions();
     if (mask.width, mask.height) != (w, h) {
         return Err(CaptureError::Invalid(format!(
             "the {name} mask is {}x{} but its RGB image is {w}x{h}: masks must be aligned with the RGB image",
             mask.width, mask.height
         )));
     }
-    Ok(Frame {
-        rgb: rgb_img,
-        depth: None,
-        k: intrinsics(k, w, h)?,
-        mask,
-        provenance: format!("the {name}"),
-    })
+    frame.mask = mask;
+    Ok(())
 }
 
 /// The reference: the query's inputs plus depth, whose raw values times `unit_m` are metres (0 = invalid).
@@ -58,12 +74,24 @@ pub fn reference(
     mask: &[u8],
     k: [f64; 4],
 ) -> Result<Frame, CaptureError> {
+    let mut frame = reference_image(rgb, depth_png, unit_m, k)?;
+    set_mask(&mut frame, mask, "reference")?;
+    Ok(frame)
+}
+
+/// The reference's RGB, depth and K, checked, before it has a mask (see [`query_image`]).
+pub fn reference_image(
+    rgb: &[u8],
+    depth_png: &[u8],
+    unit_m: f64,
+    k: [f64; 4],
+) -> Result<Frame, CaptureError> {
     if !(unit_m.is_finite() && unit_m > 0.0) {
         return Err(CaptureError::Invalid(format!(
             "the depth unit {unit_m} is not positive: give metres per raw value (0.001 for millimetres)"
         )));
     }
-    let mut frame = query(rgb, mask, k, "reference")?;
+    let mut frame = query_image(rgb, k, "reference")?;
     let name = "the reference depth";
     let map = decode::depth_u16(depth_png, name, unit_m)?;
     let size = frame.rgb.dimensions();
@@ -114,6 +142,8 @@ mod tests {
         .contains("principal point"));
         assert!(err(reference(&rgb, &depth, 0.0, &mask, k)).contains("not positive"));
         assert!(err(reference(&rgb, &rgb, 0.001, &mask, k)).contains("16-bit"));
+        let bare = query_image(&rgb, k, "query").expect("valid");
+        assert_eq!((bare.mask.width, bare.mask.height, bare.mask.count()), (8, 6, 0));
         let small_mask = png(image::GrayImage::new(4, 3).into());
         assert!(err(query(&rgb, &small_mask, k, "query")).contains("aligned"));
         assert!(
