@@ -14,6 +14,7 @@ use crate::crop::{paper_crops, product_crops, CropError, Crops};
 use crate::features::{FeatureExtractor, SemanticMaps};
 use crate::geometry::{Intrinsics, Pose};
 use crate::mesh::{Mesh, MeshOptions};
+use crate::segment::{segment_query, segment_reference, BoxPx, Hints, SegmentOptions};
 use crate::Error;
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
@@ -36,6 +37,50 @@ impl std::str::FromStr for Protocol {
             "paper" => Ok(Self::Paper),
             "product" => Ok(Self::Product),
             _ => Err(format!("unknown protocol {s:?}: use paper or product")),
+        }
+    }
+}
+
+/// Where a BOP pair's masks come from, as `eval --masks` names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Masks {
+    /// The GT visible masks.
+    #[default]
+    Gt,
+    /// Segmented inside each image's visible box (`bbox_visib`), as a user's box would be: the
+    /// reference from its depth and colour, the query from colour. The GT masks only score them.
+    Box,
+}
+
+impl std::str::FromStr for Masks {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "gt" => Ok(Self::Gt),
+            "box" => Ok(Self::Box),
+            _ => Err(format!("unknown mask source {s:?}: use gt or box")),
+        }
+    }
+}
+
+/// Where one BOP frame's mask comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MaskFrom {
+    /// The GT visible mask.
+    Gt,
+    /// Segmented inside the GT visible box (`bbox_visib`).
+    VisibleBox,
+    /// Segmented inside this box.
+    Box(BoxPx),
+}
+
+impl Masks {
+    /// The reference's and the query's sources.
+    pub fn sources(self) -> [MaskFrom; 2] {
+        match self {
+            Masks::Gt => [MaskFrom::Gt; 2],
+            Masks::Box => [MaskFrom::VisibleBox; 2],
         }
     }
 }
@@ -167,6 +212,48 @@ impl Pair {
     }
 }
 
+/// How well the masks made from boxes match the GT visible masks (intersection over union).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MaskIou {
+    /// The reference's mask.
+    pub reference: f64,
+    /// The query's mask.
+    pub query: f64,
+}
+
+/// Replaces a BOP frame's GT mask by the segmentation inside a box (from depth where the frame has
+/// depth) and returns the segmentation's IoU against the GT mask (1 when the GT mask is kept).
+fn segmented(
+    scene: &BopScene,
+    imid: u32,
+    obj: u32,
+    from: MaskFrom,
+    frame: &mut Frame,
+) -> Result<f64, Error> {
+    let bbox = match from {
+        MaskFrom::Gt => return Ok(1.0),
+        MaskFrom::Box(b) => b,
+        MaskFrom::VisibleBox => {
+            let [x, y, w, h] = scene.visible_box(imid, obj)?.map(|v| v.max(0.0) as u32);
+            BoxPx { x, y, w, h }
+        }
+    };
+    let (hints, opts) = (Hints::none(), SegmentOptions::default());
+    let seg = match &frame.depth {
+        Some(d) => segment_reference(&frame.rgb, d, &frame.k, bbox, &hints, &opts),
+        None => segment_query(&frame.rgb, bbox, &hints, &opts),
+    }
+    .map_err(|e| {
+        Error::Capture(crate::capture::CaptureError::Invalid(format!(
+            "{}: {e}",
+            frame.provenance
+        )))
+    })?;
+    let iou = seg.mask.iou(&frame.mask);
+    frame.mask = seg.mask;
+    Ok(iou)
+}
+
 /// A BOP pair: the prepared pair and the ground truth that scores it.
 #[derive(Debug, Clone)]
 pub struct BopPair {
@@ -176,6 +263,8 @@ pub struct BopPair {
     pub reference_gt: Pose,
     /// Query GT model-to-camera pose (scoring; the paper protocol also takes its translation).
     pub query_gt: Pose,
+    /// How well the masks made from boxes match the GT visible masks (None with GT masks).
+    pub mask_iou: Option<MaskIou>,
 }
 
 impl std::ops::Deref for BopPair {
@@ -186,7 +275,9 @@ impl std::ops::Deref for BopPair {
 }
 
 impl BopPair {
-    /// Loads and prepares image `reference` (with depth from `depth_dir`) and image `query` of object `obj`.
+    /// Loads and prepares image `reference` (with depth from `depth_dir`) and image `query` of object `obj`,
+    /// with their masks from `masks` (reference, query).
+    #[allow(clippy::too_many_arguments)] // a pair's identity and how it is prepared, each a plain value
     pub fn load(
         scene: &BopScene,
         reference: u32,
@@ -195,9 +286,18 @@ impl BopPair {
         depth_dir: DepthDir,
         mesh: &MeshOptions,
         protocol: Protocol,
+        masks: [MaskFrom; 2],
     ) -> Result<Self, Error> {
-        let r: BopFrame = scene.frame(reference, obj, Some(depth_dir))?;
-        let q: BopFrame = scene.frame(query, obj, None)?;
+        let mut r: BopFrame = scene.frame(reference, obj, Some(depth_dir))?;
+        let mut q: BopFrame = scene.frame(query, obj, None)?;
+        let mask_iou = (masks != [MaskFrom::Gt; 2])
+            .then(|| -> Result<MaskIou, Error> {
+                Ok(MaskIou {
+                    reference: segmented(scene, reference, obj, masks[0], &mut r.frame)?,
+                    query: segmented(scene, query, obj, masks[1], &mut q.frame)?,
+                })
+            })
+            .transpose()?;
         let placement = match protocol {
             Protocol::Paper => Placement::Paper {
                 reference_gt: r.gt,
@@ -209,6 +309,7 @@ impl BopPair {
             pair: Pair::prepare(&r.frame, &q.frame, mesh, placement)?,
             reference_gt: r.gt,
             query_gt: q.gt,
+            mask_iou,
         })
     }
 

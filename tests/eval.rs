@@ -10,7 +10,7 @@ use refpose::eval::report::{PairRecord, Report, Seconds, StageErrors, Translatio
 use refpose::eval::run::{evaluate_pair, EvalSettings};
 use refpose::geometry::geodesic_deg;
 use refpose::mesh::MeshOptions;
-use refpose::protocol::Protocol;
+use refpose::protocol::{Masks, Protocol};
 use refpose::solve::config::Sampler;
 use refpose::solve::estimate::Backend;
 use refpose::solve::SearchConfig;
@@ -88,6 +88,7 @@ fn record(obj: u32, i: u32, err: f64) -> PairRecord {
             mm: f64::from(i),
             percent: 0.1 * f64::from(i),
         },
+        mask_iou: None,
         seconds: Seconds {
             total: 1.0,
             init: 0.5,
@@ -162,6 +163,7 @@ fn a_sample_pair_evaluates_deterministically_on_the_gpu() {
         depth_dir: DepthDir::DepthRender,
         mesh: MeshOptions::default(),
         protocol: Protocol::Paper,
+        masks: Masks::Gt,
     };
     let spec = PairSpec {
         obj: 5,

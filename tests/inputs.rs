@@ -4,7 +4,7 @@ mod common;
 
 use refpose::capture::bop::{BopScene, DepthDir};
 use refpose::mesh::MeshOptions;
-use refpose::protocol::{BopPair, Protocol};
+use refpose::protocol::{BopPair, Masks, Protocol};
 use std::path::{Path, PathBuf};
 
 fn copy_dir(src: &Path, dst: &Path) {
@@ -38,6 +38,7 @@ fn load(dir: &Path) -> Result<BopPair, refpose::Error> {
         DepthDir::DepthRender,
         &MeshOptions::default(),
         Protocol::Paper,
+        Masks::Gt.sources(),
     )
 }
 
@@ -103,6 +104,7 @@ fn absent_object_lists_the_objects_present() {
         DepthDir::DepthRender,
         &MeshOptions::default(),
         Protocol::Paper,
+        Masks::Gt.sources(),
     )
     .expect_err("no object 9")
     .to_string();

@@ -57,6 +57,8 @@ pub struct BopScene {
     dir: PathBuf,
     camera: serde_json::Map<String, Value>,
     gt: serde_json::Map<String, Value>,
+    /// `scene_gt_info.json`, read when a box is first asked for.
+    gt_info: std::sync::OnceLock<serde_json::Map<String, Value>>,
 }
 
 fn read_json(path: &Path) -> Result<serde_json::Map<String, Value>, CaptureError> {
@@ -113,7 +115,12 @@ impl BopScene {
             })?;
         let camera = read_json(&dir.join("scene_camera.json"))?;
         let gt = read_json(&dir.join("scene_gt.json"))?;
-        Ok(Self { dir, camera, gt })
+        Ok(Self {
+            dir,
+            camera,
+            gt,
+            gt_info: std::sync::OnceLock::new(),
+        })
     }
 
     /// The scene folder.
@@ -195,6 +202,29 @@ impl BopScene {
         let r: [f64; 9] = numbers(e.get("cam_R_m2c"), &path, &format!("{imid}[{i}].cam_R_m2c"))?;
         let t: [f64; 3] = numbers(e.get("cam_t_m2c"), &path, &format!("{imid}[{i}].cam_t_m2c"))?;
         Ok((i, Pose::from_row_major(r, DVec3::from(t) / 1000.0)))
+    }
+
+    /// The box of the visible part of object `obj` in image `imid` (`bbox_visib` of `scene_gt_info.json`,
+    /// x, y, w, h in pixels): what a user would drag around the object.
+    pub fn visible_box(&self, imid: u32, obj: u32) -> Result<[f64; 4], CaptureError> {
+        let (i, _) = self.instance(imid, obj)?;
+        let path = self.dir.join("scene_gt_info.json");
+        let info = match self.gt_info.get() {
+            Some(m) => m,
+            None => {
+                let m = read_json(&path)?;
+                self.gt_info.get_or_init(|| m)
+            }
+        };
+        let e = Self::entry(info, &path, imid)?
+            .as_array()
+            .and_then(|list| list.get(i))
+            .ok_or_else(|| json_err(&path, &format!("entry {imid} has no instance {i}")))?;
+        numbers(
+            e.get("bbox_visib"),
+            &path,
+            &format!("{imid}[{i}].bbox_visib"),
+        )
     }
 
     /// Loads image `imid` for object `obj`: RGB, K, visible mask, GT pose and, if `depth` is given, depth in metres.

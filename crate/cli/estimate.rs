@@ -74,7 +74,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
     let gt_t = pair.gt_pose().t;
     let out = json!({
         "pair": {"bop": a.pair.bop, "scene": a.pair.scene, "obj": a.pair.obj, "ref": a.reference, "query": a.query,
-                 "depth_dir": a.pair.depth_dir, "protocol": a.pair.protocol},
+                 "depth_dir": a.pair.depth_dir, "protocol": a.pair.protocol, "masks": a.pair.mask_sources().map(|m| format!("{m:?}"))},
         "config": cfg,
         "device": backend.name(),
         "relative_rotation": relative(&est.rotation()),
@@ -83,6 +83,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
         "init": {"relative_rotation": relative(&result.best.rotation), "loss": result.best.loss,
                  "error_deg": err(&result.best.rotation)},
         "refine_history": est.refined.as_ref().map(|r| &r.history),
+        "mask_iou": pair.mask_iou,
         "translation": {"start": pair.translation.to_array(), "final": t_final.to_array(),
                         "gt": gt_t.to_array(), "final_error_mm": 1e3 * (t_final - gt_t).length()},
         "gt_angle_deg": geodesic_deg(&pair.reference_gt.r, &pair.query_gt.r),
@@ -114,6 +115,12 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
             "  translation from the masks: error {:.1} mm, estimated {:.1} mm",
             1e3 * (pair.translation - gt_t).length(),
             1e3 * (t_final - gt_t).length()
+        );
+    }
+    if let Some(m) = pair.mask_iou {
+        println!(
+            "  masks from boxes: IoU against the GT visible masks {:.3} (reference), {:.3} (query)",
+            m.reference, m.query
         );
     }
     let rel = relative(&est.rotation());

@@ -12,7 +12,7 @@ use refpose::eval::pairs::{generate, read_pairs_file, shard, PairSpec};
 use refpose::eval::report::Report;
 use refpose::eval::run::{evaluate_pair, EvalSettings};
 use refpose::mesh::MeshOptions;
-use refpose::protocol::Protocol;
+use refpose::protocol::{Masks, Protocol};
 use refpose::render::Culling;
 use refpose::solve::align::Align;
 use refpose::solve::SearchConfig;
@@ -45,6 +45,10 @@ pub(crate) struct EvalArgs {
     /// the reference camera frame, the translation estimated from the masks and refined).
     #[arg(long, default_value = "paper")]
     protocol: Protocol,
+    /// Masks: gt (the GT visible masks) or box (segmented inside each image's bbox_visib, the reference
+    /// from depth and colour, the query from colour; the GT masks only score them, as mask IoU).
+    #[arg(long, default_value = "gt")]
+    masks: Masks,
     /// Search configuration: paper, fast or a JSON file (the "config" of a --json result).
     #[arg(long, default_value = "paper")]
     config: String,
@@ -185,6 +189,7 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
         depth_dir: a.depth_dir,
         mesh: MeshOptions::default(),
         protocol: a.protocol,
+        masks: a.masks,
     };
     let extractor = if a.no_semantic {
         None
@@ -195,7 +200,7 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
     let backend = a.device.backend(ctx.as_ref());
     let config = json!({
         "bop": a.bop, "scene": a.scene, "pairs": a.pairs, "objects": a.objects, "limit": a.limit, "seed": a.seed,
-        "protocol": a.protocol, "depth_dir": a.depth_dir, "search": search, "mesh": settings.mesh,
+        "protocol": a.protocol, "masks": a.masks, "depth_dir": a.depth_dir, "search": search, "mesh": settings.mesh,
         "semantic": !a.no_semantic, "model": (!a.no_semantic).then(|| a.model.model.clone()), "rgb": !a.no_rgb, "refine": search.refine.is_some(), "shard": a.shard,
         "device": backend.name(),
     });

@@ -3,7 +3,8 @@
 use clap::Args;
 use refpose::capture::bop::{BopScene, DepthDir};
 use refpose::mesh::MeshOptions;
-use refpose::protocol::{BopPair, Protocol};
+use refpose::protocol::{BopPair, MaskFrom, Masks, Protocol};
+use refpose::segment::BoxPx;
 use std::path::PathBuf;
 
 /// Where a pair comes from.
@@ -31,9 +32,27 @@ pub(crate) struct PairArgs {
     /// the reference camera frame, the translation estimated from the masks).
     #[arg(long, default_value = "paper")]
     pub(crate) protocol: Protocol,
+    /// Masks: gt (the GT visible masks) or box (segmented inside each image's bbox_visib).
+    #[arg(long, default_value = "gt")]
+    pub(crate) masks: Masks,
+    /// The reference's mask segmented inside this box, x,y,w,h (depth and colour), instead of --masks.
+    #[arg(long)]
+    pub(crate) ref_box: Option<BoxPx>,
+    /// The query's mask segmented inside this box, x,y,w,h (colour), instead of --masks.
+    #[arg(long)]
+    pub(crate) query_box: Option<BoxPx>,
 }
 
 impl PairArgs {
+    /// The reference's and the query's mask sources: a given box wins over --masks.
+    pub(crate) fn mask_sources(&self) -> [MaskFrom; 2] {
+        let [r, q] = self.masks.sources();
+        [
+            self.ref_box.map_or(r, MaskFrom::Box),
+            self.query_box.map_or(q, MaskFrom::Box),
+        ]
+    }
+
     /// Opens the scene and prepares the pair `reference` -> `query` under the chosen protocol.
     pub(crate) fn load(&self, reference: u32, query: u32) -> Result<BopPair, refpose::Error> {
         let scene = BopScene::open(&self.bop, self.scene)?;
@@ -49,6 +68,7 @@ impl PairArgs {
             self.depth_dir,
             &opts,
             self.protocol,
+            self.mask_sources(),
         )
     }
 }

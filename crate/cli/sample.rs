@@ -35,6 +35,9 @@ impl SampleArgs {
             stride,
             edge_ratio: 4.0,
             protocol: refpose::protocol::Protocol::Paper,
+            masks: refpose::protocol::Masks::Gt,
+            ref_box: None,
+            query_box: None,
         }
         .load(self.reference, self.query)
     }

@@ -3,6 +3,7 @@
 
 use super::metrics::Stats;
 use super::pairs::PairSpec;
+pub use crate::protocol::MaskIou;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -41,6 +42,15 @@ pub struct TranslationError {
     pub percent: f64,
 }
 
+/// Median and 10th percentile of the masks' IoU over a group of pairs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MaskIouStats {
+    /// Medians.
+    pub median: MaskIou,
+    /// 10th percentiles (nine pairs in ten are better).
+    pub p10: MaskIou,
+}
+
 /// The outcome of one pair.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PairRecord {
@@ -57,6 +67,9 @@ pub struct PairRecord {
     /// Final translation error (reports written before it was recorded read as zero).
     #[serde(default)]
     pub translation: TranslationError,
+    /// The masks' IoU against the GT, when they were made from boxes.
+    #[serde(default)]
+    pub mask_iou: Option<MaskIou>,
     /// Timings.
     pub seconds: Seconds,
 }
@@ -77,6 +90,9 @@ pub struct GroupStats {
     /// Median final translation error.
     #[serde(default)]
     pub translation_median: TranslationError,
+    /// The masks' IoU, when they were made from boxes.
+    #[serde(default)]
+    pub mask_iou: Option<MaskIouStats>,
 }
 
 impl GroupStats {
@@ -95,19 +111,44 @@ impl GroupStats {
                 mm: median(records.iter().map(|r| r.translation.mm)),
                 percent: median(records.iter().map(|r| r.translation.percent)),
             },
+            mask_iou: MaskIouStats::of(records),
         })
     }
 }
 
-/// The median of some values (the mean of the two middle ones for an even count; 0 for none).
-pub fn median(values: impl Iterator<Item = f64>) -> f64 {
+impl MaskIouStats {
+    /// None unless every record has box masks.
+    fn of(records: &[&PairRecord]) -> Option<Self> {
+        let ious: Vec<MaskIou> = records.iter().map(|r| r.mask_iou).collect::<Option<_>>()?;
+        let at = |q: f64, f: fn(&MaskIou) -> f64| quantile(ious.iter().map(f), q);
+        (!ious.is_empty()).then(|| Self {
+            median: MaskIou {
+                reference: at(0.5, |m| m.reference),
+                query: at(0.5, |m| m.query),
+            },
+            p10: MaskIou {
+                reference: at(0.1, |m| m.reference),
+                query: at(0.1, |m| m.query),
+            },
+        })
+    }
+}
+
+/// The `q` quantile of some values, linearly interpolated between order statistics (0 for none).
+pub fn quantile(values: impl Iterator<Item = f64>, q: f64) -> f64 {
     let mut v: Vec<f64> = values.collect();
     v.sort_by(f64::total_cmp);
-    match v.len() {
-        0 => 0.0,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    if v.is_empty() {
+        return 0.0;
     }
+    let at = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (lo, hi) = (at.floor() as usize, at.ceil() as usize);
+    v[lo] + (at - lo as f64) * (v[hi] - v[lo])
+}
+
+/// The median of some values (the mean of the two middle ones for an even count; 0 for none).
+pub fn median(values: impl Iterator<Item = f64>) -> f64 {
+    quantile(values, 0.5)
 }
 
 /// The evaluation report.
@@ -231,6 +272,13 @@ impl Report {
                 }
             }
         }
+        if let Some(m) = self.overall.as_ref().and_then(|g| g.mask_iou) {
+            let _ = writeln!(
+                s,
+                "mask IoU from boxes: reference median {:.3}, p10 {:.3}; query median {:.3}, p10 {:.3}",
+                m.median.reference, m.p10.reference, m.median.query, m.p10.query
+            );
+        }
         let t = &self.seconds_per_pair;
         let _ = writeln!(
             s,
@@ -243,15 +291,18 @@ impl Report {
     /// One CSV row per pair.
     pub fn csv(&self) -> String {
         let mut s = String::from(
-            "obj,ref,query,gt_angle_deg,init_err,init_err_sym,refined_err,refined_err_sym,loss,translation_mm,translation_pct,seconds_total\n",
+            "obj,ref,query,gt_angle_deg,init_err,init_err_sym,refined_err,refined_err_sym,loss,translation_mm,translation_pct,ref_mask_iou,query_mask_iou,seconds_total\n",
         );
         for r in &self.pairs {
+            let iou = r.mask_iou.map_or((String::new(), String::new()), |m| {
+                (format!("{:.4}", m.reference), format!("{:.4}", m.query))
+            });
             let refined = r.refined.map_or((String::new(), String::new()), |e| {
                 (format!("{:.4}", e.plain), format!("{:.4}", e.symmetric))
             });
             let _ = writeln!(
                 s,
-                "{},{},{},{:.4},{:.4},{:.4},{},{},{:.6},{:.2},{:.3},{:.3}",
+                "{},{},{},{:.4},{:.4},{:.4},{},{},{:.6},{:.2},{:.3},{},{},{:.3}",
                 r.pair.obj,
                 r.pair.reference,
                 r.pair.query,
@@ -263,6 +314,8 @@ impl Report {
                 r.loss,
                 r.translation.mm,
                 r.translation.percent,
+                iou.0,
+                iou.1,
                 r.seconds.total
             );
         }

@@ -8,7 +8,7 @@ use crate::clock::now_s;
 use crate::features::FeatureExtractor;
 use crate::geometry::geodesic_deg;
 use crate::mesh::MeshOptions;
-use crate::protocol::{BopPair, Protocol};
+use crate::protocol::{BopPair, Masks, Protocol};
 use crate::solve::align::translation_error;
 use crate::solve::estimate::{estimate, Backend};
 use crate::solve::SearchConfig;
@@ -25,6 +25,8 @@ pub struct EvalSettings {
     pub mesh: MeshOptions,
     /// How pairs are prepared.
     pub protocol: Protocol,
+    /// Where the masks come from.
+    pub masks: Masks,
 }
 
 /// Estimates one pair under the settings' protocol (with semantic maps when `extractor` is given) and scores it
@@ -46,6 +48,7 @@ pub async fn evaluate_pair(
         settings.depth_dir,
         &settings.mesh,
         settings.protocol,
+        settings.masks.sources(),
     )?;
     let tf = now_s();
     if let Some(ext) = extractor {
@@ -69,6 +72,7 @@ pub async fn evaluate_pair(
         init: errors(&est.search.best.rotation),
         refined: est.refined.as_ref().map(|r| errors(&r.pose.r)),
         loss: est.loss(),
+        mask_iou: pair.mask_iou,
         translation: TranslationError {
             mm: 1000.0 * t_err,
             percent: t_pct,

@@ -26,6 +26,9 @@ pub enum Align {
     /// The front faces' area centroid onto the mask's centroid, scaled by the square root of the areas'
     /// ratio.
     Moments,
+    /// `Box` for the candidates; the ones kept for full resolution are scored both where `Box` places
+    /// them and at the pair's translation.
+    BoxAndFixed,
 }
 
 impl std::str::FromStr for Align {
@@ -35,7 +38,10 @@ impl std::str::FromStr for Align {
             "none" => Ok(Self::None),
             "box" => Ok(Self::Box),
             "moments" => Ok(Self::Moments),
-            _ => Err(format!("unknown alignment {s:?}: use none, box or moments")),
+            "box_and_fixed" => Ok(Self::BoxAndFixed),
+            _ => Err(format!(
+                "unknown alignment {s:?}: use none, box, moments or box_and_fixed"
+            )),
         }
     }
 }
@@ -142,6 +148,11 @@ impl<'a> Aligner<'a> {
         })
     }
 
+    /// Whether the poses kept for full resolution are also scored at the pair's translation.
+    pub fn keeps_fixed(&self) -> bool {
+        self.rule == Align::BoxAndFixed
+    }
+
     /// `pose` with its translation moved so that its silhouette matches the query mask's.
     pub fn place(&self, pose: Pose) -> Pose {
         (0..PASSES).fold(pose, |p, _| self.step(p))
@@ -154,7 +165,7 @@ impl<'a> Aligner<'a> {
         let q = &self.target;
         let (from, to, scale) = match self.rule {
             Align::None => return pose,
-            Align::Box => {
+            Align::Box | Align::BoxAndFixed => {
                 let ratio = q.size() / s.size().max(DVec2::splat(1e-9));
                 (s.centre(), q.centre(), (ratio.x * ratio.y).sqrt())
             }
@@ -244,6 +255,75 @@ mod tests {
             );
         }
         assert!(Aligner::new(Align::None, &mesh, k(), &mask).is_none());
+    }
+
+    /// A loss that is the distance to a translation, whatever the rotation.
+    struct Towards(DVec3);
+
+    impl crate::solve::Scorer for Towards {
+        async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, crate::Error> {
+            Ok(poses
+                .iter()
+                .map(|p| (p.t - self.0).length() as f32)
+                .collect())
+        }
+    }
+
+    #[test]
+    fn box_and_fixed_scores_the_kept_candidates_at_both_translations() {
+        let mesh = front_facing(&plate());
+        let truth = DVec3::new(0.01, 0.0, 0.9);
+        let s = Silhouette::of_mesh(
+            &mesh,
+            &k(),
+            &Pose {
+                r: DMat3::IDENTITY,
+                t: truth,
+            },
+        )
+        .expect("front faces");
+        let mut mask = Mask::new(416, 416);
+        for y in 0..416 {
+            for x in 0..416 {
+                let p = DVec2::new(x as f64, y as f64);
+                mask.set(x, y, p.cmpge(s.min).all() && p.cmple(s.max).all());
+            }
+        }
+        let mut cfg = crate::solve::SearchConfig::fast();
+        cfg.sampler = crate::solve::config::Sampler::Uniform { count: 50 };
+        cfg.local = None;
+        let keep = cfg.coarse.expect("coarse").keep.min(50);
+        let start = DVec3::new(0.0, 0.0, 0.8);
+        let run = |rule: Align| {
+            let aligner = Aligner::new(rule, &mesh, k(), &mask);
+            let (mut coarse, mut fine) = (Towards(truth), Towards(truth));
+            pollster::block_on(crate::solve::search(
+                &cfg,
+                Some(&mut coarse),
+                &mut fine,
+                start,
+                &[],
+                aligner.as_ref(),
+            ))
+            .expect("search")
+        };
+        let full = |r: &crate::solve::SearchResult| {
+            r.stages
+                .iter()
+                .find(|s| s.stage == "full")
+                .expect("full")
+                .candidates
+        };
+        let both = run(Align::BoxAndFixed);
+        assert_eq!(full(&both), 2 * keep);
+        assert_eq!(full(&run(Align::Box)), keep);
+        // A placed candidate that nearly faces the camera lands far nearer the truth than `start`.
+        let (placed, fixed) = (
+            (both.best.translation - truth).length(),
+            (start - truth).length(),
+        );
+        assert!(placed < 0.5 * fixed, "{placed} vs {fixed}");
+        assert_eq!(run(Align::None).best.translation, start);
     }
 
     #[test]

@@ -94,6 +94,8 @@ impl SearchConfig {
     /// random rotation to the nearest) at half resolution on a mesh of every fourth pixel, the best
     /// 96 re-scored at full resolution, then a finer local grid around the best 4 (rings at 3.5 and
     /// 7 degrees). Sized for the search to fit 5 s on a 2-core machine without a GPU (BENCHMARKS.md).
+    /// Under the product protocol every candidate is placed on the query mask's box, and the kept ones
+    /// are also scored at the masks' translation (BENCHMARKS.md, "No ground truth").
     pub fn fast() -> Self {
         Self {
             name: "fast".into(),
@@ -108,6 +110,7 @@ impl SearchConfig {
                 axes: 8,
                 radius_deg: 7.0,
             }),
+            align: Align::BoxAndFixed,
             ..Self::paper()
         }
     }

@@ -164,7 +164,7 @@ pub async fn search<C: Scorer, F: Scorer>(
             seconds: now_s() - t0,
         });
     }
-    let pool = match (cfg.coarse, coarse) {
+    let mut pool: Vec<Pose> = match (cfg.coarse, coarse) {
         (Some(c), Some(scorer)) => timed(scorer, "coarse", all, &mut stages)
             .await?
             .into_iter()
@@ -173,6 +173,10 @@ pub async fn search<C: Scorer, F: Scorer>(
             .collect(),
         _ => all,
     };
+    if align.is_some_and(|a| a.keeps_fixed()) {
+        let fixed = at(pool.iter().map(|p| p.r).collect::<Vec<_>>(), t);
+        pool.extend(fixed);
+    }
     let mut ranked = timed(fine, "full", pool, &mut stages).await?;
     if !depths.is_empty() {
         let seeds = cfg.local.map_or(DEPTH_SEEDS, |l| l.seeds.max(DEPTH_SEEDS));

@@ -4,7 +4,7 @@
 use refpose::capture::bop::{BopScene, DepthDir};
 use refpose::gpu::GpuContext;
 use refpose::mesh::MeshOptions;
-use refpose::protocol::{BopPair, Protocol};
+use refpose::protocol::{BopPair, Masks, Protocol};
 use std::path::PathBuf;
 
 /// The bundled sample (always present).
@@ -28,6 +28,7 @@ pub(crate) fn pair(
         DepthDir::DepthRender,
         &MeshOptions::default(),
         protocol,
+        Masks::Gt.sources(),
     )
     .unwrap_or_else(|e| panic!("object {obj} {reference} -> {query} ({protocol:?}) loads: {e}"))
 }
