@@ -14,7 +14,9 @@ use crate::crop::{paper_crops, product_crops, CropError, Crops};
 use crate::features::{FeatureExtractor, SemanticMaps};
 use crate::geometry::{Intrinsics, Pose};
 use crate::mesh::{Mesh, MeshOptions};
-use crate::segment::{segment_query, segment_reference, BoxPx, Hints, SegmentOptions};
+use crate::segment::{
+    segment_query, segment_reference, BoxPx, Hints, SegmentError, SegmentOptions,
+};
 use crate::Error;
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
@@ -219,19 +221,24 @@ pub struct MaskIou {
     pub reference: f64,
     /// The query's mask.
     pub query: f64,
+    /// How many of the two segmentations found nothing and fell back to the whole box.
+    #[serde(default)]
+    pub box_fallbacks: u32,
 }
 
 /// Replaces a BOP frame's GT mask by the segmentation inside a box (from depth where the frame has
-/// depth) and returns the segmentation's IoU against the GT mask (1 when the GT mask is kept).
+/// depth) and returns the segmentation's IoU against the GT mask (1 when the GT mask is kept) and
+/// whether it fell back to the whole box. An evaluation must score every pair: where the segmentation
+/// finds nothing (a user would be asked to mark the object) the box itself is the mask.
 fn segmented(
     scene: &BopScene,
     imid: u32,
     obj: u32,
     from: MaskFrom,
     frame: &mut Frame,
-) -> Result<f64, Error> {
+) -> Result<(f64, bool), Error> {
     let bbox = match from {
-        MaskFrom::Gt => return Ok(1.0),
+        MaskFrom::Gt => return Ok((1.0, false)),
         MaskFrom::Box(b) => b,
         MaskFrom::VisibleBox => {
             let [x, y, w, h] = scene.visible_box(imid, obj)?.map(|v| v.max(0.0) as u32);
@@ -242,16 +249,28 @@ fn segmented(
     let seg = match &frame.depth {
         Some(d) => segment_reference(&frame.rgb, d, &frame.k, bbox, &hints, &opts),
         None => segment_query(&frame.rgb, bbox, &hints, &opts),
-    }
-    .map_err(|e| {
-        Error::Capture(crate::capture::CaptureError::Invalid(format!(
-            "{}: {e}",
-            frame.provenance
-        )))
-    })?;
-    let iou = seg.mask.iou(&frame.mask);
-    frame.mask = seg.mask;
-    Ok(iou)
+    };
+    let (mask, fallback) = match seg {
+        Ok(s) => (s.mask, false),
+        Err(SegmentError::Empty(_)) => {
+            let b = bbox.checked(frame.mask.width, frame.mask.height)?;
+            let mut m = crate::capture::Mask::new(frame.mask.width, frame.mask.height);
+            for y in b.y..b.y1() {
+                for x in b.x..b.x1() {
+                    m.set(x, y, true);
+                }
+            }
+            (m, true)
+        }
+        Err(e) => {
+            return Err(Error::Capture(crate::capture::CaptureError::Invalid(
+                format!("{}: {e}", frame.provenance),
+            )))
+        }
+    };
+    let iou = mask.iou(&frame.mask);
+    frame.mask = mask;
+    Ok((iou, fallback))
 }
 
 /// A BOP pair: the prepared pair and the ground truth that scores it.
@@ -292,9 +311,12 @@ impl BopPair {
         let mut q: BopFrame = scene.frame(query, obj, None)?;
         let mask_iou = (masks != [MaskFrom::Gt; 2])
             .then(|| -> Result<MaskIou, Error> {
+                let (reference, fr) = segmented(scene, reference, obj, masks[0], &mut r.frame)?;
+                let (query, fq) = segmented(scene, query, obj, masks[1], &mut q.frame)?;
                 Ok(MaskIou {
-                    reference: segmented(scene, reference, obj, masks[0], &mut r.frame)?,
-                    query: segmented(scene, query, obj, masks[1], &mut q.frame)?,
+                    reference,
+                    query,
+                    box_fallbacks: u32::from(fr) + u32::from(fq),
                 })
             })
             .transpose()?;

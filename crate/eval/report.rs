@@ -45,10 +45,16 @@ pub struct TranslationError {
 /// Median and 10th percentile of the masks' IoU over a group of pairs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MaskIouStats {
-    /// Medians.
-    pub median: MaskIou,
-    /// 10th percentiles (nine pairs in ten are better).
-    pub p10: MaskIou,
+    /// Median IoU of the references' masks.
+    pub reference_median: f64,
+    /// 10th percentile of the references' IoU (nine pairs in ten are better).
+    pub reference_p10: f64,
+    /// Median IoU of the queries' masks.
+    pub query_median: f64,
+    /// 10th percentile of the queries' IoU.
+    pub query_p10: f64,
+    /// Segmentations that found nothing and took the whole box.
+    pub box_fallbacks: u32,
 }
 
 /// The outcome of one pair.
@@ -122,14 +128,11 @@ impl MaskIouStats {
         let ious: Vec<MaskIou> = records.iter().map(|r| r.mask_iou).collect::<Option<_>>()?;
         let at = |q: f64, f: fn(&MaskIou) -> f64| quantile(ious.iter().map(f), q);
         (!ious.is_empty()).then(|| Self {
-            median: MaskIou {
-                reference: at(0.5, |m| m.reference),
-                query: at(0.5, |m| m.query),
-            },
-            p10: MaskIou {
-                reference: at(0.1, |m| m.reference),
-                query: at(0.1, |m| m.query),
-            },
+            reference_median: at(0.5, |m| m.reference),
+            reference_p10: at(0.1, |m| m.reference),
+            query_median: at(0.5, |m| m.query),
+            query_p10: at(0.1, |m| m.query),
+            box_fallbacks: ious.iter().map(|m| m.box_fallbacks).sum(),
         })
     }
 }
@@ -275,8 +278,9 @@ impl Report {
         if let Some(m) = self.overall.as_ref().and_then(|g| g.mask_iou) {
             let _ = writeln!(
                 s,
-                "mask IoU from boxes: reference median {:.3}, p10 {:.3}; query median {:.3}, p10 {:.3}",
-                m.median.reference, m.p10.reference, m.median.query, m.p10.query
+                "mask IoU from boxes: reference median {:.3}, p10 {:.3}; query median {:.3}, p10 {:.3}; \
+                 {} segmentations found nothing and took the whole box",
+                m.reference_median, m.reference_p10, m.query_median, m.query_p10, m.box_fallbacks
             );
         }
         let t = &self.seconds_per_pair;
