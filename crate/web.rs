@@ -1,8 +1,9 @@
 //! The wasm-bindgen API the web app calls (from a worker, so the page stays responsive): the WebGPU
-//! context, picture decoding, the feature extractor, and a product-mode session that prepares a pair,
-//! estimates its rotation on WebGPU (or the CPU twins) and draws its crops and renders.
+//! context, picture decoding, the feature extractor, captures with an uploaded mask or a mask found from
+//! a box (and strokes), and a product-mode session that prepares a pair, estimates its rotation on WebGPU
+//! (or the CPU twins) and draws its crops and renders.
 
-use crate::capture::{decode, upload, Frame};
+use crate::capture::{decode, upload, Frame, Mask};
 use crate::crop::{rgb_of, Rgb};
 use crate::features::{ExtractorOptions, FeatureExtractor};
 use crate::geometry::Pose;
@@ -10,6 +11,7 @@ use crate::gpu::GpuContext;
 use crate::mesh::MeshOptions;
 use crate::picture::byte;
 use crate::protocol::{Pair, Placement};
+use crate::segment::{segment_query, segment_reference, BoxPx, Hints, SegmentOptions};
 use crate::solve::estimate::{estimate, Backend};
 use crate::solve::summary::Summary;
 use crate::solve::SearchConfig;
@@ -99,9 +101,100 @@ fn k4(k: &[f64]) -> Result<[f64; 4], JsValue> {
     })
 }
 
-/// The reference capture: RGB, depth, mask and K, decoded and checked.
+/// A capture's frame and where its mask came from, shared by [`Reference`] and [`Query`].
+struct Capture {
+    frame: Frame,
+    /// The box the segmentation worked in (the user's box grown to hold the include strokes); `None`
+    /// for an uploaded mask.
+    segmented: Option<BoxPx>,
+}
+
+impl Capture {
+    fn uploaded(frame: Frame) -> Self {
+        Self {
+            frame,
+            segmented: None,
+        }
+    }
+
+    /// A frame without its mask, given the mask found inside `bbox`.
+    fn from_box(
+        frame: Frame,
+        bbox: &str,
+        include: Option<Vec<u8>>,
+        exclude: Option<Vec<u8>>,
+    ) -> Result<Self, JsValue> {
+        let mut c = Self::uploaded(frame);
+        c.segment(bbox, include, exclude)?;
+        Ok(c)
+    }
+
+    /// Finds the mask inside `bbox` ("x,y,w,h") with the strokes: from depth refined on colour where the
+    /// frame has depth (a reference), by colour alone otherwise. On an error the frame is unchanged.
+    fn segment(
+        &mut self,
+        bbox: &str,
+        include: Option<Vec<u8>>,
+        exclude: Option<Vec<u8>>,
+    ) -> Result<(), JsValue> {
+        let bbox: BoxPx = bbox.parse().map_err(js_error)?;
+        let (w, h) = self.frame.rgb.dimensions();
+        let hints = Hints {
+            include: strokes(include, w, h, "include")?,
+            exclude: strokes(exclude, w, h, "exclude")?,
+            prior: None,
+        };
+        let o = SegmentOptions::default();
+        let f = &self.frame;
+        let seg = match &f.depth {
+            Some(depth) => segment_reference(&f.rgb, depth, &f.k, bbox, &hints, &o),
+            None => segment_query(&f.rgb, bbox, &hints, &o),
+        }
+        .map_err(js_error)?;
+        self.frame.mask = seg.mask;
+        self.segmented = Some(seg.bbox);
+        Ok(())
+    }
+
+    fn mask(&self) -> Vec<u8> {
+        let m = &self.frame.mask;
+        m.data.iter().map(|&v| 255 * u8::from(v)).collect()
+    }
+
+    fn segmented_box(&self) -> Option<String> {
+        self.segmented.map(|b| b.to_string())
+    }
+}
+
+/// Include or exclude strokes from JavaScript: one byte per pixel of the `width` x `height` image,
+/// row-major, nonzero = marked. `None` or an array with nothing marked is no strokes.
+fn strokes(
+    bytes: Option<Vec<u8>>,
+    width: u32,
+    height: u32,
+    what: &str,
+) -> Result<Option<Mask>, JsValue> {
+    let Some(bytes) = bytes.filter(|b| b.iter().any(|&v| v != 0)) else {
+        return Ok(None);
+    };
+    let n = width as usize * height as usize;
+    if bytes.len() != n {
+        return Err(js_error(format!(
+            "the {what} strokes hold {} pixels but the image is {width}x{height} ({n} pixels): draw them on \
+             the image itself",
+            bytes.len()
+        )));
+    }
+    Ok(Some(Mask {
+        width,
+        height,
+        data: bytes.iter().map(|&v| v != 0).collect(),
+    }))
+}
+
+/// The reference capture: RGB, depth, mask (uploaded or found from a box) and K, decoded and checked.
 #[wasm_bindgen]
-pub struct Reference(Frame);
+pub struct Reference(Capture);
 
 #[wasm_bindgen]
 impl Reference {
@@ -115,24 +208,125 @@ impl Reference {
         mask: &[u8],
         k: &[f64],
     ) -> Result<Reference, JsValue> {
-        Ok(Reference(
+        Ok(Reference(Capture::uploaded(
             upload::reference(rgb, depth, unit_m, mask, k4(k)?).map_err(js_error)?,
-        ))
+        )))
+    }
+
+    /// The same capture without a mask: the object is segmented inside `bbox` ("x,y,w,h" in pixels of
+    /// the RGB image) from depth (the supporting plane removed), refined on colour. `include` and
+    /// `exclude` are optional strokes, one byte per RGB pixel (nonzero = marked).
+    #[wasm_bindgen(js_name = withBox)]
+    pub fn with_box(
+        rgb: &[u8],
+        depth: &[u8],
+        unit_m: f64,
+        bbox: &str,
+        k: &[f64],
+        include: Option<Vec<u8>>,
+        exclude: Option<Vec<u8>>,
+    ) -> Result<Reference, JsValue> {
+        let frame = upload::reference_image(rgb, depth, unit_m, k4(k)?).map_err(js_error)?;
+        Ok(Reference(Capture::from_box(frame, bbox, include, exclude)?))
+    }
+
+    /// Finds the mask again from another box or other strokes (as [`Reference::with_box`]), without
+    /// decoding the files again. On an error the capture is unchanged.
+    pub fn segment(
+        &mut self,
+        bbox: &str,
+        include: Option<Vec<u8>>,
+        exclude: Option<Vec<u8>>,
+    ) -> Result<(), JsValue> {
+        self.0.segment(bbox, include, exclude)
+    }
+
+    /// The mask, one byte per RGB pixel (255 = object), row-major.
+    pub fn mask(&self) -> Vec<u8> {
+        self.0.mask()
+    }
+
+    /// Width of the RGB image (and the mask).
+    #[wasm_bindgen(getter)]
+    pub fn width(&self) -> u32 {
+        self.0.frame.k.width
+    }
+
+    /// Height of the RGB image (and the mask).
+    #[wasm_bindgen(getter)]
+    pub fn height(&self) -> u32 {
+        self.0.frame.k.height
+    }
+
+    /// The box the segmentation worked in, "x,y,w,h" (the user's, grown to hold the include strokes),
+    /// or undefined for an uploaded mask.
+    #[wasm_bindgen(getter, js_name = segmentedBox)]
+    pub fn segmented_box(&self) -> Option<String> {
+        self.0.segmented_box()
     }
 }
 
-/// The query capture: RGB, mask and K.
+/// The query capture: RGB, mask (uploaded or found from a box) and K.
 #[wasm_bindgen]
-pub struct Query(Frame);
+pub struct Query(Capture);
 
 #[wasm_bindgen]
 impl Query {
     /// `k` is [fx, fy, cx, cy] in pixels of the RGB image.
     #[wasm_bindgen(constructor)]
     pub fn new(rgb: &[u8], mask: &[u8], k: &[f64]) -> Result<Query, JsValue> {
-        Ok(Query(
+        Ok(Query(Capture::uploaded(
             upload::query(rgb, mask, k4(k)?, "query").map_err(js_error)?,
-        ))
+        )))
+    }
+
+    /// The same capture without a mask: the object is segmented inside `bbox` ("x,y,w,h") by a
+    /// box-initialised GrabCut on colour, with optional `include` / `exclude` strokes as in
+    /// [`Reference::with_box`].
+    #[wasm_bindgen(js_name = withBox)]
+    pub fn with_box(
+        rgb: &[u8],
+        bbox: &str,
+        k: &[f64],
+        include: Option<Vec<u8>>,
+        exclude: Option<Vec<u8>>,
+    ) -> Result<Query, JsValue> {
+        let frame = upload::query_image(rgb, k4(k)?, "query").map_err(js_error)?;
+        Ok(Query(Capture::from_box(frame, bbox, include, exclude)?))
+    }
+
+    /// Finds the mask again from another box or other strokes, without decoding the file again. On an
+    /// error the capture is unchanged.
+    pub fn segment(
+        &mut self,
+        bbox: &str,
+        include: Option<Vec<u8>>,
+        exclude: Option<Vec<u8>>,
+    ) -> Result<(), JsValue> {
+        self.0.segment(bbox, include, exclude)
+    }
+
+    /// The mask, one byte per RGB pixel (255 = object), row-major.
+    pub fn mask(&self) -> Vec<u8> {
+        self.0.mask()
+    }
+
+    /// Width of the RGB image (and the mask).
+    #[wasm_bindgen(getter)]
+    pub fn width(&self) -> u32 {
+        self.0.frame.k.width
+    }
+
+    /// Height of the RGB image (and the mask).
+    #[wasm_bindgen(getter)]
+    pub fn height(&self) -> u32 {
+        self.0.frame.k.height
+    }
+
+    /// The box the segmentation worked in, "x,y,w,h", or undefined for an uploaded mask.
+    #[wasm_bindgen(getter, js_name = segmentedBox)]
+    pub fn segmented_box(&self) -> Option<String> {
+        self.0.segmented_box()
     }
 }
 
@@ -159,8 +353,8 @@ impl Session {
     #[wasm_bindgen(constructor)]
     pub fn new(reference: &Reference, query: &Query) -> Result<Session, JsValue> {
         let pair = Pair::prepare(
-            &reference.0,
-            &query.0,
+            &reference.0.frame,
+            &query.0.frame,
             &MeshOptions::default(),
             Placement::Product,
         )

@@ -143,7 +143,10 @@ mod tests {
         assert!(err(reference(&rgb, &depth, 0.0, &mask, k)).contains("not positive"));
         assert!(err(reference(&rgb, &rgb, 0.001, &mask, k)).contains("16-bit"));
         let bare = query_image(&rgb, k, "query").expect("valid");
-        assert_eq!((bare.mask.width, bare.mask.height, bare.mask.count()), (8, 6, 0));
+        assert_eq!(
+            (bare.mask.width, bare.mask.height, bare.mask.count()),
+            (8, 6, 0)
+        );
         let small_mask = png(image::GrayImage::new(4, 3).into());
         assert!(err(query(&rgb, &small_mask, k, "query")).contains("aligned"));
         assert!(
