@@ -1,10 +1,19 @@
-// The page: gathers a pair (the bundled sample or the user's files), hands it to the worker, shows the
-// worker's progress and draws the result. All computing happens in worker.js.
+// The page: gathers a pair (the bundled sample or the user's files), lets the user draw a box (and
+// include/exclude strokes) on each image, hands them to the worker, which finds the masks, and shows the
+// masks, the worker's progress and the result. All computing happens in worker.js.
 
 const $ = (id) => document.getElementById(id);
 const SAMPLE = { dir: 'sample/test/000002', obj: 5, reference: 1107, query: 79 };
 
-const state = { pair: null, gt: null, isSample: false, useGpu: false, worker: null, timer: null };
+const state = {
+  pair: null, gt: null, isSample: false, useGpu: false, worker: null, timer: null, busy: false,
+  sampleMasks: null, // the sample's ground-truth mask PNGs, used when the checkbox asks for them
+  params: new URLSearchParams(location.search),
+  seq: 0, // ids of mask requests: the worker answers each, the page keeps the latest per image
+  editors: {},
+};
+const WHICH = ['reference', 'query'];
+const NAME = { reference: 'reference', query: 'query' };
 
 // ---- WebGPU availability -------------------------------------------------------------------------------
 
@@ -72,17 +81,62 @@ async function loadSample() {
     fetchBytes(`${dir}/rgb/${pad(query)}.png`),
     fetchBytes(`${dir}/mask_visib/${pad(query)}_${pad(qi)}.png`),
   ]);
+  // The preset boxes are BOP's bbox_visib of each image (what `refpose eval --masks box` takes as the
+  // user's box), or where the sample lacks scene_gt_info.json, the tight boxes of its ground-truth masks;
+  // the masks also score the masks found from the boxes.
+  const [refGt, qGt, info] = await Promise.all([maskOf(mask), maskOf(qMask), fetchJson(`${dir}/scene_gt_info.json`).catch(() => null)]);
+  state.sampleMasks = { reference: { png: mask, ...refGt }, query: { png: qMask, ...qGt } };
+  const gtMasks = $('sample-gt-masks').checked;
   const rc = camera[reference];
   const relative = mul(rowsOf(gt[query][qi].cam_R_m2c), transpose(rowsOf(gt[reference][ri].cam_R_m2c)));
+  const preset = (param, im, i, gtMask) => {
+    if (state.params.get(param)) return { box: state.params.get(param), note: 'from the link' };
+    const visib = info && info[im] && info[im][i] && info[im][i].bbox_visib;
+    return visib
+      ? { box: visib.join(','), note: 'preset: the sample\'s bbox_visib (BOP\'s box of the visible object)' }
+      : { box: tightBox(gtMask).join(','), note: 'preset: the tight box of the sample\'s ground-truth mask' };
+  };
+  const boxes = { reference: preset('rbox', reference, ri, refGt), query: preset('qbox', query, qi, qGt) };
   return {
     pair: {
-      reference: { rgb, depth, mask, unit: rc.depth_scale / 1000, k: kOf(rc.cam_K) },
-      query: { rgb: qRgb, mask: qMask, k: kOf(camera[query].cam_K) },
+      reference: { rgb, depth, mask: gtMasks ? mask : null, unit: rc.depth_scale / 1000, k: kOf(rc.cam_K) },
+      query: { rgb: qRgb, mask: gtMasks ? qMask : null, k: kOf(camera[query].cam_K) },
     },
+    boxes,
     gt: relative,
     label: `the bundled sample (object ${obj}, reference ${reference}, query ${query}; ` +
-      `ground-truth rotation ${geodesicDeg(relative, [[1, 0, 0], [0, 1, 0], [0, 0, 1]]).toFixed(1)}°)`,
+      `ground-truth rotation ${geodesicDeg(relative, [[1, 0, 0], [0, 1, 0], [0, 0, 1]]).toFixed(1)}°), ` +
+      (gtMasks ? 'with its ground-truth masks' : 'with boxes only (no masks)'),
   };
+}
+
+/** A mask PNG decoded by the browser: {width, height, data} with data 1 where the pixel is white. */
+async function maskOf(png) {
+  const bitmap = await createImageBitmap(new Blob([png], { type: 'image/png' }));
+  const c = document.createElement('canvas');
+  c.width = bitmap.width;
+  c.height = bitmap.height;
+  const ctx = c.getContext('2d', { willReadFrequently: true });
+  ctx.drawImage(bitmap, 0, 0);
+  const rgba = ctx.getImageData(0, 0, c.width, c.height).data;
+  const data = new Uint8Array(c.width * c.height);
+  for (let i = 0; i < data.length; i++) data[i] = rgba[4 * i] > 127 ? 1 : 0;
+  return { width: c.width, height: c.height, data };
+}
+
+/** The tight box [x, y, w, h] of a mask's set pixels. */
+function tightBox({ width, height, data }) {
+  let [x0, y0, x1, y1] = [width, height, -1, -1];
+  for (let y = 0; y < height; y++) {
+    for (let x = 0; x < width; x++) {
+      if (data[y * width + x]) {
+        x0 = Math.min(x0, x); x1 = Math.max(x1, x);
+        y0 = Math.min(y0, y); y1 = Math.max(y1, y);
+      }
+    }
+  }
+  if (x1 < 0) throw new Error('the sample\'s ground-truth mask is empty');
+  return [x0, y0, x1 - x0 + 1, y1 - y0 + 1];
 }
 
 async function fileBytes(id, what) {
@@ -98,6 +152,10 @@ function kFrom(prefix, what) {
   return k;
 }
 
+async function optionalFileBytes(id, what) {
+  return $(id).files[0] ? fileBytes(id, what) : null;
+}
+
 async function loadOwn() {
   const k = kFrom('ref', 'reference');
   const unit = Number.parseFloat($('ref-unit').value);
@@ -107,16 +165,17 @@ async function loadOwn() {
       reference: {
         rgb: await fileBytes('ref-rgb', 'reference RGB image'),
         depth: await fileBytes('ref-depth', 'reference depth PNG'),
-        mask: await fileBytes('ref-mask', 'reference mask'),
+        mask: await optionalFileBytes('ref-mask', 'reference mask'),
         unit,
         k,
       },
       query: {
         rgb: await fileBytes('q-rgb', 'query RGB image'),
-        mask: await fileBytes('q-mask', 'query mask'),
+        mask: await optionalFileBytes('q-mask', 'query mask'),
         k: $('q-same-k').checked ? k : kFrom('q', 'query'),
       },
     },
+    boxes: { reference: { box: '', note: '' }, query: { box: '', note: '' } },
     gt: null,
     label: 'your captures',
   };
@@ -125,13 +184,289 @@ async function loadOwn() {
 async function choosePair(loader) {
   showError(null);
   try {
-    const { pair, gt, label } = await loader();
+    const { pair, gt, label, boxes } = await loader();
+    // Names this loading of the files: the worker decodes them once and segments them for each box.
+    const files = ++state.seq;
+    for (const w of WHICH) pair[w].files = files;
     Object.assign(state, { pair, gt, isSample: loader === loadSample });
+    if (!state.isSample) state.sampleMasks = null;
+    $('editors').hidden = false;
+    await Promise.all(WHICH.map((w) => showImage(w, pair[w].rgb, boxes[w])));
     $('pair-status').textContent = `Loaded ${label}.`;
     $('run').disabled = false;
   } catch (e) {
     showError(e.message);
   }
+}
+
+// ---- Boxes, strokes and masks --------------------------------------------------------------------------
+
+/** What a drag does: "box", "include" or "exclude". */
+const tool = () => document.querySelector('input[name="tool"]:checked').value;
+
+function makeEditor(which, prefix) {
+  const fig = $(`ed-${which}`);
+  const ed = {
+    which,
+    base: fig.querySelector('canvas.base'),
+    top: fig.querySelector('canvas.top'),
+    boxInput: $(`${prefix}-box`),
+    boxNote: $(`${prefix}-box-note`),
+    seg: $(`${prefix}-seg`),
+    bitmap: null,
+    width: 0,
+    height: 0,
+    box: '', // the box as the user gave it, "x,y,w,h" (checked by the worker)
+    strokes: [], // {kind: 'include' | 'exclude', radius, points: [[x, y], ...]} in image pixels
+    drag: null,
+    id: 0, // the latest mask request
+    mask: null, // {width, height, data} from the worker, 255 = object
+    maskLayer: null,
+    segmentedBox: null,
+  };
+  ed.top.addEventListener('pointerdown', (e) => onPointerDown(ed, e));
+  ed.top.addEventListener('pointermove', (e) => onPointerMove(ed, e));
+  ed.top.addEventListener('pointerup', (e) => onPointerUp(ed, e));
+  ed.top.addEventListener('pointercancel', (e) => {
+    if (ed.drag && e.pointerId === ed.drag.pointer) { ed.drag = null; drawTop(ed); }
+  });
+  ed.boxInput.addEventListener('change', () => setBox(which, ed.boxInput.value.trim()));
+  $(`${prefix}-clear`).onclick = () => {
+    if (state.busy || !ed.strokes.length) return;
+    ed.strokes = [];
+    drawTop(ed);
+    requestMask(which);
+  };
+  return ed;
+}
+
+async function showImage(which, bytes, { box, note }) {
+  const ed = state.editors[which];
+  // The browser applies the EXIF orientation, as the Rust decoder does, so both see the same pixels.
+  const bitmap = await createImageBitmap(new Blob([bytes]), { imageOrientation: 'from-image' })
+    .catch(() => { throw new Error(`the ${NAME[which]} RGB image is not a picture this browser can read`); });
+  Object.assign(ed, { bitmap, width: bitmap.width, height: bitmap.height, strokes: [], mask: null, maskLayer: null, segmentedBox: null });
+  for (const c of [ed.base, ed.top]) { c.width = ed.width; c.height = ed.height; }
+  ed.boxNote.textContent = box ? note : '';
+  setBox(which, box, { keepNote: true });
+}
+
+/** Sets an image's box ("x,y,w,h" in image pixels, or '' for none) and finds its mask again. A drag, the
+ * box field, the sample's presets and the test all come through here. */
+function setBox(which, box, { keepNote = false } = {}) {
+  const ed = state.editors[which];
+  if (state.busy) { ed.boxInput.value = ed.box; return; }
+  ed.box = box;
+  ed.boxInput.value = box;
+  if (!keepNote) ed.boxNote.textContent = '';
+  drawTop(ed);
+  requestMask(which);
+}
+
+/** A box's numbers when it is four integers (for drawing; the worker says what is wrong with others). */
+function boxNumbers(box) {
+  const v = box.split(',').map((p) => p.trim());
+  return v.length === 4 && v.every((p) => /^-?\d+$/.test(p)) ? v.map(Number) : null;
+}
+
+/** The pixel under a pointer, in image coordinates (the canvas is scaled to the display). */
+function imagePoint(ed, e) {
+  const r = ed.top.getBoundingClientRect();
+  const x = ((e.clientX - r.left) * ed.width) / r.width;
+  const y = ((e.clientY - r.top) * ed.height) / r.height;
+  return [Math.min(Math.max(x, 0), ed.width - 1e-3), Math.min(Math.max(y, 0), ed.height - 1e-3)];
+}
+
+function onPointerDown(ed, e) {
+  if (state.busy || !ed.bitmap || e.button > 0 || !e.isPrimary || ed.drag) return;
+  e.preventDefault();
+  ed.top.setPointerCapture(e.pointerId);
+  const p = imagePoint(ed, e);
+  const kind = tool();
+  if (kind === 'box') {
+    ed.drag = { kind, pointer: e.pointerId, from: p, to: p };
+  } else {
+    // A brush about 8 display pixels in radius, whatever the image's resolution.
+    const radius = Math.max(1, (8 * ed.width) / ed.top.getBoundingClientRect().width);
+    ed.drag = { kind, pointer: e.pointerId, stroke: { kind, radius, points: [p] } };
+  }
+  drawTop(ed);
+}
+
+function onPointerMove(ed, e) {
+  if (!ed.drag || e.pointerId !== ed.drag.pointer) return;
+  const p = imagePoint(ed, e);
+  if (ed.drag.kind === 'box') ed.drag.to = p;
+  else ed.drag.stroke.points.push(p);
+  drawTop(ed);
+}
+
+function onPointerUp(ed, e) {
+  const drag = ed.drag;
+  if (!drag || e.pointerId !== drag.pointer) return;
+  ed.drag = null;
+  if (drag.kind === 'box') {
+    drag.to = imagePoint(ed, e);
+    // Every pixel between the two corners, both included: a click is a 1x1 box (and refused as too small).
+    const [x0, x1] = [drag.from[0], drag.to[0]].map(Math.floor).sort((a, b) => a - b);
+    const [y0, y1] = [drag.from[1], drag.to[1]].map(Math.floor).sort((a, b) => a - b);
+    setBox(ed.which, [x0, y0, x1 - x0 + 1, y1 - y0 + 1].join(','));
+  } else {
+    ed.strokes.push(drag.stroke);
+    drawTop(ed);
+    requestMask(ed.which);
+  }
+}
+
+function strokePath(ctx, s) {
+  ctx.lineWidth = 2 * s.radius;
+  ctx.lineCap = 'round';
+  ctx.lineJoin = 'round';
+  ctx.beginPath();
+  ctx.moveTo(...s.points[0]);
+  for (const p of s.points.slice(1)) ctx.lineTo(...p);
+  ctx.stroke();
+  ctx.beginPath();
+  ctx.arc(...s.points[0], s.radius, 0, 2 * Math.PI);
+  ctx.fill();
+}
+
+const STROKE_COLOUR = { include: 'rgba(0, 200, 60, 0.7)', exclude: 'rgba(230, 30, 30, 0.7)' };
+
+/** The box, the strokes and the drag in progress, over the image. */
+function drawTop(ed) {
+  const ctx = ed.top.getContext('2d');
+  ctx.clearRect(0, 0, ed.width, ed.height);
+  const px = ed.width / Math.max(1, ed.top.getBoundingClientRect().width); // image pixels per display pixel
+  for (const s of [...ed.strokes, ...(ed.drag && ed.drag.stroke ? [ed.drag.stroke] : [])]) {
+    ctx.strokeStyle = ctx.fillStyle = STROKE_COLOUR[s.kind];
+    strokePath(ctx, s);
+  }
+  const rect = (b, colour, dash) => {
+    ctx.setLineDash(dash.map((d) => d * px));
+    ctx.strokeStyle = colour;
+    ctx.lineWidth = 2 * px;
+    ctx.strokeRect(b[0], b[1], b[2], b[3]);
+    ctx.setLineDash([]);
+  };
+  const grown = ed.segmentedBox && ed.segmentedBox !== ed.box ? boxNumbers(ed.segmentedBox) : null;
+  if (grown) rect(grown, 'rgba(255, 220, 0, 0.9)', [4, 4]);
+  const b = ed.drag && ed.drag.kind === 'box'
+    ? [Math.min(ed.drag.from[0], ed.drag.to[0]), Math.min(ed.drag.from[1], ed.drag.to[1]),
+      Math.abs(ed.drag.to[0] - ed.drag.from[0]), Math.abs(ed.drag.to[1] - ed.drag.from[1])]
+    : boxNumbers(ed.box);
+  if (b) rect(b, 'rgba(255, 220, 0, 1)', []);
+}
+
+/** The image with the mask over it: the object tinted, its outline drawn. */
+function drawBase(ed) {
+  const ctx = ed.base.getContext('2d');
+  ctx.drawImage(ed.bitmap, 0, 0);
+  if (ed.maskLayer) ctx.drawImage(ed.maskLayer, 0, 0, ed.width, ed.height);
+}
+
+function maskLayer({ width, height, data }) {
+  const c = document.createElement('canvas');
+  c.width = width;
+  c.height = height;
+  const img = new ImageData(width, height);
+  const px = new Uint32Array(img.data.buffer); // one RGBA pixel each, in the machine's (little) byte order
+  const rgba = (r, g, b, a) => (r | (g << 8) | (b << 16) | (a << 24)) >>> 0;
+  const [outline, inside] = [rgba(0, 255, 255, 255), rgba(0, 140, 255, 110)];
+  const on = (x, y) => x >= 0 && y >= 0 && x < width && y < height && data[y * width + x] > 0;
+  for (let y = 0; y < height; y++) {
+    for (let x = 0; x < width; x++) {
+      if (!on(x, y)) continue;
+      const edge = !on(x - 1, y) || !on(x + 1, y) || !on(x, y - 1) || !on(x, y + 1);
+      px[y * width + x] = edge ? outline : inside;
+    }
+  }
+  c.getContext('2d').putImageData(img, 0, 0);
+  return c;
+}
+
+/** The strokes of one kind as one byte per image pixel (1 = marked), or null without any. */
+function strokeBytes(ed, kind) {
+  const strokes = ed.strokes.filter((s) => s.kind === kind);
+  if (!strokes.length) return null;
+  const c = document.createElement('canvas');
+  c.width = ed.width;
+  c.height = ed.height;
+  const ctx = c.getContext('2d', { willReadFrequently: true });
+  ctx.strokeStyle = ctx.fillStyle = '#fff';
+  for (const s of strokes) strokePath(ctx, s);
+  const rgba = ctx.getImageData(0, 0, ed.width, ed.height).data;
+  const out = new Uint8Array(ed.width * ed.height);
+  for (let i = 0; i < out.length; i++) out[i] = rgba[4 * i + 3] > 127 ? 1 : 0;
+  return out;
+}
+
+/** What the worker needs to build one capture: the files, the box and the strokes. */
+function captureOf(which) {
+  const ed = state.editors[which];
+  return { ...state.pair[which], box: ed.box, include: strokeBytes(ed, 'include'), exclude: strokeBytes(ed, 'exclude') };
+}
+
+function setSeg(ed, text, kind) {
+  ed.seg.textContent = text;
+  ed.seg.className = kind === 'error' ? 'seg error' : 'seg note';
+  ed.seg.dataset.state = kind;
+}
+
+function requestMask(which) {
+  const ed = state.editors[which];
+  ed.mask = null;
+  ed.maskLayer = null;
+  ed.segmentedBox = null;
+  ed.id = ++state.seq;
+  if (ed.bitmap) drawBase(ed);
+  drawTop(ed);
+  if (!state.pair[which].mask && !ed.box) {
+    setSeg(ed, `Drag a box around the object on the ${NAME[which]} image${state.isSample ? '' : ' (or choose its mask file)'}.`, 'none');
+    return;
+  }
+  setSeg(ed, state.pair[which].mask ? 'reading the uploaded mask…' : 'finding the mask in the box…', 'busy');
+  state.worker.postMessage({ type: 'segment', which, id: ed.id, capture: captureOf(which) });
+}
+
+function onMask(m) {
+  const ed = state.editors[m.which];
+  if (m.id !== ed.id) return; // an answer to an earlier box
+  if (m.type === 'mask-error') {
+    setSeg(ed, m.message, 'error');
+    return;
+  }
+  ed.mask = { width: m.width, height: m.height, data: m.mask };
+  ed.maskLayer = maskLayer(ed.mask);
+  ed.segmentedBox = m.box || null;
+  drawBase(ed);
+  drawTop(ed);
+  const pixels = m.mask.reduce((n, v) => n + (v > 0), 0);
+  let text = m.box
+    ? `mask: ${pixels} pixels found from the box${m.box !== ed.box ? ` (grown to ${m.box} to hold the strokes)` : ''}` +
+      `${ed.strokes.length ? ` and ${ed.strokes.length} stroke${ed.strokes.length > 1 ? 's' : ''}` : ''} in ${m.seconds.toFixed(2)} s`
+    : `mask: ${state.isSample ? 'the sample\'s ground-truth mask' : 'the uploaded file'}, ${pixels} pixels (it wins over a box)`;
+  const gt = state.isSample && state.sampleMasks ? state.sampleMasks[m.which] : null;
+  if (gt && m.box && gt.width === m.width && gt.height === m.height) {
+    const iou = maskIou(m.mask, gt.data);
+    ed.seg.dataset.iou = String(iou);
+    text += `; IoU with the sample's ground-truth mask ${iou.toFixed(3)}`;
+  } else {
+    delete ed.seg.dataset.iou;
+  }
+  ed.seg.dataset.pixels = String(pixels);
+  setSeg(ed, text + '.', 'ok');
+}
+
+function maskIou(a, b) {
+  let inter = 0;
+  let union = 0;
+  for (let i = 0; i < a.length; i++) {
+    const [x, y] = [a[i] > 0, b[i] > 0];
+    inter += x && y;
+    union += x || y;
+  }
+  return union ? inter / union : 0;
 }
 
 // ---- Running -------------------------------------------------------------------------------------------
@@ -142,7 +477,13 @@ function showError(message) {
 }
 
 function setBusy(busy) {
+  state.busy = busy;
   $('run').disabled = busy;
+  $('sample-gt-masks').disabled = busy;
+  for (const w of WHICH) {
+    $(w === 'reference' ? 'ref-box' : 'q-box').disabled = busy;
+    $(w === 'reference' ? 'ref-clear' : 'q-clear').disabled = busy;
+  }
   $('load-sample').disabled = busy;
   $('load-own').disabled = busy;
   $('progress').hidden = !busy;
@@ -158,13 +499,21 @@ function setBusy(busy) {
 function run() {
   if (!state.pair) return;
   showError(null);
+  for (const w of WHICH) {
+    if (!state.pair[w].mask && !state.editors[w].box) {
+      showError(`Drag a box around the object on the ${NAME[w]} image (or choose its mask file) first.`);
+      return;
+    }
+  }
   setBusy(true);
   $('result').hidden = true;
   $('stage').textContent = 'starting…';
   $('bar').value = 0;
   state.worker.postMessage({
     type: 'run',
-    pair: state.pair, // copied to the worker, so the pair can run again
+    // Copied to the worker, so the pair can run again; the ids let it reuse the masks it found already.
+    pair: { reference: captureOf('reference'), query: captureOf('query') },
+    ids: { reference: state.editors.reference.id, query: state.editors.query.id },
     config: $('config').value,
     semantic: $('semantic').checked,
     device: state.useGpu ? $('device').value : 'cpu',
@@ -173,7 +522,9 @@ function run() {
 
 function onMessage(e) {
   const m = e.data;
-  if (m.type === 'progress') {
+  if (m.type === 'mask' || m.type === 'mask-error') {
+    onMask(m);
+  } else if (m.type === 'progress') {
     $('stage').textContent = m.stage + '…';
     $('bar').value = m.fraction;
   } else if (m.type === 'error') {
@@ -227,9 +578,17 @@ function showResult({ summary, pictures, mesh, times }) {
   }).join('');
   const blob = new Blob([JSON.stringify(summary, null, 2)], { type: 'application/json' });
   $('download').href = URL.createObjectURL(blob);
-  $('permalink').hidden = !state.isSample;
-  if (state.isSample) {
-    const p = new URLSearchParams({ config: $('config').value, semantic: $('semantic').checked ? '1' : '0', device: $('device').value, run: '1' });
+  // Strokes are not in the link, so a link would not reproduce a run that had some.
+  state.permalink = state.isSample && WHICH.every((w) => !state.editors[w].strokes.length);
+  $('permalink').hidden = !state.permalink;
+  if (state.permalink) {
+    const p = new URLSearchParams({ config: $('config').value, semantic: $('semantic').checked ? '1' : '0', device: $('device').value });
+    if ($('sample-gt-masks').checked) p.set('masks', 'gt');
+    else {
+      p.set('rbox', state.editors.reference.box);
+      p.set('qbox', state.editors.query.box);
+    }
+    p.set('run', '1');
     $('permalink').href = `${location.pathname}?${p}`;
   }
   draw('c-reference', pictures.reference);
@@ -252,10 +611,22 @@ async function main() {
   $('load-sample').onclick = () => choosePair(loadSample);
   $('load-own').onclick = () => choosePair(loadOwn);
   $('run').onclick = run;
+  state.editors = { reference: makeEditor('reference', 'ref'), query: makeEditor('query', 'q') };
+  $('sample-gt-masks').onchange = () => {
+    if (!state.isSample || !state.sampleMasks || state.busy) return;
+    const gtMasks = $('sample-gt-masks').checked;
+    for (const w of WHICH) {
+      state.pair[w].mask = gtMasks ? state.sampleMasks[w].png : null;
+      requestMask(w);
+    }
+    $('pair-status').textContent = $('pair-status').textContent.replace(/with (its ground-truth masks|boxes only \(no masks\))\./,
+      gtMasks ? 'with its ground-truth masks.' : 'with boxes only (no masks).');
+  };
   for (const id of ['c-ref-sem', 'c-q-sem', 'c-render', 'c-overlay']) $(id).closest('figure').hidden = true;
   state.useGpu = await checkGpu();
   if (!state.useGpu) $('device').value = 'cpu';
-  const params = new URLSearchParams(location.search);
+  const params = state.params;
+  if (params.get('masks') === 'gt') $('sample-gt-masks').checked = true;
   const config = params.get('config');
   if (config && config.trim().startsWith('{')) {
     // A configuration's JSON (the "config" of a result): a link reproduces an exact run.

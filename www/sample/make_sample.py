@@ -12,7 +12,7 @@ OBJ, IMAGES, SIDE = 5, [1107, 79], 288
 gt = json.load(open(f"{SRC}/scene_gt.json"))
 cam = json.load(open(f"{SRC}/scene_camera.json"))
 info = json.load(open(f"{SRC}/scene_gt_info.json"))
-out_gt, out_cam = {}, {}
+out_gt, out_cam, out_info = {}, {}, {}
 dst = "test/000002"
 for d in ("rgb", "depth_render", "mask_visib"):
     os.makedirs(f"{dst}/{d}", exist_ok=True)
@@ -31,5 +31,12 @@ for im in IMAGES:
     K[5] -= y0
     out_cam[k] = {"cam_K": K, "depth_scale": cam[k]["depth_scale"]}
     out_gt[k] = [gt[k][i]]
+    # The boxes shifted into the window (the web app's preset boxes: bbox_visib, as `refpose eval --masks box`).
+    e = dict(info[k][i])
+    for b in ("bbox_obj", "bbox_visib"):
+        bx, by, bw, bh = e[b]
+        e[b] = [bx - x0, by - y0, bw, bh]
+    out_info[k] = [e]
 json.dump(out_gt, open(f"{dst}/scene_gt.json", "w"), indent=1)
 json.dump(out_cam, open(f"{dst}/scene_camera.json", "w"), indent=1)
+json.dump(out_info, open(f"{dst}/scene_gt_info.json", "w"), indent=1)
