@@ -1,11 +1,19 @@
-// End to end in headless Chromium: the web app on 127.0.0.1 estimates the bundled sample's rotation.
-// - auto: WebGPU is present but software (SwiftShader), so the CPU twins run, and say why;
+// End to end in headless Chromium: the web app on 127.0.0.1 estimates the bundled sample's rotation. The
+// sample runs with boxes only by default (its preset boxes: BOP's bbox_visib of each image): the
+// masks are found from them in the worker.
+// - auto: WebGPU is present but software (SwiftShader), so the CPU twins run, and say why; the masks found
+//   from the boxes match the ground truth;
 // - kernels: the WebGPU kernels and the CPU twins, forced in turn on a small search (tests/e2e/small.json),
 //   give the same rotation and loss;
-// - no-webgpu: a browser without WebGPU says so and runs on the CPU;
-// - upload: the sample's files given through the form as a user's own captures; a wrong depth unit and a
-//   truncated mask are refused with messages that say what to fix.
-// Usage: node tests/e2e/app.mjs [auto|kernels|nogpu|upload|all]   (screenshots in out/e2e/)
+// - no-webgpu: a browser without WebGPU says so and runs on the CPU, here with the sample's ground-truth
+//   masks (masks=gt), which keeps the uploaded-mask path covered;
+// - upload: the sample's files given through the form as a user's own captures, with no masks: a box is
+//   dragged on each image (with a finger on the reference, the mouse on the query); include and exclude
+//   strokes find the masks again; bad boxes (a few pixels, past or outside the image's edge, over the whole
+//   image, malformed), a wrong depth unit and a truncated mask are refused with messages that say what to
+//   fix.
+// - boxes: upload's checks of boxes, strokes and refusals alone (no estimate; seconds).
+// Usage: node tests/e2e/app.mjs [auto|kernels|nogpu|upload|boxes|all]   (screenshots in out/e2e/)
 import { chromium } from 'playwright-core';
 import { mkdir, readFile, writeFile } from 'node:fs/promises';
 import { serve } from '../serve.mjs';
@@ -13,7 +21,13 @@ import { serve } from '../serve.mjs';
 const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
 const FLAGS = ['--headless', '--no-sandbox', '--disable-quic', '--no-first-run',
   '--disable-background-networking', '--disable-component-update', '--disable-sync'];
+// The rotation error on the sample with its ground-truth masks (measured: 2.0 deg).
 const MAX_ERROR_DEG = 5;
+// The rotation error on the sample with boxes only, the masks found from them (measured: 12.6 deg, with
+// masks of IoU 0.80 / 0.76 against the ground truth; the hypotheses a wrong search lands on are 30+ deg off).
+const MAX_BOX_ERROR_DEG = 20;
+// The masks found from the sample's boxes against its ground-truth masks (IoU; measured as above).
+const MIN_IOU = { reference: 0.7, query: 0.7 };
 
 function check(ok, what) {
   if (!ok) throw new Error(`e2e: ${what}`);
@@ -23,16 +37,17 @@ function check(ok, what) {
 const SAMPLE = new URL('../../www/sample/test/000002/', import.meta.url);
 const sampleFile = (p) => new URL(p, SAMPLE).pathname;
 
-/** Fills the "own captures" form with the sample's files (K of each image from scene_camera.json). */
-async function fillOwn(page, { unit, queryMask }) {
+/** Fills the "own captures" form with the sample's files (K of each image from scene_camera.json); the
+ * masks only where given. */
+async function fillOwn(page, { unit, refMask, queryMask }) {
   const camera = JSON.parse(await readFile(sampleFile('scene_camera.json'), 'utf8'));
-  await page.locator('#own summary').click();
+  if (!(await page.locator('#own').evaluate((d) => d.open))) await page.locator('#own summary').click();
   await page.setInputFiles('#ref-rgb', sampleFile('rgb/001107.png'));
   await page.setInputFiles('#ref-depth', sampleFile('depth_render/001107.png'));
-  await page.setInputFiles('#ref-mask', sampleFile('mask_visib/001107_000000.png'));
+  await page.setInputFiles('#ref-mask', refMask ? [refMask] : []);
   await page.fill('#ref-unit', String(unit));
   await page.setInputFiles('#q-rgb', sampleFile('rgb/000079.png'));
-  await page.setInputFiles('#q-mask', queryMask);
+  await page.setInputFiles('#q-mask', queryMask ? [queryMask] : []);
   await page.uncheck('#q-same-k');
   for (const [prefix, im] of [['ref', '1107'], ['q', '79']]) {
     const k = camera[im].cam_K;
@@ -41,14 +56,60 @@ async function fillOwn(page, { unit, queryMask }) {
   await page.locator('#load-own').click();
 }
 
+/** What an image's mask line says: {state: none|busy|ok|error, text, iou (sample only), pixels}. */
+function maskState(page, prefix) {
+  return page.locator(`#${prefix}-seg`).evaluate((e) => ({
+    state: e.dataset.state, text: e.textContent, iou: Number(e.dataset.iou), pixels: Number(e.dataset.pixels),
+  }));
+}
+
+/** Waits for the answer to an image's latest mask request (a mask or a message). */
+async function maskDone(page, prefix) {
+  await page.waitForFunction((p) => ['ok', 'error'].includes(document.getElementById(`${p}-seg`).dataset.state),
+    prefix, { timeout: 60_000 });
+  return maskState(page, prefix);
+}
+
+/** Drags from image pixel `a` to image pixel `b` on an image's canvas, which is scaled to the display (the
+ * page maps the pointer back to image pixels): with the mouse, or with a finger (touch events, which the
+ * browser turns into pointer events as on a phone; the page needs a context with hasTouch). */
+async function dragOn(page, which, a, b, { steps = 8, touch = false } = {}) {
+  const canvas = page.locator(`#ed-${which} canvas.top`);
+  await canvas.scrollIntoViewIfNeeded();
+  const r = await canvas.boundingBox();
+  const [w, h] = await canvas.evaluate((c) => [c.width, c.height]);
+  const at = (t) => [0, 1].map((i) => [r.x, r.y][i] + ((a[i] + t * (b[i] - a[i]) + 0.5) * [r.width, r.height][i]) / [w, h][i]);
+  if (touch) {
+    const cdp = await page.context().newCDPSession(page);
+    const point = (t) => { const [x, y] = at(t); return { x, y }; };
+    await cdp.send('Input.dispatchTouchEvent', { type: 'touchStart', touchPoints: [point(0)] });
+    for (let i = 1; i <= steps; i++) await cdp.send('Input.dispatchTouchEvent', { type: 'touchMove', touchPoints: [point(i / steps)] });
+    await cdp.send('Input.dispatchTouchEvent', { type: 'touchEnd', touchPoints: [] });
+    await cdp.detach();
+    return;
+  }
+  await page.mouse.move(...at(0));
+  await page.mouse.down();
+  await page.mouse.move(...at(1), { steps });
+  await page.mouse.up();
+}
+
+/** The sample's preset boxes, as the page shows them once it has loaded the sample. */
+async function presetBoxes(page) {
+  await page.waitForFunction(() => !document.getElementById('run').disabled);
+  const boxes = {};
+  for (const p of ['ref', 'q']) boxes[p] = (await page.inputValue(`#${p}-box`)).split(',').map(Number);
+  return boxes;
+}
+
 /** Opens the app with `query`, waits for its result and returns what it shows. */
-async function runPage(base, name, { webgpu, query, before }) {
+async function runPage(base, name, { webgpu, query, before, touch = false }) {
   const browser = await chromium.launch({
     executablePath: CHROMIUM,
     args: webgpu ? [...FLAGS, '--enable-unsafe-webgpu'] : FLAGS,
   });
   try {
-    const page = await browser.newPage();
+    const page = await (await browser.newContext({ hasTouch: touch })).newPage();
     const problems = [];
     page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
     page.on('console', (m) => { if (m.type() === 'error') problems.push(`console: ${m.text()}`); });
@@ -76,6 +137,7 @@ async function runPage(base, name, { webgpu, query, before }) {
     check(problems.length === 0, `[${name}] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
     const matrix = await page.locator('#matrix td').allTextContents();
     return {
+      masks: { reference: await maskState(page, 'ref'), query: await maskState(page, 'q') },
       notice,
       details,
       errorDeg: Number(await page.locator('#result').getAttribute('data-error-deg')),
@@ -102,8 +164,12 @@ const base = `http://127.0.0.1:${server.address().port}`;
 try {
   if (which === 'auto' || which === 'all') {
     const r = await runPage(base, 'auto', { webgpu: true, query: 'config=fast&device=auto' });
-    check(r.errorDeg < MAX_ERROR_DEG, `[auto] error ${r.errorDeg.toFixed(2)} deg < ${MAX_ERROR_DEG}`);
+    check(r.errorDeg < MAX_BOX_ERROR_DEG, `[auto] boxes only: error ${r.errorDeg.toFixed(2)} deg < ${MAX_BOX_ERROR_DEG}`);
     check(/on cpu \(the WebGPU adapter is a software one/.test(r.details), '[auto] the software adapter hands over to the CPU twins, and says so');
+    for (const w of ['reference', 'query']) {
+      const m = r.masks[w];
+      check(/found from the box/.test(m.text) && m.iou >= MIN_IOU[w], `[auto] the ${w} mask is found from its box: IoU ${m.iou.toFixed(3)} >= ${MIN_IOU[w]} ("${m.text}")`);
+    }
   }
   if (which === 'kernels' || which === 'all') {
     const small = encodeURIComponent(await readFile(new URL('small.json', import.meta.url), 'utf8'));
@@ -120,8 +186,9 @@ try {
     check(Math.abs(gpu.loss - cpu.loss) < 0.03 * cpu.loss, `[kernels] refined losses ${gpu.loss} and ${cpu.loss} within 3%`);
   }
   if (which === 'nogpu' || which === 'all') {
-    const r = await runPage(base, 'no-webgpu', { webgpu: false, query: 'config=fast' });
+    const r = await runPage(base, 'no-webgpu', { webgpu: false, query: 'config=fast&masks=gt' });
     check(/no WebGPU|no adapter/.test(r.notice), '[no-webgpu] the page says that WebGPU is missing');
+    check(['reference', 'query'].every((w) => /the sample's ground-truth mask, .* \(it wins over a box\)/.test(r.masks[w].text)), '[no-webgpu] masks=gt runs on the sample\'s ground-truth masks');
     check(/search on cpu/.test(r.details), '[no-webgpu] ran on the CPU');
     check(r.errorDeg < MAX_ERROR_DEG, `[no-webgpu] error ${r.errorDeg.toFixed(2)} deg < ${MAX_ERROR_DEG}`);
   }
@@ -129,11 +196,23 @@ try {
     const own = await runPage(base, 'upload', {
       webgpu: false,
       query: 'config=fast',
+      touch: true,
       before: async (page) => {
-        await page.locator('#run').waitFor({ state: 'visible' });
-        await page.waitForFunction(() => !document.getElementById('run').disabled);
-        await fillOwn(page, { unit: 0.001, queryMask: sampleFile('mask_visib/000079_000000.png') });
+        // The sample's preset boxes are the boxes a user would drag on the same files.
+        const boxes = await presetBoxes(page);
+        await fillOwn(page, { unit: 0.001 });
         await page.waitForFunction(() => document.getElementById('pair-status').textContent.includes('your captures'));
+        // The reference's box is dragged with a finger, the query's with the mouse.
+        for (const [p, w, touch] of [['ref', 'reference', true], ['q', 'query', false]]) {
+          const before = await maskState(page, p);
+          check(before.state === 'none' && /Drag a box/.test(before.text), `[upload] without a mask file the ${w} asks for a box: "${before.text}"`);
+          const [x, y, bw, bh] = boxes[p];
+          await dragOn(page, w, [x, y], [x + bw - 1, y + bh - 1], { touch });
+          const box = await page.inputValue(`#${p}-box`);
+          check(box === boxes[p].join(','), `[upload] the ${touch ? 'touch' : 'mouse'} drag on the ${w} image is the box ${box} in image pixels`);
+          const m = await maskDone(page, p);
+          check(m.state === 'ok' && /found from the box/.test(m.text), `[upload] ${w}: ${m.text}`);
+        }
         await page.locator('#run').click();
       },
     });
@@ -142,26 +221,79 @@ try {
     const [rr, rq] = [gt['1107'][0].cam_R_m2c, gt['79'][0].cam_R_m2c];
     const rel = [0, 1, 2].flatMap((i) => [0, 1, 2].map((j) => [0, 1, 2].reduce((acc, k) => acc + rq[3 * i + k] * rr[3 * j + k], 0)));
     const err = angleBetween(own.rows, rel);
-    check(err < MAX_ERROR_DEG, `[upload] the form's captures are estimated: ${err.toFixed(2)} deg from the ground truth`);
+    check(/masks [0-9.]+ s/.test(own.details), '[upload] the masks were found from the boxes');
+    check(err < MAX_BOX_ERROR_DEG, `[upload] the form's captures, boxes only, are estimated: ${err.toFixed(2)} deg from the ground truth (< ${MAX_BOX_ERROR_DEG})`);
+  }
+  if (which === 'upload' || which === 'boxes' || which === 'all') {
     const browser = await chromium.launch({ executablePath: CHROMIUM, args: FLAGS });
     try {
       const page = await browser.newPage();
+      const problems = [];
+      page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
       await page.goto(`${base}/`);
-      await page.waitForFunction(() => !document.getElementById('run').disabled);
+      const boxes = await presetBoxes(page);
+      await fillOwn(page, { unit: 0.001 });
+      await page.waitForFunction(() => document.getElementById('pair-status').textContent.includes('your captures'));
+      // Bad boxes, typed into the box field or dragged (both set the box the same way), say what to fix.
+      const typeBox = (p, text) => async () => {
+        await page.fill(`#${p}-box`, text);
+        await page.press(`#${p}-box`, 'Enter');
+      };
+      const badBox = async (what, set, p, pattern) => {
+        await set();
+        const m = await maskDone(page, p);
+        check(m.state === 'error' && pattern.test(m.text), `[upload] ${what} is refused: "${m.text}"`);
+      };
+      await badBox('a 3x3 box', typeBox('ref', '100,100,3,3'), 'ref', /only 3x3 pixels: draw a box of at least/);
+      await badBox('a box past the edge', typeBox('ref', '250,100,60,60'), 'ref', /past the 288x288 image's edge/);
+      await badBox('a box outside the image', typeBox('ref', '300,10,20,20'), 'ref', /outside the 288x288 image/);
+      await badBox('a box that is not x,y,w,h', typeBox('ref', '10,10,50'), 'ref', /has 3 values/);
+      await badBox('a box over the whole image', () => dragOn(page, 'reference', [0, 0], [287, 287]), 'ref', /covers 100% of the 288x288 image/);
+      await badBox('a 3x3 drag', () => dragOn(page, 'query', [140, 140], [142, 142]), 'q', /only 3x3 pixels/);
+      await page.locator('#run').click();
+      await page.locator('#error').waitFor({ state: 'visible', timeout: 60_000 });
+      const msg = await page.locator('#error').textContent();
+      check(/^The reference: the box 0,0,288,288 covers 100%/.test(msg), `[upload] running with a bad box says which image and what to fix: "${msg}"`);
+      // Strokes find the mask again: an exclude stroke across the reference's object takes away what it
+      // covers (and the part the cut leaves behind), an include stroke on the query re-runs GrabCut with it;
+      // clearing the strokes gives the box's mask back.
+      for (const [p, w] of [['ref', 'reference'], ['q', 'query']]) {
+        const [x, y, bw, bh] = boxes[p];
+        await page.check('input[name="tool"][value="box"]');
+        await dragOn(page, w, [x, y], [x + bw - 1, y + bh - 1]);
+        const plain = await maskDone(page, p);
+        check(plain.state === 'ok', `[upload] ${w} from its box again: ${plain.text}`);
+        const kind = p === 'ref' ? 'exclude' : 'include';
+        await page.check(`input[name="tool"][value="${kind}"]`);
+        const row = y + Math.round(bh / 2) + (p === 'ref' ? 0 : Math.round(bh / 4));
+        await dragOn(page, w, [x + 3, row], [x + (p === 'ref' ? bw - 1 : Math.round(bw / 3)), row], { steps: 12 });
+        const stroked = await maskDone(page, p);
+        check(stroked.state === 'ok' && /and 1 stroke/.test(stroked.text) && (kind === 'include' || stroked.pixels < plain.pixels),
+          `[upload] an ${kind} stroke on the ${w} finds the mask again: ${plain.pixels} -> ${stroked.pixels} pixels ("${stroked.text}")`);
+        await page.screenshot({ path: `out/e2e/upload-${kind}-stroke.png`, fullPage: true });
+        await page.locator(`#${p}-clear`).click();
+        const cleared = await maskDone(page, p);
+        check(cleared.pixels === plain.pixels, `[upload] clearing the ${w}'s strokes gives its box's mask back (${cleared.pixels} pixels)`);
+      }
+      check(problems.length === 0, `[upload] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
+
       const refused = async (what, options, pattern) => {
         await fillOwn(page, options);
         await page.locator('#run').click();
         await page.locator('#error').waitFor({ state: 'visible', timeout: 60_000 });
-        const msg = await page.locator('#error').textContent();
-        check(pattern.test(msg), `[upload] ${what} is refused: "${msg}"`);
+        const text = await page.locator('#error').textContent();
+        check(pattern.test(text), `[upload] ${what} is refused: "${text}"`);
       };
-      await refused('depth in millimetres read as metres', { unit: 1, queryMask: sampleFile('mask_visib/000079_000000.png') }, /depth unit/);
+      const masks = { refMask: sampleFile('mask_visib/001107_000000.png'), queryMask: sampleFile('mask_visib/000079_000000.png') };
       await page.reload();
       await page.waitForFunction(() => !document.getElementById('run').disabled);
-      const mask = await readFile(sampleFile('mask_visib/000079_000000.png'));
+      await refused('depth in millimetres read as metres', { ...masks, unit: 1 }, /depth unit/);
+      await page.reload();
+      await page.waitForFunction(() => !document.getElementById('run').disabled);
+      const mask = await readFile(masks.queryMask);
       await mkdir('out/e2e', { recursive: true });
       await writeFile('out/e2e/truncated-mask.png', mask.subarray(0, mask.length >> 1));
-      await refused('a truncated mask', { unit: 0.001, queryMask: 'out/e2e/truncated-mask.png' }, /query mask is not a readable image/);
+      await refused('a truncated mask', { ...masks, unit: 0.001, queryMask: 'out/e2e/truncated-mask.png' }, /query mask is not a readable image/);
     } finally {
       await browser.close();
     }
