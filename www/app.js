@@ -415,6 +415,7 @@ function setSeg(ed, text, kind) {
 
 function requestMask(which) {
   const ed = state.editors[which];
+  if (!state.busy) showError(null); // a message from a run before this change
   ed.mask = null;
   ed.maskLayer = null;
   ed.segmentedBox = null;
