@@ -17,6 +17,7 @@ mod parallel;
 pub mod picture;
 pub mod protocol;
 pub mod render;
+pub mod segment;
 pub mod solve;
 pub mod translation;
 

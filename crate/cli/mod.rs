@@ -12,6 +12,7 @@ mod msssim;
 mod pair_args;
 mod render;
 mod sample;
+mod segment;
 
 use clap::{Parser, Subcommand};
 
@@ -43,6 +44,8 @@ enum Command {
     EvalMerge(eval::EvalMergeArgs),
     /// The semantic map of one image (paper crop 1 around its mask), PCA fitted on itself.
     Features(features::FeaturesArgs),
+    /// An object mask from a box around it (RGB alone, or RGB-D with --depth and --k).
+    Segment(segment::SegmentArgs),
     /// Benchmarks (renders or loss evaluations per second, feature extraction time).
     Bench {
         #[command(subcommand)]
@@ -76,6 +79,7 @@ pub(crate) fn run(cli: Cli) -> CliResult {
         Command::EvalMerge(a) => eval::merge(a),
         Command::Features(a) => features::run(a),
         Command::Msssim { args } => msssim::run(args),
+        Command::Segment(a) => segment::run(a),
         Command::Bench { target } => match target {
             BenchTarget::Render(a) => bench_render::run(a),
             BenchTarget::Msssim(args) => bench_msssim::run(args),

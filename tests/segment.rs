@@ -1,0 +1,392 @@
+//! Masks from a user's box: synthetic scenes that must always pass, bad boxes and their messages, and
+//! (when `../shared` holds LM-O scene 2) the IoU against BOP's visible masks with `bbox_visib` as the box,
+//! for the reference path (rendered and sensor depth) and the query path (RGB only).
+//!
+//! `SEGMENT_IMAGES=all` measures on every image of the scene instead of every fourth;
+//! `SEGMENT_OPTIONS='{"margin": 1.0, ...}'` overrides settings (partial JSON of `SegmentOptions`).
+
+mod common;
+
+use refpose::capture::bop::{BopScene, DepthDir};
+use refpose::capture::{DepthMap, Mask};
+use refpose::clock::now_s;
+use refpose::geometry::rotation::SplitMix64;
+use refpose::geometry::Intrinsics;
+use refpose::segment::{segment_query, segment_reference, BoxPx, Hints, SegmentOptions};
+use serde_json::Value;
+
+fn options() -> SegmentOptions {
+    match std::env::var("SEGMENT_OPTIONS") {
+        Ok(json) => serde_json::from_str(&json)
+            .unwrap_or_else(|e| panic!("SEGMENT_OPTIONS is not SegmentOptions JSON: {e}")),
+        Err(_) => SegmentOptions::default(),
+    }
+}
+
+fn boxed(s: &str) -> BoxPx {
+    s.parse().unwrap_or_else(|e| panic!("{s}: {e}"))
+}
+
+/// A table seen from above at an angle, with a raised object: RGB, depth, K and the object's true mask.
+/// `same_colour` paints the object like the table, so only depth can tell it.
+fn table_scene(same_colour: bool) -> (image::RgbImage, DepthMap, Intrinsics, Mask) {
+    let (w, h) = (200u32, 150u32);
+    let k = Intrinsics {
+        fx: 180.0,
+        fy: 180.0,
+        cx: 99.5,
+        cy: 74.5,
+        width: w,
+        height: h,
+    };
+    // The plane n . p = -0.8 with n towards the camera, tilted 40 degrees.
+    let n = glam::DVec3::new(0.0, -0.64f64.sqrt() * 0.8, -0.6).normalize();
+    let mut rng = SplitMix64::new(1);
+    let mut rgb = image::RgbImage::new(w, h);
+    let mut depth = DepthMap::new(w, h);
+    let mut truth = Mask::new(w, h);
+    for y in 0..h {
+        for x in 0..w {
+            let ray = k.back_project(x as f64, y as f64, 1.0);
+            let z_table = -0.8 / n.dot(ray);
+            // An ellipse of the image raised 6 cm towards the camera, with a flat top.
+            let (ex, ey) = ((x as f64 - 110.0) / 30.0, (y as f64 - 80.0) / 22.0);
+            let object = ex * ex + ey * ey < 1.0;
+            let mut noise = || (rng.next_f64() - 0.5) * 24.0;
+            let table = if (x / 10 + y / 10) % 2 == 0 {
+                [150.0, 120.0, 90.0]
+            } else {
+                [120.0, 100.0, 80.0]
+            };
+            let colour = if object && !same_colour {
+                [40.0, 70.0, 190.0]
+            } else {
+                table
+            };
+            let noisy = colour.map(|c| (c + noise()).clamp(0.0, 255.0) as u8);
+            rgb.put_pixel(x, y, image::Rgb(noisy));
+            let z = if object {
+                z_table - 0.06 / -n.dot(ray)
+            } else {
+                z_table
+            };
+            // Millimetre noise, and a few holes as a sensor has.
+            let hole = rng.next_f64() < 0.03;
+            depth.set(
+                x,
+                y,
+                if hole {
+                    0.0
+                } else {
+                    (z + (rng.next_f64() - 0.5) * 0.003) as f32
+                },
+            );
+            truth.set(x, y, object);
+        }
+    }
+    (rgb, depth, k, truth)
+}
+
+#[test]
+fn the_reference_object_is_found_in_depth_even_in_the_tables_colour() {
+    let o = options();
+    for same_colour in [false, true] {
+        let (rgb, depth, k, truth) = table_scene(same_colour);
+        let b = boxed("76,55,70,52");
+        let seg = segment_reference(&rgb, &depth, &k, b, &Hints::none(), &o).expect("segments");
+        let iou = seg.mask.iou(&truth);
+        let plane = seg.plane.expect("the table is found");
+        println!("same colour {same_colour}: IoU {iou:.3}, plane {plane:?}");
+        assert!(iou > 0.9, "same colour {same_colour}: IoU {iou}");
+        assert!((plane.offset - 0.8).abs() < 0.01, "{plane:?}");
+    }
+}
+
+#[test]
+fn the_query_object_is_cut_out_by_colour() {
+    let (rgb, _, _, truth) = table_scene(false);
+    let o = options();
+    let seg = segment_query(&rgb, boxed("76,55,70,52"), &Hints::none(), &o).expect("segments");
+    let iou = seg.mask.iou(&truth);
+    println!("query IoU {iou:.3}");
+    assert!(iou > 0.9, "IoU {iou}");
+    // A loose box works too.
+    let seg = segment_query(&rgb, boxed("60,40,110,80"), &Hints::none(), &o).expect("segments");
+    assert!(
+        seg.mask.iou(&truth) > 0.85,
+        "loose box: IoU {}",
+        seg.mask.iou(&truth)
+    );
+    // An exclude stroke over the object's right half removes it; an include stroke can't be overridden.
+    let mut exclude = Mask::new(rgb.width(), rgb.height());
+    for y in 0..rgb.height() {
+        for x in 110..rgb.width() {
+            exclude.set(x, y, true);
+        }
+    }
+    let hints = Hints {
+        exclude: Some(exclude),
+        ..Hints::none()
+    };
+    let seg = segment_query(&rgb, boxed("76,55,70,52"), &hints, &o).expect("segments");
+    assert!(seg.mask.count() > 0);
+    assert!((0..rgb.height()).all(|y| (110..rgb.width()).all(|x| !seg.mask.get(x, y))));
+}
+
+#[test]
+fn bad_boxes_and_missing_depth_get_messages_that_say_what_to_do() {
+    let (rgb, depth, k, _) = table_scene(false);
+    let o = options();
+    let err = |b: &str| match b.parse::<BoxPx>() {
+        Err(e) => e.to_string(),
+        Ok(b) => match segment_query(&rgb, b, &Hints::none(), &o) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("{b} accepted"),
+        },
+    };
+    assert!(
+        err("250,10,20,20").contains("outside the 200x150 image"),
+        "{}",
+        err("250,10,20,20")
+    );
+    assert!(err("190,10,20,20").contains("past the 200x150 image's edge"));
+    assert!(err("50,50,3,30").contains("at least 8 pixels"));
+    assert!(err("0,0,200,150").contains("covers 100%"));
+    assert!(err("50,50,0,30").contains("must be positive"));
+    assert!(err("50,50,-4,30").contains("must be positive"));
+    assert!(err("50,50,ten,30").contains("not an integer"));
+    assert!(err("50,50,30").contains("four integers"));
+    let empty = DepthMap::new(rgb.width(), rgb.height());
+    let e = segment_reference(&rgb, &empty, &k, boxed("76,55,70,52"), &Hints::none(), &o)
+        .expect_err("no depth");
+    assert!(e.to_string().contains("no valid depth"), "{e}");
+    let small = DepthMap::new(10, 10);
+    let e = segment_reference(&rgb, &small, &k, boxed("76,55,70,52"), &Hints::none(), &o)
+        .expect_err("wrong size");
+    assert!(
+        e.to_string()
+            .contains("bring the depth to the RGB resolution"),
+        "{e}"
+    );
+    let hints = Hints {
+        include: Some(Mask::new(5, 5)),
+        ..Hints::none()
+    };
+    let e = segment_reference(&rgb, &depth, &k, boxed("76,55,70,52"), &hints, &o)
+        .expect_err("wrong strokes");
+    assert!(
+        e.to_string().contains("draw them on the image itself"),
+        "{e}"
+    );
+}
+
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// One measured path: IoUs and seconds per segmentation.
+#[derive(Default)]
+struct Tally {
+    iou: Vec<f64>,
+    area_ratio: Vec<f64>,
+    seconds: f64,
+    failed: usize,
+}
+
+impl Tally {
+    fn add(&mut self, r: Result<Mask, String>, truth: &Mask, seconds: f64, what: &str) {
+        self.seconds += seconds;
+        match r {
+            Ok(m) => {
+                self.iou.push(m.iou(truth));
+                self.area_ratio
+                    .push(m.count() as f64 / truth.count().max(1) as f64);
+            }
+            Err(e) => {
+                println!("  {what}: {e}");
+                self.failed += 1;
+                self.iou.push(0.0);
+            }
+        }
+    }
+
+    fn report(&mut self, name: &str) -> (f64, f64) {
+        let n = self.iou.len();
+        let ms = self.seconds / n as f64 * 1e3;
+        let (median, p10) = (quantile(&mut self.iou, 0.5), quantile(&mut self.iou, 0.1));
+        let mean = self.iou.iter().sum::<f64>() / n as f64;
+        let ratio = if self.area_ratio.is_empty() {
+            0.0
+        } else {
+            quantile(&mut self.area_ratio, 0.5)
+        };
+        println!(
+            "{name}: {n} masks, IoU median {median:.3}, p10 {p10:.3}, mean {mean:.3}, {} failed, {ms:.1} ms \
+             each, median area / true area {ratio:.2}",
+            self.failed
+        );
+        (median, p10)
+    }
+}
+
+#[test]
+fn lmo_masks_from_bbox_visib_match_the_visible_masks() {
+    let Some(lmo) = common::shared_lmo() else {
+        return;
+    };
+    let o = options();
+    println!("options: {}", serde_json::to_string(&o).unwrap_or_default());
+    let scene = BopScene::open(&lmo, 2).expect("scene");
+    let info_path = scene.dir().join("scene_gt_info.json");
+    let info: Value =
+        serde_json::from_slice(&std::fs::read(&info_path).expect("gt info")).expect("gt info JSON");
+    let every = if std::env::var("SEGMENT_IMAGES").as_deref() == Ok("all") {
+        1
+    } else {
+        4
+    };
+    let ids: Vec<u32> = scene.image_ids().into_iter().step_by(every).collect();
+    let verbose = std::env::var("SEGMENT_VERBOSE").is_ok();
+    let only = std::env::var("SEGMENT_ONLY").unwrap_or_default();
+    let (run_reference, run_query) = (only != "query", only != "reference");
+    // The reference with and without the colour refinement, whichever the options do not choose.
+    let other = SegmentOptions {
+        refine_reference: !o.refine_reference,
+        ..o
+    };
+    let other_name = if o.refine_reference {
+        "without colour refinement"
+    } else {
+        "with colour refinement"
+    };
+    let (mut reference, mut query, mut sensor) =
+        (Tally::default(), Tally::default(), Tally::default());
+    let (mut alt_rendered, mut alt_sensor) = (Tally::default(), Tally::default());
+    let mut whole_box = Tally::default();
+    let mut skipped = 0;
+    for &im in &ids {
+        for obj in [1u32, 5, 10, 11, 12] {
+            let Ok(f) = scene.frame(im, obj, Some(DepthDir::DepthRender)) else {
+                continue;
+            };
+            let b = &info[im.to_string()][f.gt_index]["bbox_visib"];
+            let b: Vec<i64> = (0..4).map(|i| b[i].as_i64().unwrap_or(-1)).collect();
+            let Ok(bbox) = format!("{},{},{},{}", b[0], b[1], b[2], b[3]).parse::<BoxPx>() else {
+                skipped += 1;
+                continue;
+            };
+            let frame = &f.frame;
+            if bbox.checked(frame.rgb.width(), frame.rgb.height()).is_err() {
+                skipped += 1;
+                continue;
+            }
+            let what = format!("image {im} object {obj} box {bbox}");
+            let depth = frame.depth.as_ref().expect("rendered depth");
+            if run_reference {
+                let t = now_s();
+                let r = segment_reference(&frame.rgb, depth, &frame.k, bbox, &Hints::none(), &o)
+                    .map(|s| s.mask)
+                    .map_err(|e| e.to_string());
+                reference.add(r, &frame.mask, now_s() - t, &what);
+                let t = now_s();
+                let r =
+                    segment_reference(&frame.rgb, depth, &frame.k, bbox, &Hints::none(), &other)
+                        .map(|s| s.mask)
+                        .map_err(|e| e.to_string());
+                alt_rendered.add(r, &frame.mask, now_s() - t, &what);
+            }
+            let mut filled = Mask::new(frame.rgb.width(), frame.rgb.height());
+            for y in bbox.y..bbox.y1() {
+                for x in bbox.x..bbox.x1() {
+                    filled.set(x, y, true);
+                }
+            }
+            whole_box.add(Ok(filled), &frame.mask, 0.0, &what);
+            if run_query {
+                let t = now_s();
+                let r = segment_query(&frame.rgb, bbox, &Hints::none(), &o)
+                    .map(|s| s.mask)
+                    .map_err(|e| e.to_string());
+                query.add(r, &frame.mask, now_s() - t, &what);
+            }
+            if verbose {
+                let last = |t: &Tally| t.iou.last().copied().unwrap_or(0.0);
+                println!(
+                    "  {what} visib {:.2}: reference {:.3} ({other_name} {:.3}), query {:.3}",
+                    info[im.to_string()][f.gt_index]["visib_fract"]
+                        .as_f64()
+                        .unwrap_or(0.0),
+                    last(&reference),
+                    last(&alt_rendered),
+                    last(&query)
+                );
+            }
+            if im == 3 && run_reference {
+                let s = scene
+                    .frame(im, obj, Some(DepthDir::Depth))
+                    .expect("sensor depth of image 3");
+                let d = s.frame.depth.as_ref().expect("sensor depth");
+                let t = now_s();
+                let r = segment_reference(&frame.rgb, d, &frame.k, bbox, &Hints::none(), &o)
+                    .map(|s| s.mask)
+                    .map_err(|e| e.to_string());
+                sensor.add(r, &frame.mask, now_s() - t, &what);
+                let t = now_s();
+                let r = segment_reference(&frame.rgb, d, &frame.k, bbox, &Hints::none(), &other)
+                    .map(|s| s.mask)
+                    .map_err(|e| e.to_string());
+                alt_sensor.add(r, &frame.mask, now_s() - t, &what);
+                if verbose {
+                    let last = |t: &Tally| t.iou.last().copied().unwrap_or(0.0);
+                    println!(
+                        "  {what} sensor depth: reference {:.3} ({other_name} {:.3})",
+                        last(&sensor),
+                        last(&alt_sensor)
+                    );
+                }
+            }
+        }
+    }
+    println!(
+        "{} images (every {every}), {skipped} instances skipped for boxes under 8 px",
+        ids.len()
+    );
+    whole_box.report("the box itself");
+    if !run_reference || !run_query {
+        for (t, name) in [
+            (&mut reference, "reference, rendered depth"),
+            (
+                &mut alt_rendered,
+                &format!("reference, rendered depth, {other_name}"),
+            ),
+            (&mut sensor, "reference, sensor depth (image 3)"),
+            (
+                &mut alt_sensor,
+                &format!("reference, sensor depth (image 3), {other_name}"),
+            ),
+            (&mut query, "query, RGB only"),
+        ] {
+            if !t.iou.is_empty() {
+                t.report(name);
+            }
+        }
+        return;
+    }
+    let (ref_median, ref_p10) = reference.report("reference, rendered depth");
+    alt_rendered.report(&format!("reference, rendered depth, {other_name}"));
+    let (q_median, q_p10) = query.report("query, RGB only");
+    let (s_median, _) = sensor.report("reference, sensor depth (image 3)");
+    alt_sensor.report(&format!("reference, sensor depth (image 3), {other_name}"));
+    // Floors a little under what the defaults give (every fourth image: 0.998 / 0.929, 0.799 / 0.562,
+    // sensor 0.823): a change that loses more fails here.
+    assert!(
+        ref_median >= 0.95 && ref_p10 >= 0.85,
+        "reference {ref_median} / {ref_p10}"
+    );
+    assert!(
+        q_median >= 0.77 && q_p10 >= 0.5,
+        "query {q_median} / {q_p10}"
+    );
+    assert!(s_median >= 0.75, "sensor {s_median}");
+}
