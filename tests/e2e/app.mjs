@@ -21,13 +21,15 @@ import { serve } from '../serve.mjs';
 const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
 const FLAGS = ['--headless', '--no-sandbox', '--disable-quic', '--no-first-run',
   '--disable-background-networking', '--disable-component-update', '--disable-sync'];
-// The rotation error on the sample with its ground-truth masks (measured: 2.0 deg).
+// The rotation error on the sample, bounded from what this test measured (2026-12-15, fast configuration,
+// CPU twins in the tab): 1.99 deg with its ground-truth masks, 1.70 deg (auto) and 1.74 deg (upload) with
+// boxes only (with the ground-truth masks the other hypotheses the page lists were 11-31 deg off).
 const MAX_ERROR_DEG = 5;
-// The rotation error on the sample with boxes only, the masks found from them (measured: 12.6 deg, with
-// masks of IoU 0.80 / 0.76 against the ground truth; the hypotheses a wrong search lands on are 30+ deg off).
-const MAX_BOX_ERROR_DEG = 20;
-// The masks found from the sample's boxes against its ground-truth masks (IoU; measured as above).
-const MIN_IOU = { reference: 0.7, query: 0.7 };
+const MAX_BOX_ERROR_DEG = 5;
+// The masks found from the sample's boxes against its ground-truth masks (IoU), measured 0.994 for the
+// reference (depth, refined on colour) and 0.853 for the query (GrabCut); the query's bound is the issue's
+// target for the median over the dev pairs.
+const MIN_IOU = { reference: 0.9, query: 0.8 };
 
 function check(ok, what) {
   if (!ok) throw new Error(`e2e: ${what}`);
