@@ -229,7 +229,8 @@ pub struct MaskIou {
 /// Replaces a BOP frame's GT mask by the segmentation inside a box (from depth where the frame has
 /// depth) and returns the segmentation's IoU against the GT mask (1 when the GT mask is kept) and
 /// whether it fell back to the whole box. An evaluation must score every pair: where the segmentation
-/// finds nothing (a user would be asked to mark the object) the box itself is the mask.
+/// finds nothing, or less than its own floor of the box (a user would be asked to mark the object), the
+/// box itself is the mask.
 fn segmented(
     scene: &BopScene,
     imid: u32,
@@ -250,9 +251,12 @@ fn segmented(
         Some(d) => segment_reference(&frame.rgb, d, &frame.k, bbox, &hints, &opts),
         None => segment_query(&frame.rgb, bbox, &hints, &opts),
     };
+    let box_area = f64::from(bbox.w) * f64::from(bbox.h);
     let (mask, fallback) = match seg {
-        Ok(s) => (s.mask, false),
-        Err(SegmentError::Empty(_)) => {
+        // Less than the segmenter's own floor of the box is not a plausible object in a box drawn
+        // around it (and can be too small a crop for the features): like nothing found.
+        Ok(s) if s.mask.count() as f64 >= opts.min_fill * box_area => (s.mask, false),
+        Ok(_) | Err(SegmentError::Empty(_)) => {
             let b = bbox.checked(frame.mask.width, frame.mask.height)?;
             let mut m = crate::capture::Mask::new(frame.mask.width, frame.mask.height);
             for y in b.y..b.y1() {

@@ -112,6 +112,33 @@ fn absent_object_lists_the_objects_present() {
 }
 
 #[test]
+fn boxes_from_scene_gt_info_are_read_and_checked() {
+    let d = scratch("boxes");
+    let scene = BopScene::open(&d, 2).expect("open");
+    let b = scene.visible_box(79, 5).expect("the sample has bbox_visib");
+    assert!(b[2] > 8.0 && b[3] > 8.0, "{b:?}");
+    edit_json(&d.join("scene_gt_info.json"), |v| {
+        v["79"][0]["bbox_visib"] = serde_json::json!([1, 2])
+    });
+    let e = BopScene::open(&d, 2)
+        .expect("open")
+        .visible_box(79, 5)
+        .expect_err("two numbers")
+        .to_string();
+    assert!(
+        e.contains("scene_gt_info.json") && e.contains("79[0].bbox_visib"),
+        "{e}"
+    );
+    std::fs::remove_file(d.join("scene_gt_info.json")).expect("remove");
+    let e = BopScene::open(&d, 2)
+        .expect("open")
+        .visible_box(79, 5)
+        .expect_err("no file")
+        .to_string();
+    assert!(e.contains("scene_gt_info.json"), "{e}");
+}
+
+#[test]
 fn truncated_and_huge_images_are_rejected() {
     let d = scratch("trunc");
     let p = d.join("rgb/000079.png");

@@ -7,7 +7,7 @@ mod common;
 use glam::DVec3;
 use refpose::capture::bop::BopScene;
 use refpose::geometry::{geodesic_deg, Pose};
-use refpose::protocol::{BopPair, Protocol};
+use refpose::protocol::{BopPair, Masks, Protocol};
 use refpose::solve::estimate::{estimate, refine_rotation, Backend};
 use refpose::solve::SearchConfig;
 
@@ -128,4 +128,31 @@ fn the_sample_pair_is_estimated_without_ground_truth() {
     );
     println!("sample under the product protocol: init {init:.2} deg, refined {err:.2} deg");
     assert!(err < 5.0, "error {err} deg");
+}
+
+/// No ground truth at all: the masks are segmented inside the sample's visible boxes (as a user's boxes),
+/// then the same pipeline. The GT masks only score the segmentations.
+#[test]
+fn the_sample_pair_is_estimated_from_boxes_alone() {
+    let scene = BopScene::open(&common::sample(), 2).expect("sample");
+    let pair = BopPair::load(
+        &scene,
+        1107,
+        79,
+        5,
+        refpose::capture::bop::DepthDir::DepthRender,
+        &refpose::mesh::MeshOptions::default(),
+        Protocol::Product,
+        Masks::Box.sources(),
+    )
+    .expect("the sample loads with masks from its boxes");
+    let iou = pair.mask_iou.expect("masks from boxes are scored");
+    assert_eq!(iou.box_fallbacks, 0);
+    // Measured 0.80 (reference) and 0.76 (query) when this test was written.
+    assert!(iou.reference > 0.7 && iou.query > 0.7, "{iou:?}");
+    let cfg = SearchConfig::fast().for_protocol(Protocol::Product);
+    let est = pollster::block_on(estimate(Backend::Cpu, &pair, &cfg)).expect("estimate");
+    let err = geodesic_deg(&pair.query_rotation(&est.rotation()), &pair.query_gt.r);
+    println!("sample from boxes: IoU {iou:?}, refined error {err:.2} deg");
+    assert!(err < 10.0, "error {err} deg");
 }
