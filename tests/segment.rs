@@ -29,13 +29,15 @@ fn boxed(s: &str) -> BoxPx {
 
 /// A table seen from above at an angle, with a raised object: RGB, depth, K and the object's true mask.
 /// `same_colour` paints the object like the table, so only depth can tell it.
-fn table_scene(same_colour: bool) -> (image::RgbImage, DepthMap, Intrinsics, Mask) {
-    let (w, h) = (200u32, 150u32);
+/// `scale` multiplies the 200x150 image's size (a phone photo at 20).
+fn table_scene(same_colour: bool, scale: u32) -> (image::RgbImage, DepthMap, Intrinsics, Mask) {
+    let (w, h) = (200 * scale, 150 * scale);
+    let s = scale as f64;
     let k = Intrinsics {
-        fx: 180.0,
-        fy: 180.0,
-        cx: 99.5,
-        cy: 74.5,
+        fx: 180.0 * s,
+        fy: 180.0 * s,
+        cx: 100.0 * s - 0.5,
+        cy: 75.0 * s - 0.5,
         width: w,
         height: h,
     };
@@ -50,10 +52,10 @@ fn table_scene(same_colour: bool) -> (image::RgbImage, DepthMap, Intrinsics, Mas
             let ray = k.back_project(x as f64, y as f64, 1.0);
             let z_table = -0.8 / n.dot(ray);
             // An ellipse of the image raised 6 cm towards the camera, with a flat top.
-            let (ex, ey) = ((x as f64 - 110.0) / 30.0, (y as f64 - 80.0) / 22.0);
+            let (ex, ey) = ((x as f64 / s - 110.0) / 30.0, (y as f64 / s - 80.0) / 22.0);
             let object = ex * ex + ey * ey < 1.0;
             let mut noise = || (rng.next_f64() - 0.5) * 24.0;
-            let table = if (x / 10 + y / 10) % 2 == 0 {
+            let table = if (x / (10 * scale) + y / (10 * scale)) % 2 == 0 {
                 [150.0, 120.0, 90.0]
             } else {
                 [120.0, 100.0, 80.0]
@@ -89,22 +91,47 @@ fn table_scene(same_colour: bool) -> (image::RgbImage, DepthMap, Intrinsics, Mas
 
 #[test]
 fn the_reference_object_is_found_in_depth_even_in_the_tables_colour() {
-    let o = options();
-    for same_colour in [false, true] {
-        let (rgb, depth, k, truth) = table_scene(same_colour);
+    for (same_colour, refine) in [(false, false), (true, false), (false, true), (true, true)] {
+        let o = SegmentOptions {
+            refine_reference: refine,
+            ..options()
+        };
+        let (rgb, depth, k, truth) = table_scene(same_colour, 1);
         let b = boxed("76,55,70,52");
         let seg = segment_reference(&rgb, &depth, &k, b, &Hints::none(), &o).expect("segments");
         let iou = seg.mask.iou(&truth);
         let plane = seg.plane.expect("the table is found");
-        println!("same colour {same_colour}: IoU {iou:.3}, plane {plane:?}");
-        assert!(iou > 0.9, "same colour {same_colour}: IoU {iou}");
+        println!("same colour {same_colour}, refined {refine}: IoU {iou:.3}, plane {plane:?}");
+        assert!(
+            iou > 0.9,
+            "same colour {same_colour}, refined {refine}: IoU {iou}"
+        );
         assert!((plane.offset - 0.8).abs() < 0.01, "{plane:?}");
     }
 }
 
 #[test]
+fn a_phone_sized_photo_is_segmented_on_the_small_grid() {
+    let (rgb, depth, k, truth) = table_scene(false, 20);
+    let (b, o) = (boxed("1520,1100,1400,1040"), options());
+    let t = now_s();
+    let seg = segment_reference(&rgb, &depth, &k, b, &Hints::none(), &o).expect("segments");
+    let reference_s = now_s() - t;
+    let t = now_s();
+    let query = segment_query(&rgb, b, &Hints::none(), &o).expect("segments");
+    let query_s = now_s() - t;
+    let (ri, qi) = (seg.mask.iou(&truth), query.mask.iou(&truth));
+    println!(
+        "4000x3000: reference IoU {ri:.3} in {:.0} ms, query IoU {qi:.3} in {:.0} ms",
+        reference_s * 1e3,
+        query_s * 1e3
+    );
+    assert!(ri > 0.95 && qi > 0.95, "{ri} {qi}");
+}
+
+#[test]
 fn the_query_object_is_cut_out_by_colour() {
-    let (rgb, _, _, truth) = table_scene(false);
+    let (rgb, _, _, truth) = table_scene(false, 1);
     let o = options();
     let seg = segment_query(&rgb, boxed("76,55,70,52"), &Hints::none(), &o).expect("segments");
     let iou = seg.mask.iou(&truth);
@@ -135,7 +162,7 @@ fn the_query_object_is_cut_out_by_colour() {
 
 #[test]
 fn bad_boxes_and_missing_depth_get_messages_that_say_what_to_do() {
-    let (rgb, depth, k, _) = table_scene(false);
+    let (rgb, depth, k, _) = table_scene(false, 1);
     let o = options();
     let err = |b: &str| match b.parse::<BoxPx>() {
         Err(e) => e.to_string(),

@@ -24,6 +24,10 @@ pub(crate) struct SegmentArgs {
     /// Intrinsics of the RGB image, fx,fy,cx,cy in pixels (needed with --depth).
     #[arg(long, value_name = "FX,FY,CX,CY")]
     k: Option<String>,
+    /// With --depth: also refine the depth's mask on colour (for depth coarser than the image, as
+    /// phones give; on LM-O's registered depth it does not help).
+    #[arg(long)]
+    refine: bool,
     /// A mask of pixels that are object (white = include).
     #[arg(long)]
     include: Option<PathBuf>,
@@ -72,7 +76,10 @@ pub(crate) fn run(a: SegmentArgs) -> CliResult {
         exclude: a.exclude.as_deref().map(read_mask).transpose()?,
         prior: None,
     };
-    let opts = SegmentOptions::default();
+    let opts = SegmentOptions {
+        refine_reference: a.refine,
+        ..SegmentOptions::default()
+    };
     let start = now_s();
     let seg = match &a.depth {
         None => segment_query(&rgb, a.bbox, &hints, &opts)?,
@@ -126,7 +133,11 @@ pub(crate) fn run(a: SegmentArgs) -> CliResult {
         name(&a.out),
         mask.count(),
         seg.bbox,
-        if a.depth.is_some() { "reference (depth + colour)" } else { "query (colour)" },
+        match (&a.depth, a.refine) {
+            (None, _) => "query (colour)",
+            (Some(_), false) => "reference (depth)",
+            (Some(_), true) => "reference (depth, refined on colour)",
+        },
     );
     Ok(())
 }

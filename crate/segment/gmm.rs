@@ -61,11 +61,10 @@ impl<const D: usize> Moments<D> {
 
     fn add(&mut self, x: &[f32; D]) {
         self.n += 1.0;
-        for r in 0..D {
-            let xr = x[r] as f64;
-            self.s[r] += xr;
-            for c in 0..=r {
-                self.ss[r][c] += xr * x[c] as f64;
+        for (r, &xr) in x.iter().enumerate() {
+            self.s[r] += xr as f64;
+            for (c, &xc) in x.iter().enumerate().take(r + 1) {
+                self.ss[r][c] += xr as f64 * xc as f64;
             }
         }
     }
@@ -91,6 +90,7 @@ fn cholesky<const D: usize>(m: &[[f64; D]; D]) -> Option<[[f64; D]; D]> {
 }
 
 /// The inverse of a lower triangular matrix with a positive diagonal.
+#[allow(clippy::needless_range_loop)] // matrix indices, as the formula reads
 fn invert_lower<const D: usize>(l: &[[f64; D]; D]) -> [[f64; D]; D] {
     let mut inv = [[0.0; D]; D];
     for i in 0..D {
@@ -234,8 +234,8 @@ pub fn kmeans<const D: usize>(samples: &[[f32; D]], k: usize, steps: usize) -> V
         }
         let mut sums = vec![([0.0f64; D], 0usize); centres.len()];
         for (x, &l) in samples.iter().zip(&labels) {
-            for i in 0..D {
-                sums[l].0[i] += x[i] as f64;
+            for (s, &v) in sums[l].0.iter_mut().zip(x) {
+                *s += v as f64;
             }
             sums[l].1 += 1;
         }

@@ -1,5 +1,5 @@
-//! Object masks from a user's box: the reference (RGB-D) from depth refined on colour, the query (RGB)
-//! by a box-initialised GrabCut. Both take optional hints: include/exclude strokes (definite labels) and
+//! Object masks from a user's box: the reference (RGB-D) from depth (optionally refined on colour), the
+//! query (RGB) by a box-initialised GrabCut. Both take optional hints: include/exclude strokes (definite labels) and
 //! a foreground prior map (for example the similarity of the query's semantic features to the
 //! reference's foreground).
 //!

@@ -59,13 +59,13 @@ fn smallest_eigenvector(mut a: [[f64; 3]; 3]) -> DVec3 {
             let t = if theta == 0.0 { 1.0 } else { t };
             let c = 1.0 / (t * t + 1.0).sqrt();
             let s = t * c;
-            for k in 0..3 {
-                let (akp, akq) = (a[k][p], a[k][q]);
-                a[k][p] = c * akp - s * akq;
-                a[k][q] = s * akp + c * akq;
+            for row in &mut a {
+                let (akp, akq) = (row[p], row[q]);
+                row[p] = c * akp - s * akq;
+                row[q] = s * akp + c * akq;
             }
-            for k in 0..3 {
-                let (apk, aqk) = (a[p][k], a[q][k]);
+            let (row_p, row_q) = (a[p], a[q]);
+            for (k, (apk, aqk)) in row_p.iter().zip(&row_q).enumerate() {
                 a[p][k] = c * apk - s * aqk;
                 a[q][k] = s * apk + c * aqk;
             }
@@ -109,7 +109,7 @@ pub fn ransac(
     if points.len() < 3 {
         return None;
     }
-    let mut rng = SplitMix64::new(0x7461_626c_65);
+    let mut rng = SplitMix64::new(0x0074_6162_6c65);
     let mut pick = || (rng.next_u64() % points.len() as u64) as usize;
     let count = |f: &PlaneFit| {
         points
