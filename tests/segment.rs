@@ -55,7 +55,7 @@ fn table_scene(same_colour: bool, scale: u32) -> (image::RgbImage, DepthMap, Int
             let (ex, ey) = ((x as f64 / s - 110.0) / 30.0, (y as f64 / s - 80.0) / 22.0);
             let object = ex * ex + ey * ey < 1.0;
             let mut noise = || (rng.next_f64() - 0.5) * 24.0;
-            let table = if (x / (10 * scale) + y / (10 * scale)) % 2 == 0 {
+            let table = if (x / (10 * scale) + y / (10 * scale)).is_multiple_of(2) {
                 [150.0, 120.0, 90.0]
             } else {
                 [120.0, 100.0, 80.0]
