@@ -191,7 +191,8 @@ mod tests {
     use super::*;
     use glam::DMat3;
 
-    /// A square plate facing the camera (front side towards -z), 10 cm a side, centred on the origin.
+    /// A square plate facing the camera (its winding is positive in the image), 10 cm a side, centred on
+    /// the origin.
     fn plate() -> Mesh {
         let h = 0.05f32;
         Mesh {
@@ -213,8 +214,8 @@ mod tests {
         }
     }
 
-    fn front_facing(mesh: &Mesh) -> Mesh {
-        // The plate's winding faces +z; turn it to face the camera.
+    fn turned_away(mesh: &Mesh) -> Mesh {
+        // The opposite winding: the camera sees the plate's back.
         let mut m = mesh.clone();
         for t in &mut m.triangles {
             t.swap(1, 2);
@@ -224,13 +225,14 @@ mod tests {
 
     #[test]
     fn a_plate_is_placed_where_the_mask_says_for_both_rules() {
-        let mesh = front_facing(&plate());
+        let mesh = plate();
         let truth = Pose {
             r: DMat3::IDENTITY,
             t: DVec3::new(0.02, -0.01, 0.8),
         };
         let s = Silhouette::of_mesh(&mesh, &k(), &truth).expect("front faces");
-        assert!((s.area - 0.01 * 400.0 * 400.0 / 0.64).abs() < 1e-6, "{s:?}");
+        // 50 x 50 pixels (f32 positions: to 1e-3 of a pixel).
+        assert!((s.area - 0.01 * 400.0 * 400.0 / 0.64).abs() < 1e-3, "{s:?}");
         // The query mask: the plate's pixels at the true pose.
         let mut mask = Mask::new(416, 416);
         for y in 0..416 {
@@ -271,7 +273,7 @@ mod tests {
 
     #[test]
     fn box_and_fixed_scores_the_kept_candidates_at_both_translations() {
-        let mesh = front_facing(&plate());
+        let mesh = plate();
         let truth = DVec3::new(0.01, 0.0, 0.9);
         let s = Silhouette::of_mesh(
             &mesh,
@@ -328,7 +330,7 @@ mod tests {
 
     #[test]
     fn back_faces_have_no_silhouette_and_leave_the_pose_alone() {
-        let mesh = plate();
+        let mesh = turned_away(&plate());
         let pose = Pose {
             r: DMat3::IDENTITY,
             t: DVec3::new(0.0, 0.0, 0.8),
