@@ -111,6 +111,31 @@ fn the_reference_object_is_found_in_depth_even_in_the_tables_colour() {
 }
 
 #[test]
+fn strokes_correct_the_reference() {
+    let (rgb, depth, k, truth) = table_scene(false, 1);
+    let o = options();
+    // An exclude stroke over the right third of the object: it goes, the rest stays.
+    let mut exclude = Mask::new(rgb.width(), rgb.height());
+    for y in 0..rgb.height() {
+        for x in 125..rgb.width() {
+            exclude.set(x, y, true);
+        }
+    }
+    let hints = Hints {
+        exclude: Some(exclude.clone()),
+        ..Hints::none()
+    };
+    let seg =
+        segment_reference(&rgb, &depth, &k, boxed("76,55,70,52"), &hints, &o).expect("segments");
+    let mut kept = truth.clone();
+    for (t, &e) in kept.data.iter_mut().zip(&exclude.data) {
+        *t &= !e;
+    }
+    let iou = seg.mask.iou(&kept);
+    assert!(iou > 0.9, "IoU {iou} with the object left of the stroke");
+}
+
+#[test]
 fn a_phone_sized_photo_is_segmented_on_the_small_grid() {
     let (rgb, depth, k, truth) = table_scene(false, 20);
     let (b, o) = (boxed("1520,1100,1400,1040"), options());

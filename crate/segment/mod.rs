@@ -316,7 +316,9 @@ pub fn segment_query(
 }
 
 /// The reference's mask from RGB-D and a box: the depth segmentation ([`depth`]: supporting plane removed,
-/// the surface nearest the box centre) refined on colour by GrabCut seeded with it, the hints on top.
+/// the surface nearest the box centre with the parts a depth jump split off), cleaned, and with
+/// [`SegmentOptions::refine_reference`] or any hint refined on colour by GrabCut seeded with it (the
+/// strokes as definite labels, the prior in the data term).
 pub fn segment_reference(
     rgb: &image::RgbImage,
     depth_map: &DepthMap,
@@ -337,7 +339,9 @@ pub fn segment_reference(
     let z = p.region.nearest(depth_map);
     let dm = depth::depth_mask(&p.region, &p.in_box, &z, k, &o.depth)?;
     let depth_pixels = dm.mask.iter().filter(|&&v| v).count();
-    let fg = if o.refine_reference {
+    // Strokes and priors are corrections: they need the colour refinement to act.
+    let hinted = p.include.iter().chain(&p.exclude).any(|&v| v) || p.prior.is_some();
+    let fg = if o.refine_reference || hinted {
         let labels = depth::labels(w, h, &dm, &z, &p.in_box, &o.depth);
         let prior = (o.depth.prior_on != 0.5 || o.depth.prior_off != 0.5)
             .then(|| depth::prior(&dm, &z, &o.depth));
