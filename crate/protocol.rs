@@ -14,9 +14,7 @@ use crate::crop::{paper_crops, product_crops, CropError, Crops};
 use crate::features::{FeatureExtractor, SemanticMaps};
 use crate::geometry::{Intrinsics, Pose};
 use crate::mesh::{Mesh, MeshOptions};
-use crate::segment::{
-    segment_query, segment_reference, BoxPx, Hints, SegmentError, SegmentOptions,
-};
+use crate::segment::{segment_frame, BoxPx, Hints, SegmentError, SegmentOptions};
 use crate::Error;
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
@@ -247,10 +245,7 @@ fn segmented(
         }
     };
     let (hints, opts) = (Hints::none(), SegmentOptions::default());
-    let seg = match &frame.depth {
-        Some(d) => segment_reference(&frame.rgb, d, &frame.k, bbox, &hints, &opts),
-        None => segment_query(&frame.rgb, bbox, &hints, &opts),
-    };
+    let seg = segment_frame(frame, bbox, &hints, &opts);
     let box_area = f64::from(bbox.w) * f64::from(bbox.h);
     let (mask, fallback) = match seg {
         // Less than the segmenter's own floor of the box is not a plausible object in a box drawn

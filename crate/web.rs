@@ -11,7 +11,7 @@ use crate::gpu::GpuContext;
 use crate::mesh::MeshOptions;
 use crate::picture::byte;
 use crate::protocol::{Pair, Placement};
-use crate::segment::{segment_query, segment_reference, BoxPx, Hints, SegmentOptions};
+use crate::segment::{segment_frame, BoxPx, Hints, SegmentOptions};
 use crate::solve::estimate::{estimate, Backend};
 use crate::solve::summary::Summary;
 use crate::solve::SearchConfig;
@@ -145,12 +145,7 @@ impl Capture {
             prior: None,
         };
         let o = SegmentOptions::default();
-        let f = &self.frame;
-        let seg = match &f.depth {
-            Some(depth) => segment_reference(&f.rgb, depth, &f.k, bbox, &hints, &o),
-            None => segment_query(&f.rgb, bbox, &hints, &o),
-        }
-        .map_err(js_error)?;
+        let seg = segment_frame(&self.frame, bbox, &hints, &o).map_err(js_error)?;
         self.frame.mask = seg.mask;
         self.segmented = Some(seg.bbox);
         Ok(())

@@ -358,3 +358,17 @@ pub fn segment_reference(
         depth_pixels,
     })
 }
+
+/// The mask of a frame inside a box: from depth refined as configured where the frame has depth (a
+/// reference), by colour alone otherwise (a query).
+pub fn segment_frame(
+    frame: &crate::capture::Frame,
+    bbox: BoxPx,
+    hints: &Hints,
+    o: &SegmentOptions,
+) -> Result<Segmentation, SegmentError> {
+    match &frame.depth {
+        Some(d) => segment_reference(&frame.rgb, d, &frame.k, bbox, hints, o),
+        None => segment_query(&frame.rgb, bbox, hints, o),
+    }
+}
