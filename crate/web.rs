@@ -224,41 +224,6 @@ impl Reference {
         let frame = upload::reference_image(rgb, depth, unit_m, k4(k)?).map_err(js_error)?;
         Ok(Reference(Capture::from_box(frame, bbox, include, exclude)?))
     }
-
-    /// Finds the mask again from another box or other strokes (as [`Reference::with_box`]), without
-    /// decoding the files again. On an error the capture is unchanged.
-    pub fn segment(
-        &mut self,
-        bbox: &str,
-        include: Option<Vec<u8>>,
-        exclude: Option<Vec<u8>>,
-    ) -> Result<(), JsValue> {
-        self.0.segment(bbox, include, exclude)
-    }
-
-    /// The mask, one byte per RGB pixel (255 = object), row-major.
-    pub fn mask(&self) -> Vec<u8> {
-        self.0.mask()
-    }
-
-    /// Width of the RGB image (and the mask).
-    #[wasm_bindgen(getter)]
-    pub fn width(&self) -> u32 {
-        self.0.frame.k.width
-    }
-
-    /// Height of the RGB image (and the mask).
-    #[wasm_bindgen(getter)]
-    pub fn height(&self) -> u32 {
-        self.0.frame.k.height
-    }
-
-    /// The box the segmentation worked in, "x,y,w,h" (the user's, grown to hold the include strokes),
-    /// or undefined for an uploaded mask.
-    #[wasm_bindgen(getter, js_name = segmentedBox)]
-    pub fn segmented_box(&self) -> Option<String> {
-        self.0.segmented_box()
-    }
 }
 
 /// The query capture: RGB, mask (uploaded or found from a box) and K.
@@ -289,41 +254,53 @@ impl Query {
         let frame = upload::query_image(rgb, k4(k)?, "query").map_err(js_error)?;
         Ok(Query(Capture::from_box(frame, bbox, include, exclude)?))
     }
-
-    /// Finds the mask again from another box or other strokes, without decoding the file again. On an
-    /// error the capture is unchanged.
-    pub fn segment(
-        &mut self,
-        bbox: &str,
-        include: Option<Vec<u8>>,
-        exclude: Option<Vec<u8>>,
-    ) -> Result<(), JsValue> {
-        self.0.segment(bbox, include, exclude)
-    }
-
-    /// The mask, one byte per RGB pixel (255 = object), row-major.
-    pub fn mask(&self) -> Vec<u8> {
-        self.0.mask()
-    }
-
-    /// Width of the RGB image (and the mask).
-    #[wasm_bindgen(getter)]
-    pub fn width(&self) -> u32 {
-        self.0.frame.k.width
-    }
-
-    /// Height of the RGB image (and the mask).
-    #[wasm_bindgen(getter)]
-    pub fn height(&self) -> u32 {
-        self.0.frame.k.height
-    }
-
-    /// The box the segmentation worked in, "x,y,w,h", or undefined for an uploaded mask.
-    #[wasm_bindgen(getter, js_name = segmentedBox)]
-    pub fn segmented_box(&self) -> Option<String> {
-        self.0.segmented_box()
-    }
 }
+
+/// What a reference and a query share once decoded: finding the mask again, and showing it.
+macro_rules! capture_methods {
+    ($capture:ident) => {
+        #[wasm_bindgen]
+        impl $capture {
+            /// Finds the mask again from another box or other strokes (as `withBox`), without decoding
+            /// the files again. On an error the capture is unchanged.
+            pub fn segment(
+                &mut self,
+                bbox: &str,
+                include: Option<Vec<u8>>,
+                exclude: Option<Vec<u8>>,
+            ) -> Result<(), JsValue> {
+                self.0.segment(bbox, include, exclude)
+            }
+
+            /// The mask, one byte per RGB pixel (255 = object), row-major.
+            pub fn mask(&self) -> Vec<u8> {
+                self.0.mask()
+            }
+
+            /// Width of the RGB image (and the mask).
+            #[wasm_bindgen(getter)]
+            pub fn width(&self) -> u32 {
+                self.0.frame.k.width
+            }
+
+            /// Height of the RGB image (and the mask).
+            #[wasm_bindgen(getter)]
+            pub fn height(&self) -> u32 {
+                self.0.frame.k.height
+            }
+
+            /// The box the segmentation worked in, "x,y,w,h" (the user's, grown to hold the include
+            /// strokes), or undefined for an uploaded mask.
+            #[wasm_bindgen(getter, js_name = segmentedBox)]
+            pub fn segmented_box(&self) -> Option<String> {
+                self.0.segmented_box()
+            }
+        }
+    };
+}
+
+capture_methods!(Reference);
+capture_methods!(Query);
 
 /// Row-major RGBA bytes of an RGB image (alpha opaque).
 fn rgba_of(img: &Rgb) -> Vec<u8> {
