@@ -279,7 +279,7 @@ impl Report {
             let _ = writeln!(
                 s,
                 "mask IoU from boxes: reference median {:.3}, p10 {:.3}; query median {:.3}, p10 {:.3}; \
-                 {} segmentations found nothing and took the whole box",
+                 {} segmentations found nothing (or under the floor of the box) and took the whole box",
                 m.reference_median, m.reference_p10, m.query_median, m.query_p10, m.box_fallbacks
             );
         }
