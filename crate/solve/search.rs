@@ -174,7 +174,7 @@ pub async fn search<C: Scorer, F: Scorer>(
         _ => all,
     };
     if align.is_some_and(|a| a.keeps_fixed()) {
-        let fixed = at(pool.iter().map(|p| p.r).collect::<Vec<_>>(), t);
+        let fixed = at(pool.iter().map(|p| p.r), t);
         pool.extend(fixed);
     }
     let mut ranked = timed(fine, "full", pool, &mut stages).await?;
