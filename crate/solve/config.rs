@@ -70,6 +70,10 @@ pub struct SearchConfig {
     /// protocol; the paper protocol's GT translation is never moved).
     #[serde(default)]
     pub align: Align,
+    /// How many of the best distinct hypotheses are refined; the lowest refined loss wins (0 and 1: the
+    /// best only).
+    #[serde(default)]
+    pub refine_starts: usize,
 }
 
 impl SearchConfig {
@@ -87,6 +91,7 @@ impl SearchConfig {
             culling: Culling::Paper,
             refine: Some(RefineConfig::default()),
             align: Align::None,
+            refine_starts: 1,
         }
     }
 

@@ -154,10 +154,18 @@ pub async fn estimate(
 ) -> Result<Estimate, Error> {
     let search = estimate_rotation(backend, pair, cfg).await?;
     let t0 = now_s();
-    let refined = match &cfg.refine {
-        Some(r) => Some(refine_rotation(backend, pair, cfg, r, &search.best.pose()).await?),
-        None => None,
-    };
+    let mut refined: Option<Refined> = None;
+    if let Some(r) = &cfg.refine {
+        for h in search.top.iter().take(cfg.refine_starts.max(1)) {
+            let candidate = refine_rotation(backend, pair, cfg, r, &h.pose()).await?;
+            if refined
+                .as_ref()
+                .is_none_or(|best| candidate.loss < best.loss)
+            {
+                refined = Some(candidate);
+            }
+        }
+    }
     Ok(Estimate {
         search,
         refined,
