@@ -8,6 +8,7 @@ use super::render::Device;
 use super::CliResult;
 use clap::Args;
 use refpose::clock::now_s;
+use refpose::eval::metrics::translation_error;
 use refpose::geometry::geodesic_deg;
 use refpose::geometry::rotation::rows;
 use refpose::protocol::Protocol;
@@ -72,6 +73,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
         .collect();
     let t_final = est.pose().t;
     let gt_t = pair.gt_pose().t;
+    let final_error = translation_error(t_final, gt_t);
     let out = json!({
         "pair": {"bop": a.pair.bop, "scene": a.pair.scene, "obj": a.pair.obj, "ref": a.reference, "query": a.query,
                  "depth_dir": a.pair.depth_dir, "protocol": a.pair.protocol, "masks": a.pair.mask_sources().map(|m| format!("{m:?}"))},
@@ -85,7 +87,8 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
         "refine_history": est.refined.as_ref().map(|r| &r.history),
         "mask_iou": pair.mask_iou,
         "translation": {"start": pair.translation.to_array(), "final": t_final.to_array(),
-                        "gt": gt_t.to_array(), "final_error_mm": 1e3 * (t_final - gt_t).length()},
+                        "gt": gt_t.to_array(), "final_error_mm": 1e3 * final_error.0,
+                        "final_error_pct": final_error.1},
         "gt_angle_deg": geodesic_deg(&pair.reference_gt.r, &pair.query_gt.r),
         "top_k": top,
         "semantic": !a.no_semantic,
@@ -113,8 +116,8 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
     if a.pair.protocol == Protocol::Product {
         println!(
             "  translation from the masks: error {:.1} mm, estimated {:.1} mm",
-            1e3 * (pair.translation - gt_t).length(),
-            1e3 * (t_final - gt_t).length()
+            1e3 * translation_error(pair.translation, gt_t).0,
+            1e3 * final_error.0
         );
     }
     if let Some(m) = pair.mask_iou {

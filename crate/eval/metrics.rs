@@ -45,6 +45,12 @@ impl Stats {
     }
 }
 
+/// A translation's error against the truth: metres and percent of the true distance.
+pub fn translation_error(estimate: glam::DVec3, truth: glam::DVec3) -> (f64, f64) {
+    let e = (estimate - truth).length();
+    (e, 100.0 * e / truth.length().max(1e-12))
+}
+
 /// Discrete symmetries of each object (rotations of the model frame), from BOP's `models_info.json`.
 #[derive(Debug, Clone, Default)]
 pub struct Symmetries(BTreeMap<u32, Vec<DMat3>>);

@@ -1,6 +1,6 @@
 //! Runs one pair under a protocol and records its errors and timings.
 
-use super::metrics::Symmetries;
+use super::metrics::{translation_error, Symmetries};
 use super::pairs::PairSpec;
 use super::report::{PairRecord, Seconds, StageErrors, TranslationError};
 use crate::capture::bop::{BopScene, DepthDir};
@@ -9,7 +9,6 @@ use crate::features::FeatureExtractor;
 use crate::geometry::geodesic_deg;
 use crate::mesh::MeshOptions;
 use crate::protocol::{BopPair, Masks, Protocol};
-use crate::solve::align::translation_error;
 use crate::solve::estimate::{estimate, Backend};
 use crate::solve::SearchConfig;
 use crate::Error;

@@ -10,7 +10,7 @@
 use crate::capture::Mask;
 use crate::geometry::{Intrinsics, Pose};
 use crate::mesh::Mesh;
-use glam::{DVec2, DVec3};
+use glam::DVec2;
 use serde::{Deserialize, Serialize};
 
 /// How each candidate's translation is chosen before it is scored.
@@ -180,16 +180,11 @@ impl<'a> Aligner<'a> {
     }
 }
 
-/// A translation's error against the truth: metres and percent of the true distance.
-pub fn translation_error(estimate: DVec3, truth: DVec3) -> (f64, f64) {
-    let e = (estimate - truth).length();
-    (e, 100.0 * e / truth.length().max(1e-12))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glam::DMat3;
+    use crate::eval::metrics::translation_error;
+    use glam::{DMat3, DVec3};
 
     /// A square plate facing the camera (its winding is positive in the image), 10 cm a side, centred on
     /// the origin.
