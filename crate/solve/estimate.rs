@@ -216,18 +216,19 @@ pub async fn estimate_rotation(
     )?;
     // The product protocol's translation is an estimate: each candidate is placed on the query mask
     // (when the config says how) and the distance is searched as well.
-    let (depths, align_mesh): (&[f64], _) = match pair.protocol {
-        Protocol::Paper => (&[], None),
-        Protocol::Product => (
-            &DEPTH_FACTORS,
-            (cfg.align != Align::None)
-                .then(|| pair.mesh_at_stride(ALIGN_STRIDE))
-                .transpose()?,
-        ),
+    let (depths, align): (&[f64], _) = match pair.protocol {
+        Protocol::Paper => (&[], Align::None),
+        Protocol::Product => (&DEPTH_FACTORS, cfg.align),
     };
-    let aligner = align_mesh
+    // The coarse stage's mesh serves when it has the stride the silhouettes need (the fast config's).
+    let reuse = cfg.coarse.is_some_and(|c| c.stride == ALIGN_STRIDE);
+    let own_mesh = (align != Align::None && !reuse)
+        .then(|| pair.mesh_at_stride(ALIGN_STRIDE))
+        .transpose()?;
+    let align_mesh = own_mesh
         .as_ref()
-        .and_then(|m| Aligner::new(cfg.align, m, k, &pair.query.crop2.mask));
+        .or(coarse_inputs.as_ref().map(|c| &c.mesh));
+    let aligner = align_mesh.and_then(|m| Aligner::new(align, m, k, &pair.query.crop2.mask));
     search(
         cfg,
         coarse.as_mut(),
