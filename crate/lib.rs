@@ -25,3 +25,5 @@ pub use error::Error;
 
 #[cfg(target_arch = "wasm32")]
 pub mod web;
+#[cfg(target_arch = "wasm32")]
+pub mod web_phone;

@@ -19,7 +19,8 @@ use glam::{DMat3, DVec3};
 use std::rc::Rc;
 use wasm_bindgen::prelude::*;
 
-fn js_error(e: impl std::fmt::Display) -> JsValue {
+/// An error as JavaScript sees it: its message.
+pub(crate) fn js_error(e: impl std::fmt::Display) -> JsValue {
     JsValue::from_str(&e.to_string())
 }
 
@@ -110,6 +111,8 @@ struct Capture {
 }
 
 impl Capture {
+    /// A frame with its mask as it came (uploaded, or empty until [`Capture::segment`] or
+    /// [`Capture::set_mask`] fills it).
     fn uploaded(frame: Frame) -> Self {
         Self {
             frame,
@@ -148,6 +151,14 @@ impl Capture {
         let seg = segment_frame(&self.frame, bbox, &hints, &o).map_err(js_error)?;
         self.frame.mask = seg.mask;
         self.segmented = Some(seg.bbox);
+        Ok(())
+    }
+
+    /// Gives the frame an uploaded mask (a PNG, white = object) in place of the one it has; on an error
+    /// the frame is unchanged.
+    fn set_mask(&mut self, png: &[u8], name: &str) -> Result<(), JsValue> {
+        upload::set_mask(&mut self.frame, png, name).map_err(js_error)?;
+        self.segmented = None;
         Ok(())
     }
 
@@ -256,9 +267,18 @@ impl Query {
     }
 }
 
-/// What a reference and a query share once decoded: finding the mask again, and showing it.
+/// What a reference and a query share once decoded: finding the mask again or taking an uploaded one,
+/// and showing it; `$name` names the capture in messages.
 macro_rules! capture_methods {
-    ($capture:ident) => {
+    ($capture:ident, $name:literal) => {
+        impl $capture {
+            /// A frame decoded elsewhere (a phone capture's), its mask empty until `segment` or `setMask`
+            /// fills it.
+            pub(crate) fn from_frame(frame: Frame) -> Self {
+                Self(Capture::uploaded(frame))
+            }
+        }
+
         #[wasm_bindgen]
         impl $capture {
             /// Finds the mask again from another box or other strokes (as `withBox`), without decoding
@@ -270,6 +290,13 @@ macro_rules! capture_methods {
                 exclude: Option<Vec<u8>>,
             ) -> Result<(), JsValue> {
                 self.0.segment(bbox, include, exclude)
+            }
+
+            /// Takes an uploaded mask (a PNG aligned with the RGB image, white = object) in place of the
+            /// one the capture has. On an error the capture is unchanged.
+            #[wasm_bindgen(js_name = setMask)]
+            pub fn set_mask(&mut self, png: &[u8]) -> Result<(), JsValue> {
+                self.0.set_mask(png, $name)
             }
 
             /// The mask, one byte per RGB pixel (255 = object), row-major.
@@ -299,8 +326,8 @@ macro_rules! capture_methods {
     };
 }
 
-capture_methods!(Reference);
-capture_methods!(Query);
+capture_methods!(Reference, "reference");
+capture_methods!(Query, "query");
 
 /// Row-major RGBA bytes of an RGB image (alpha opaque).
 fn rgba_of(img: &Rgb) -> Vec<u8> {
