@@ -1,12 +1,14 @@
 // The page: gathers a pair (the bundled sample or the user's files), lets the user draw a box (and
 // include/exclude strokes) on each image, hands them to the worker, which finds the masks, and shows the
-// masks, the worker's progress and the result. All computing happens in worker.js.
+// masks, the worker's progress and the result. All computing happens in worker.js. Phone captures have their
+// own module (phone/page.js), which hands its pairs to choosePair like the other inputs.
+import { onPhoneMessage, setupPhone } from './phone/page.js';
 
 const $ = (id) => document.getElementById(id);
 const SAMPLE = { dir: 'sample/test/000002', obj: 5, reference: 1107, query: 79 };
 
 const state = {
-  pair: null, gt: null, isSample: false, useGpu: false, worker: null, timer: null, busy: false,
+  pair: null, gt: null, gtName: null, isSample: false, useGpu: false, worker: null, timer: null, busy: false,
   sampleMasks: null, // the sample's ground-truth mask PNGs, used when the checkbox asks for them
   params: new URLSearchParams(location.search),
   seq: 0, // ids of mask requests: the worker answers each, the page keeps the latest per image
@@ -104,6 +106,7 @@ async function loadSample() {
     },
     boxes,
     gt: relative,
+    gtName: { long: 'the sample\'s ground truth', short: 'GT' },
     label: `the bundled sample (object ${obj}, reference ${reference}, query ${query}; ` +
       `ground-truth rotation ${geodesicDeg(relative, [[1, 0, 0], [0, 1, 0], [0, 0, 1]]).toFixed(1)}°), ` +
       (gtMasks ? 'with its ground-truth masks' : 'with boxes only (no masks)'),
@@ -152,6 +155,12 @@ function kFrom(prefix, what) {
   return k;
 }
 
+/** The query's own K, or null where none is typed in (the worker approximates it from the photo's EXIF). */
+function queryK() {
+  const typed = ['fx', 'fy', 'cx', 'cy'].some((n) => $(`q-${n}`).value.trim());
+  return typed ? kFrom('q', 'query') : null;
+}
+
 async function optionalFileBytes(id, what) {
   return $(id).files[0] ? fileBytes(id, what) : null;
 }
@@ -172,7 +181,7 @@ async function loadOwn() {
       query: {
         rgb: await fileBytes('q-rgb', 'query RGB image'),
         mask: await optionalFileBytes('q-mask', 'query mask'),
-        k: $('q-same-k').checked ? k : kFrom('q', 'query'),
+        k: $('q-same-k').checked ? k : queryK(),
       },
     },
     boxes: { reference: { box: '', note: '' }, query: { box: '', note: '' } },
@@ -184,11 +193,12 @@ async function loadOwn() {
 async function choosePair(loader) {
   showError(null);
   try {
-    const { pair, gt, label, boxes } = await loader();
+    const { pair, gt, gtName, label, boxes } = await loader();
     // Names this loading of the files: the worker decodes them once and segments them for each box.
     const files = ++state.seq;
     for (const w of WHICH) pair[w].files = files;
-    Object.assign(state, { pair, gt, isSample: loader === loadSample });
+    // gt: the rotation the estimate is scored against, where the pair has one; gtName: {long, short} names it.
+    Object.assign(state, { pair, gt, gtName: gt ? gtName : null, isSample: loader === loadSample });
     if (!state.isSample) state.sampleMasks = null;
     $('editors').hidden = false;
     await Promise.all(WHICH.map((w) => showImage(w, pair[w].rgb, boxes[w])));
@@ -456,6 +466,7 @@ function onMask(m) {
     delete ed.seg.dataset.iou;
   }
   ed.seg.dataset.pixels = String(pixels);
+  if (m.kHow) text += `; K: ${m.kHow}`;
   setSeg(ed, text + '.', 'ok');
 }
 
@@ -487,6 +498,7 @@ function setBusy(busy) {
   }
   $('load-sample').disabled = busy;
   $('load-own').disabled = busy;
+  $('load-phone').disabled = busy;
   $('progress').hidden = !busy;
   clearInterval(state.timer);
   if (busy) {
@@ -523,7 +535,9 @@ function run() {
 
 function onMessage(e) {
   const m = e.data;
-  if (m.type === 'mask' || m.type === 'mask-error') {
+  if (m.type === 'phone-reply' || m.type === 'phone-progress') {
+    onPhoneMessage(m);
+  } else if (m.type === 'mask' || m.type === 'mask-error') {
     onMask(m);
   } else if (m.type === 'progress') {
     $('stage').textContent = m.stage + '…';
@@ -562,11 +576,16 @@ function overlay(query, render) {
   return { ...query, rgba: out };
 }
 
-function showResult({ summary, pictures, mesh, times }) {
+function showResult({ summary, pictures, mesh, times, kHow }) {
   const rot = summary.relative_rotation;
   const err = state.gt ? geodesicDeg(rot.rows, state.gt) : null;
   $('headline').textContent = `Turned ${rot.angle_deg.toFixed(1)}° about (${rot.axis.map((v) => v.toFixed(3)).join(', ')})` +
-    (err === null ? '' : ` — ${err.toFixed(2)}° from the sample's ground truth`);
+    (err === null ? '' : ` — ${err.toFixed(2)}° from ${state.gtName.long}`);
+  $('check').hidden = err === null;
+  $('check').textContent = err === null ? '' : `${state.gtName.long[0].toUpperCase()}${state.gtName.long.slice(1)}: a ` +
+    `${geodesicDeg(state.gt, [[1, 0, 0], [0, 1, 0], [0, 0, 1]]).toFixed(1)}° turn; the estimate is ${err.toFixed(2)}° from it.`;
+  $('k-note').hidden = !kHow;
+  $('k-note').textContent = kHow ? `The query's K is approximate (${kHow}; the principal point at the image centre), so the rotation is less exact than with a calibrated K.` : '';
   $('matrix').innerHTML = rot.rows.map((r) => `<tr>${r.map((v) => `<td>${v.toFixed(4)}</td>`).join('')}</tr>`).join('');
   const stages = summary.stages.map((s) => `${s.stage} ${s.candidates} rotations ${s.seconds.toFixed(2)} s`).join('; ');
   $('details').textContent = `Rotation from the reference camera to the query camera (rows). Loss ${summary.loss.toFixed(4)} ` +
@@ -574,7 +593,7 @@ function showResult({ summary, pictures, mesh, times }) {
     `mesh ${mesh}; ${stages}; refinement ${summary.refine_seconds.toFixed(2)} s. In this tab: ` +
     Object.entries(times).map(([k, v]) => `${k} ${v.toFixed(2)} s`).join(', ') + '.';
   $('topk').innerHTML = summary.top_k.map((h) => {
-    const e = state.gt ? `, ${geodesicDeg(h.relative_rotation.rows, state.gt).toFixed(1)}° from GT` : '';
+    const e = state.gt ? `, ${geodesicDeg(h.relative_rotation.rows, state.gt).toFixed(1)}° from ${state.gtName.short}` : '';
     return `<li>${h.relative_rotation.angle_deg.toFixed(1)}° turn, loss ${h.loss.toFixed(4)}${e}</li>`;
   }).join('');
   const blob = new Blob([JSON.stringify(summary, null, 2)], { type: 'application/json' });
@@ -613,6 +632,7 @@ async function main() {
   $('load-own').onclick = () => choosePair(loadOwn);
   $('run').onclick = run;
   state.editors = { reference: makeEditor('reference', 'ref'), query: makeEditor('query', 'q') };
+  setupPhone({ worker: state.worker, choose: choosePair, busy: () => state.busy });
   $('sample-gt-masks').onchange = () => {
     if (!state.isSample || !state.sampleMasks || state.busy) return;
     const gtMasks = $('sample-gt-masks').checked;

@@ -2,9 +2,24 @@
 // search run here.
 // Messages in, handled one at a time in order:
 //   {type: 'segment', which, id, capture}: builds one capture (its mask uploaded, or found from its box and
-//     strokes) and keeps it for a run with the same id; out: {type: 'mask', ...} or {type: 'mask-error', ...};
-//   {type: 'run', pair, ids, config, semantic, device}: out: progress, then result or error.
-import init, { Extractor, Query, Reference, Session } from './pkg/refpose.js';
+//     strokes) and keeps it for a run with the same id; out: {type: 'mask', ..., kHow} or
+//     {type: 'mask-error', ...} (kHow: how an approximate K was found, or undefined);
+//   {type: 'run', pair, ids, config, semantic, device}: out: progress, then result ({summary, pictures,
+//     mesh, times, kHow}) or error;
+//   {type: 'phone', id, op, args}: a request about the phone capture the worker holds (phone/worker.js);
+//     out: {type: 'phone-progress', id, stage} while it works, then {type: 'phone-reply', id, value} or
+//     {type: 'phone-reply', id, error}. The ops and their values:
+//       open {file} -> {handle, name, info, seconds}: reads the File and opens it (the capture held before
+//         is closed); `handle` names it in the requests after;
+//       frame {handle, n} -> the bytes of frame n's picture (transferred), or null where its colour is only
+//         in the video;
+//       rotation {handle, reference, query} -> the phone's rotation between two frames (rows) or null;
+//       video {handle} -> a Stray export's rgb.mp4 as a Blob, or null.
+// A capture is one of the page's uploads ({rgb, depth?, unit?, mask, k, box, include, exclude, files}; a
+// query's k may be null: its EXIF gives an approximate one) or a frame of the phone capture ({phone:
+// {handle, frame, rgb, minConfidence}, mask, box, include, exclude, files}).
+import init, { Extractor, Query, Reference, Session, approximateK } from './pkg/refpose.js';
+import { answer, frameCapture } from './phone/worker.js';
 
 const ready = init();
 let extractor = null;
@@ -35,16 +50,46 @@ async function loadExtractor() {
   return extractor;
 }
 
-/** One capture from the page's files: an uploaded mask wins over a box. */
-function construct(which, c) {
-  const k = Float64Array.from(c.k);
-  const strokes = (s) => s || undefined; // null is no strokes
-  if (which === 'reference') {
-    return c.mask
-      ? new Reference(c.rgb, c.depth, c.unit, c.mask, k)
-      : Reference.withBox(c.rgb, c.depth, c.unit, c.box, k, strokes(c.include), strokes(c.exclude));
+const strokes = (s) => s || undefined; // null is no strokes
+
+/** K of an upload: the one given, or for a query without one, the approximate K of its EXIF. */
+function kOf(which, c) {
+  if (c.k) return { k: Float64Array.from(c.k), kHow: undefined };
+  const found = which === 'query' ? approximateK(c.rgb) : undefined;
+  if (!found) {
+    throw new Error(`give the ${which} K (fx, fy, cx, cy in pixels)${which === 'query' ? ': its picture has no EXIF focal length to approximate it from' : ''}`);
   }
-  return c.mask ? new Query(c.rgb, c.mask, k) : Query.withBox(c.rgb, c.box, k, strokes(c.include), strokes(c.exclude));
+  const { k, how } = JSON.parse(found);
+  return { k: Float64Array.from(k), kHow: how };
+}
+
+/** A frame of the phone capture with its mask: an uploaded mask wins over a box. */
+function phoneFrame(which, c) {
+  const capture = frameCapture(which, c.phone);
+  try {
+    if (c.mask) capture.setMask(c.mask);
+    else capture.segment(c.box, strokes(c.include), strokes(c.exclude));
+  } catch (err) {
+    capture.free();
+    throw err;
+  }
+  return { capture, kHow: undefined };
+}
+
+/** One capture from the page's files or the phone capture's frames: an uploaded mask wins over a box. */
+function construct(which, c) {
+  if (c.phone) return phoneFrame(which, c);
+  const { k, kHow } = kOf(which, c);
+  const [inc, exc] = [strokes(c.include), strokes(c.exclude)];
+  let capture;
+  if (which === 'reference') {
+    capture = c.mask
+      ? new Reference(c.rgb, c.depth, c.unit, c.mask, k)
+      : Reference.withBox(c.rgb, c.depth, c.unit, c.box, k, inc, exc);
+  } else {
+    capture = c.mask ? new Query(c.rgb, c.mask, k) : Query.withBox(c.rgb, c.box, k, inc, exc);
+  }
+  return { capture, kHow };
 }
 
 /** The capture for request `id`: the one built already, or built now (and kept). A new box or new strokes
@@ -63,9 +108,9 @@ async function capture(which, c, id) {
       Object.assign(b, { id, seconds: seconds() });
       return b;
     }
-    const made = construct(which, c);
+    const { capture: made, kHow } = construct(which, c);
     if (b) b.capture.free();
-    built[which] = { id, capture: made, seconds: seconds(), fromBox: !c.mask, files: c.files };
+    built[which] = { id, capture: made, kHow, seconds: seconds(), fromBox: !c.mask, files: c.files };
     return built[which];
   } catch (err) {
     throw new Error(`${TITLE[which]}: ${messageOf(err)}`);
@@ -79,7 +124,7 @@ async function segment({ which, id, capture: c }) {
     const mask = b.capture.mask();
     postMessage({
       type: 'mask', which, id, width: b.capture.width, height: b.capture.height, mask,
-      box: b.capture.segmentedBox, seconds: b.seconds,
+      box: b.capture.segmentedBox, seconds: b.seconds, kHow: b.kHow,
     }, [mask.buffer]);
   } catch (err) {
     postMessage({ type: 'mask-error', which, id, message: messageOf(err) });
@@ -124,12 +169,14 @@ async function run({ pair, ids, config, semantic, device }) {
     pictures.qSem = picture(session, 'query-semantic', loss);
   }
   session.free();
-  return { summary, pictures, mesh, times };
+  return { summary, pictures, mesh, times, kHow: query.kHow };
 }
 
 async function handle(m) {
   if (m.type === 'segment') {
     await segment(m);
+  } else if (m.type === 'phone') {
+    await answer(m, { ready, messageOf });
   } else if (m.type === 'run') {
     try {
       const out = await run(m);
