@@ -13,10 +13,17 @@
 //   image, malformed), a wrong depth unit and a truncated mask are refused with messages that say what to
 //   fix.
 // - boxes: upload's checks of boxes, strokes and refusals alone (no estimate; seconds).
-// Usage: node tests/e2e/app.mjs [auto|kernels|nogpu|upload|boxes|all]   (screenshots in out/e2e/)
+// - phone: phone captures built here from the sample (captures.mjs): a 300-frame .r3d reaches its thumbnail
+//   strip within OPEN_MS, lazily; broken captures are refused with the library's messages; the sample as a
+//   Stray Scanner zip shows the phone's rotation (= the ground truth), and where its colour is only in a
+//   video the browser cannot decode, the page says so and takes stills instead; the sample as a .r3d, frames picked
+//   from the strip, boxes typed, is estimated within MAX_PHONE_ERROR_DEG of the phone's rotation; then with a
+//   query photo from elsewhere without K, whose K the page approximates from its EXIF and says so.
+// Usage: node tests/e2e/app.mjs [auto|kernels|nogpu|upload|boxes|phone|all]   (screenshots in out/e2e/)
 import { chromium } from 'playwright-core';
 import { mkdir, readFile, writeFile } from 'node:fs/promises';
 import { serve } from '../serve.mjs';
+import { broken, longR3d, queryPhoto, sampleR3d, sampleStray } from './captures.mjs';
 
 const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
 const FLAGS = ['--headless', '--no-sandbox', '--disable-quic', '--no-first-run',
@@ -30,6 +37,10 @@ const MAX_BOX_ERROR_DEG = 5;
 // reference (depth, refined on colour) and 0.853 for the query (GrabCut); the query's bound is the issue's
 // target for the median over the dev pairs.
 const MIN_IOU = { reference: 0.9, query: 0.8 };
+// Opening a 300-frame capture, from choosing the file to the strip's first thumbnails (the issue's bound).
+const OPEN_MS = 2000;
+// The estimate on the sample as a phone capture against the phone's rotation (the issue's bound).
+const MAX_PHONE_ERROR_DEG = 10;
 
 function check(ok, what) {
   if (!ok) throw new Error(`e2e: ${what}`);
@@ -300,6 +311,156 @@ try {
       await browser.close();
     }
   }
+  if (which === 'phone' || which === 'all') await phone(base);
 } finally {
   server.close();
+}
+
+/** Waits for the run's result; a message instead fails the test. */
+async function phoneResult(page) {
+  const done = await Promise.race([
+    page.locator('#result').waitFor({ state: 'visible', timeout: 540_000 }).then(() => 'result'),
+    page.locator('#error').waitFor({ state: 'visible', timeout: 540_000 }).then(() => 'error'),
+  ]);
+  if (done === 'error') throw new Error(`e2e [phone]: the page reports: ${await page.locator('#error').textContent()}`);
+}
+
+/** Chooses a capture in the phone input and waits until it is open or refused: {state, text}. */
+async function openPhone(page, name, bytes) {
+  await page.locator('#phone-status').evaluate((e) => { e.dataset.state = ''; });
+  await page.setInputFiles('#phone-file', { name, mimeType: 'application/octet-stream', buffer: bytes });
+  await page.waitForFunction(() => ['ok', 'error'].includes(document.getElementById('phone-status').dataset.state), null, { timeout: 60_000 });
+  return page.locator('#phone-status').evaluate((e) => ({ state: e.dataset.state, text: e.textContent }));
+}
+
+/** The phone's rotation the page shows for the picked frames (rows), once it has it. */
+async function phoneRotation(page) {
+  await page.waitForFunction(() => document.getElementById('phone-rotation').dataset.rows);
+  return JSON.parse(await page.locator('#phone-rotation').getAttribute('data-rows'));
+}
+
+/** Picks frames by clicking their thumbnails, loads them into the editors and types the object's boxes;
+ * `file` is the capture's file name, `name` the check's. */
+async function usePhoneFrames(page, file, name, boxes) {
+  await page.locator('#phone-strip .thumb[data-n="0"]').click(); // the reference: the radio's first role
+  await page.locator('#phone-strip .thumb[data-n="1"]').click(); // then the query
+  check(await page.inputValue('#phone-ref') === '0' && await page.inputValue('#phone-q') === '1', `[phone] ${name}: frames 0 and 1 picked from the strip`);
+  await page.waitForFunction(() => !document.getElementById('load-phone').disabled);
+  await page.locator('#load-phone').click();
+  await page.waitForFunction((f) => document.getElementById('pair-status').textContent.includes(`frames 0 and 1 of ${f}.`), file, { timeout: 60_000 });
+  for (const [p, box] of [['ref', boxes[0]], ['q', boxes[1]]]) {
+    await page.fill(`#${p}-box`, box);
+    await page.press(`#${p}-box`, 'Enter');
+    const m = await maskDone(page, p);
+    check(m.state === 'ok' && /found from the box/.test(m.text), `[phone] ${name}: the ${p === 'ref' ? 'reference' : 'query'} frame's mask from its box: ${m.text}`);
+  }
+}
+
+async function phone(base) {
+  const browser = await chromium.launch({ executablePath: CHROMIUM, args: FLAGS });
+  try {
+    const page = await browser.newPage();
+    const problems = [];
+    page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
+    page.on('console', (m) => { if (m.type() === 'error') problems.push(`console: ${m.text()}`); });
+    await page.goto(`${base}/?config=fast`);
+    // The sample's masks are found first (the worker does one thing at a time).
+    await presetBoxes(page);
+    await maskDone(page, 'ref');
+    await maskDone(page, 'q');
+    await page.locator('#phone summary').click();
+
+    // Opening a 300-frame capture: timed in the page from the file's choice to the first thumbnail shown.
+    const long = longR3d(300);
+    await page.locator('#phone-file').evaluate((el) => el.addEventListener('change', () => { window.phoneT0 = performance.now(); }, { once: true }));
+    const t0 = Date.now();
+    await page.setInputFiles('#phone-file', { name: 'long.r3d', mimeType: 'application/octet-stream', buffer: long });
+    const openMs = await (await page.waitForFunction(() => {
+      const shown = [...document.querySelectorAll('#phone-strip img')].some((i) => i.complete && i.naturalWidth > 0);
+      return shown && performance.now() - window.phoneT0;
+    }, null, { timeout: 60_000, polling: 10 })).jsonValue();
+    const wallMs = Date.now() - t0;
+    const summary = await page.locator('#phone-summary').textContent();
+    check(/300 frames with depth/.test(summary), `[phone] the 300-frame capture's summary: "${summary}"`);
+    check(openMs < OPEN_MS, `[phone] a 300-frame .r3d (${(long.length / 1e6).toFixed(1)} MB) reaches its thumbnail strip in ${openMs.toFixed(0)} ms < ${OPEN_MS} (${wallMs} ms with the test's file transfer)`);
+    const [thumbs, fetched] = await page.locator('#phone-strip').evaluate((s) => [s.children.length, s.querySelectorAll('img[src]').length]);
+    check(thumbs === 36 && fetched < thumbs, `[phone] the strip holds ${thumbs} evenly spaced frames and fetched only the ${fetched} in view`);
+    await page.locator('#phone-strip').evaluate((s) => { s.scrollLeft = s.scrollWidth; });
+    await page.waitForFunction(() => document.querySelector('#phone-strip .thumb:last-child img[src]'), null, { timeout: 10_000 });
+    check(await page.locator('#phone-strip .thumb:last-child').getAttribute('data-n') === '299', '[phone] scrolling the strip fetches the last frame\'s thumbnail');
+    await mkdir('out/e2e', { recursive: true });
+    await page.screenshot({ path: 'out/e2e/phone-strip.png', fullPage: true });
+
+    for (const b of broken(long)) {
+      const s = await openPhone(page, b.name, b.bytes);
+      check(s.state === 'error' && b.pattern.test(s.text), `[phone] ${b.name} is refused: "${s.text}"`);
+    }
+
+    // The sample as a Stray Scanner zip with exported frames: the phone's rotation is the ground truth, and
+    // the frames' depth (16-bit millimetres at 256x192) segments.
+    const stray = sampleStray();
+    const opened = await openPhone(page, 'stray.zip', stray.bytes);
+    check(opened.state === 'ok' && /a Stray Scanner capture, 2 frames/.test(await page.locator('#phone-summary').textContent()), `[phone] the Stray zip opens: "${opened.text}"`);
+    await usePhoneFrames(page, 'stray.zip', 'Stray', stray.boxes);
+    const strayRows = await phoneRotation(page);
+    const strayOff = angleBetween(strayRows.flat(), stray.rotation.flat());
+    check(strayOff < 0.05, `[phone] Stray: the phone's rotation is the ground truth (${strayOff.toFixed(4)} deg apart)`);
+
+    // Its colour only in an rgb.mp4 this browser cannot decode: the page says so and takes still pictures.
+    const video = sampleStray({ exported: false });
+    check((await openPhone(page, 'stray-video.zip', video.bytes)).state === 'ok', '[phone] a Stray zip without exported frames opens');
+    await page.waitForFunction(() => !document.getElementById('load-phone').disabled);
+    await page.locator('#load-phone').click();
+    await page.waitForFunction(() => document.getElementById('phone-status').dataset.state === 'error', null, { timeout: 60_000 });
+    const refusal = await page.locator('#phone-status').textContent();
+    check(/cannot decode the capture's rgb\.mp4 .*HEVC.*Choose a picture of the frame below/.test(refusal) && await page.locator('#phone-stills').isVisible(),
+      `[phone] an undecodable rgb.mp4 is named and stills are asked for: "${refusal}"`);
+    await page.setInputFiles('#phone-ref-still', { name: '000000.png', mimeType: 'image/png', buffer: video.pictures[0] });
+    await page.setInputFiles('#phone-q-still', { name: '000001.png', mimeType: 'image/png', buffer: video.pictures[1] });
+    await usePhoneFrames(page, 'stray-video.zip', 'Stray with stills', video.boxes);
+
+    // The sample as a .r3d: estimated from boxes, checked against the phone's rotation.
+    const r3d = sampleR3d();
+    check((await openPhone(page, 'sample.r3d', r3d.bytes)).state === 'ok', '[phone] the sample .r3d opens');
+    await usePhoneFrames(page, 'sample.r3d', 'r3d', r3d.boxes);
+    const rows = await phoneRotation(page);
+    const off = angleBetween(rows.flat(), r3d.rotation.flat());
+    check(off < 0.05, `[phone] r3d: the phone's rotation is the ground truth (${off.toFixed(4)} deg apart): "${await page.locator('#phone-rotation').textContent()}"`);
+    await page.locator('#run').click();
+    await phoneResult(page);
+    const headline = await page.locator('#headline').textContent();
+    const checkLine = await page.locator('#check').textContent();
+    console.log(`e2e [phone]: ${headline}`);
+    console.log(`e2e [phone]: ${await page.locator('#details').textContent()}`);
+    await page.screenshot({ path: 'out/e2e/phone.png', fullPage: true });
+    const err = Number(await page.locator('#result').getAttribute('data-error-deg'));
+    check(/from the phone's own rotation \(the built-in check for a static object\)/.test(headline) && /a [0-9.]+° turn; the estimate is [0-9.]+° from it/.test(checkLine),
+      `[phone] the result shows the phone's rotation and the estimate's angle to it: "${checkLine}"`);
+    check(err < MAX_PHONE_ERROR_DEG, `[phone] the estimate is ${err.toFixed(2)} deg from the phone's rotation (< ${MAX_PHONE_ERROR_DEG})`);
+
+    // The query as a photo from elsewhere with no K typed in: the K comes from its EXIF, labelled approximate.
+    const photo = queryPhoto();
+    await page.setInputFiles('#phone-q-rgb', { name: 'query.png', mimeType: 'image/png', buffer: photo.bytes });
+    await page.waitForFunction(() => !document.getElementById('load-phone').disabled);
+    await page.locator('#load-phone').click();
+    await page.waitForFunction(() => document.getElementById('pair-status').textContent.includes('a picture from elsewhere'), null, { timeout: 60_000 });
+    await page.fill('#q-box', r3d.boxes[1]);
+    await page.press('#q-box', 'Enter');
+    const m = await maskDone(page, 'q');
+    const how = `approximate K: EXIF 35 mm equivalent focal length ${photo.mm} mm`;
+    check(m.state === 'ok' && m.text.includes(how), `[phone] a query photo without K gets one from its EXIF: "${m.text}"`);
+    await page.fill('#ref-box', r3d.boxes[0]);
+    await page.press('#ref-box', 'Enter');
+    await maskDone(page, 'ref');
+    await page.locator('#run').click();
+    await phoneResult(page);
+    const note = await page.locator('#k-note').textContent();
+    const photoErr = angleBetween((await page.locator('#matrix td').allTextContents()).map(Number), r3d.rotation.flat());
+    console.log(`e2e [phone]: with the photo's approximate K: ${await page.locator('#headline').textContent()}, ${photoErr.toFixed(2)} deg from the ground truth`);
+    check(await page.locator('#k-note').isVisible() && note.includes(how), `[phone] the result says the query's K is approximate: "${note}"`);
+    check(await page.locator('#check').isHidden(), '[phone] a query from elsewhere has no phone rotation to check against');
+    check(problems.length === 0, `[phone] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
+  } finally {
+    await browser.close();
+  }
 }
