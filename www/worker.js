@@ -23,8 +23,8 @@ import { answer, frameCapture } from './phone/worker.js';
 
 const ready = init();
 let extractor = null;
-/** The latest capture built for each image: {id, capture, seconds, fromBox, files} (capture is a wasm
- * object; id 0 while its mask is not the one of a request). */
+/** The latest capture built for each image: {id, capture, kHow, seconds, fromBox, files} (capture is a
+ * wasm object; id 0 while its mask is not the one of a request; kHow says how an approximate K was found). */
 const built = { reference: null, query: null };
 /** The latest mask request received for each image: earlier ones still queued are skipped. */
 const latest = { reference: 0, query: 0 };
