@@ -19,6 +19,7 @@ pub mod protocol;
 pub mod render;
 pub mod segment;
 pub mod solve;
+pub mod surface_filter;
 pub mod translation;
 
 pub use error::Error;

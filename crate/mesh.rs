@@ -3,6 +3,7 @@
 
 use crate::crop::{Crop, Rgb};
 use crate::geometry::Pose;
+use crate::surface_filter::SurfaceFilter;
 use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
 use thiserror::Error;
 
@@ -16,6 +17,9 @@ pub struct MeshOptions {
     pub stride: u32,
     /// Drop a triangle when an edge's |dz| >= ratio * (75th percentile of all edges' |dz|): 4, or 10 for YCB-V.
     pub edge_ratio: f64,
+    /// Drop masked pixels whose depth stands off the surface around them (sensor depth) first.
+    #[serde(default)]
+    pub surface_filter: Option<SurfaceFilter>,
 }
 
 impl Default for MeshOptions {
@@ -23,6 +27,7 @@ impl Default for MeshOptions {
         Self {
             stride: 1,
             edge_ratio: 4.0,
+            surface_filter: None,
         }
     }
 }
@@ -94,6 +99,10 @@ impl Mesh {
         if opts.stride == 0 {
             return Err(MeshError::ZeroStride);
         }
+        let filtered = opts
+            .surface_filter
+            .map(|f| crate::surface_filter::filtered(depth, &crop.mask, &f));
+        let depth = filtered.as_ref().unwrap_or(depth);
         let mut positions = Vec::new();
         let mut attributes = Vec::new();
         let mut pixels = Vec::new();

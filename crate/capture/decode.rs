@@ -46,9 +46,14 @@ pub fn rgb(bytes: &[u8], name: &str) -> Result<image::RgbImage, CaptureError> {
     Ok(decode(bytes, name)?.to_rgb8())
 }
 
+/// Decodes an 8-bit single-channel image (colour is converted to grey).
+pub fn grey(bytes: &[u8], name: &str) -> Result<image::GrayImage, CaptureError> {
+    Ok(decode(bytes, name)?.to_luma8())
+}
+
 /// Decodes a mask: a pixel is set where its value is > 0.
 pub fn mask(bytes: &[u8], name: &str) -> Result<Mask, CaptureError> {
-    let img = decode(bytes, name)?.to_luma8();
+    let img = grey(bytes, name)?;
     Ok(Mask {
         width: img.width(),
         height: img.height(),

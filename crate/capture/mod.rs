@@ -3,6 +3,11 @@
 pub mod bop;
 pub mod decode;
 pub mod depth;
+pub mod exif;
+pub mod files;
+pub mod phone;
+mod record3d;
+mod stray;
 pub mod upload;
 
 use crate::geometry::Intrinsics;

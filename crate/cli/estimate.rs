@@ -1,8 +1,11 @@
-//! `refpose estimate`: the rotation of a BOP query relative to a BOP reference, under the paper protocol
-//! (GT masks, GT query translation) or the product protocol (masks only), with the error against the GT
-//! relative rotation.
+//! `refpose estimate`: the rotation of a query relative to a reference. A BOP pair (`--bop`) runs under
+//! the paper protocol (GT masks, GT query translation) or the product protocol (masks only) and is
+//! scored against the GT relative rotation; a user's own files (phone captures, plain pictures) run
+//! under the product protocol, checked against the phone's tracking where both frames are of one
+//! capture.
 
 use super::features::ModelArgs;
+use super::file_inputs::{self, FileArgs};
 use super::pair_args::PairArgs;
 use super::render::Device;
 use super::CliResult;
@@ -11,8 +14,8 @@ use refpose::clock::now_s;
 use refpose::eval::metrics::translation_error;
 use refpose::geometry::geodesic_deg;
 use refpose::geometry::rotation::rows;
-use refpose::protocol::Protocol;
-use refpose::solve::estimate::estimate;
+use refpose::protocol::{Pair, Placement, Protocol};
+use refpose::solve::estimate::{estimate, Estimate};
 use refpose::solve::SearchConfig;
 use serde_json::json;
 use std::path::PathBuf;
@@ -21,12 +24,16 @@ use std::path::PathBuf;
 pub(crate) struct EstimateArgs {
     #[command(flatten)]
     pair: PairArgs,
-    /// Reference image id (RGB-D).
+    #[command(flatten)]
+    files: FileArgs,
+    /// The reference (RGB-D): an image id with --bop; otherwise a phone capture's frame, CAPTURE#N
+    /// (a Record3D .r3d, a Stray Scanner folder or zip; the first frame without #N), or an RGB picture
+    /// with --ref-depth and --ref-k.
     #[arg(long = "ref")]
-    reference: u32,
-    /// Query image id (RGB).
+    reference: String,
+    /// The query (RGB): an image id with --bop; otherwise CAPTURE#N or a picture (PNG, JPEG).
     #[arg(long)]
-    query: u32,
+    query: String,
     /// Search configuration: paper (4200 candidates at 360x480), fast (coarse-to-fine) or a JSON
     /// file (the "config" object of a --json result).
     #[arg(long, default_value = "fast")]
@@ -47,13 +54,28 @@ pub(crate) struct EstimateArgs {
     json: Option<PathBuf>,
 }
 
-pub(crate) fn run(a: EstimateArgs) -> CliResult {
-    let mut cfg = SearchConfig::named(&a.config)?.for_protocol(a.pair.protocol);
-    if a.no_refine {
-        cfg.refine = None;
+impl EstimateArgs {
+    fn config(&self, protocol: Protocol) -> Result<SearchConfig, String> {
+        let mut cfg = SearchConfig::named(&self.config)?.for_protocol(protocol);
+        if self.no_refine {
+            cfg.refine = None;
+        }
+        Ok(cfg)
     }
+}
+
+pub(crate) fn run(a: EstimateArgs) -> CliResult {
+    if a.pair.bop.is_none() {
+        return run_files(a);
+    }
+    let id = |s: &str, what: &str| {
+        s.parse::<u32>()
+            .map_err(|_| format!("with --bop, --{what} is an image id, not {s:?}"))
+    };
+    let (reference, query) = (id(&a.reference, "ref")?, id(&a.query, "query")?);
+    let cfg = a.config(a.pair.protocol)?;
     let t0 = now_s();
-    let mut pair = a.pair.load(a.reference, a.query)?;
+    let mut pair = a.pair.load(reference, query)?;
     let prepare = now_s() - t0;
     let t1 = now_s();
     if !a.no_semantic {
@@ -75,7 +97,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
     let gt_t = pair.gt_pose().t;
     let final_error = translation_error(t_final, gt_t);
     let out = json!({
-        "pair": {"bop": a.pair.bop, "scene": a.pair.scene, "obj": a.pair.obj, "ref": a.reference, "query": a.query,
+        "pair": {"bop": a.pair.bop, "scene": a.pair.scene, "obj": a.pair.obj, "ref": reference, "query": query,
                  "depth_dir": a.pair.depth_dir, "protocol": a.pair.protocol, "masks": a.pair.mask_sources().map(|m| format!("{m:?}"))},
         "config": cfg,
         "device": backend.name(),
@@ -96,9 +118,9 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
     });
     println!(
         "object {} {} -> {}: error {:.2} deg (GT rotation {:.1} deg), loss {:.4}, config {}",
-        a.pair.obj,
-        a.reference,
-        a.query,
+        a.pair.obj.unwrap_or_default(),
+        reference,
+        query,
         err(&est.rotation()),
         geodesic_deg(&pair.reference_gt.r, &pair.query_gt.r),
         est.loss(),
@@ -126,30 +148,126 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
             m.reference, m.query
         );
     }
-    let rel = relative(&est.rotation());
+    print_rotation_and_stages(&relative(&est.rotation()), &est, prepare, features, &err);
+    write_json(&a.json, &out)
+}
+
+/// The relative rotation, the top hypotheses (with `error` where it is known) and the stage times.
+fn print_rotation_and_stages(
+    rel: &[[f64; 3]; 3],
+    est: &Estimate,
+    prepare: f64,
+    features: f64,
+    error: &dyn Fn(&glam::DMat3) -> f64,
+) {
     println!(
         "  relative rotation (reference camera -> query camera), rows: {:?}",
         rel.map(|r| r.map(|v| (v * 1e6).round() / 1e6))
     );
-    for (i, h) in result.top.iter().enumerate() {
-        println!(
-            "  top {}: loss {:.4}, error {:.2} deg",
-            i + 1,
-            h.loss,
-            err(&h.rotation)
-        );
+    for (i, h) in est.search.top.iter().enumerate() {
+        let e = error(&h.rotation);
+        print!("  top {}: loss {:.4}", i + 1, h.loss);
+        if e.is_finite() {
+            print!(", error {e:.2} deg");
+        }
+        println!();
     }
     print!("  seconds: prepare {prepare:.2}, features {features:.2}");
-    for s in &result.stages {
+    for s in &est.search.stages {
         print!(
             ", {} {:.2} ({} rotations)",
             s.stage, s.seconds, s.candidates
         );
     }
     println!();
-    if let Some(path) = &a.json {
-        std::fs::write(path, serde_json::to_string_pretty(&out)?)
+}
+
+fn write_json(path: &Option<PathBuf>, out: &serde_json::Value) -> CliResult {
+    if let Some(path) = path {
+        std::fs::write(path, serde_json::to_string_pretty(out)?)
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     }
     Ok(())
+}
+
+/// A user's own files: no ground truth; the phone's tracking is the check where there is one.
+fn run_files(a: EstimateArgs) -> CliResult {
+    if a.pair.protocol == Protocol::Paper && a.pair.masks != refpose::protocol::Masks::Gt {
+        return Err("--masks applies to BOP pairs; give --ref-box/--query-box or masks".into());
+    }
+    let cfg = a.config(Protocol::Product)?;
+    let t0 = now_s();
+    let inputs = file_inputs::load(
+        &a.reference,
+        &a.query,
+        &a.files,
+        [a.pair.ref_box, a.pair.query_box],
+    )?;
+    let opts = a.pair.mesh_options();
+    let mut pair = Pair::prepare(&inputs.reference, &inputs.query, &opts, Placement::Product)?;
+    let prepare = now_s() - t0;
+    let t1 = now_s();
+    if !a.no_semantic {
+        pair = pair.with_semantic(&a.model.load(None)?)?;
+    }
+    let features = now_s() - t1;
+    let ctx = a.device.context()?;
+    let backend = a.device.backend(ctx.as_ref());
+    let est = pollster::block_on(estimate(backend, &pair, &cfg))?;
+    let relative = |r: &glam::DMat3| pair.relative_rotation(r);
+    let phone = inputs.phone_rotation;
+    let vs_phone = |r: &glam::DMat3| phone.map_or(f64::NAN, |p| geodesic_deg(&relative(r), &p));
+    println!(
+        "{} -> {}: loss {:.4}, config {}",
+        inputs.reference.provenance,
+        inputs.query.provenance,
+        est.loss(),
+        cfg.name
+    );
+    if let Some(p) = &phone {
+        println!(
+            "  against the phone's own tracking ({:.1} deg between the frames): {:.2} deg",
+            geodesic_deg(&glam::DMat3::IDENTITY, p),
+            vs_phone(&est.rotation())
+        );
+    }
+    if let Some(how) = &inputs.approximate_k {
+        println!("  the query's K is a guess ({how}): the rotation is approximate too");
+    }
+    // The mesh frame's origin is the object's estimated centre.
+    let t_query = est.pose().t;
+    println!(
+        "  the object's centre in the query camera: {:?} m",
+        t_query.to_array().map(|v| (v * 1e4).round() / 1e4)
+    );
+    print_rotation_and_stages(
+        &rows(&relative(&est.rotation())),
+        &est,
+        prepare,
+        features,
+        &vs_phone,
+    );
+    let top: Vec<_> = est
+        .search
+        .top
+        .iter()
+        .map(|h| json!({"relative_rotation": rows(&relative(&h.rotation)), "loss": h.loss}))
+        .collect();
+    let out = json!({
+        "inputs": {"ref": a.reference, "query": a.query, "reference": inputs.reference.provenance,
+                   "query_provenance": inputs.query.provenance, "query_k": inputs.query.k,
+                   "query_k_approximate": inputs.approximate_k},
+        "config": cfg,
+        "device": backend.name(),
+        "relative_rotation": rows(&relative(&est.rotation())),
+        "translation": t_query.to_array(),
+        "loss": est.loss(),
+        "phone_relative_rotation": phone.map(|p| rows(&p)),
+        "error_vs_phone_deg": phone.map(|_| vs_phone(&est.rotation())),
+        "refine_history": est.refined.as_ref().map(|r| &r.history),
+        "top_k": top,
+        "semantic": !a.no_semantic,
+        "seconds": {"prepare": prepare, "features": features, "stages": est.search.stages, "refine": est.refine_seconds},
+    });
+    write_json(&a.json, &out)
 }

@@ -58,6 +58,10 @@ pub(crate) struct EvalArgs {
     /// Skip the gradient refinement (init only).
     #[arg(long)]
     no_refine: bool,
+    /// Drop the reference's masked depth pixels that stand off the surface around them: off, on, or the
+    /// filter's JSON ({"radius":6,"tolerance":0.02,"passes":2,"fill":8}).
+    #[arg(long, default_value = "off", value_parser = refpose::surface_filter::parse)]
+    surface_filter: ::std::option::Option<refpose::surface_filter::SurfaceFilter>,
     #[command(flatten)]
     model: ModelArgs,
     /// Drop the semantic term of the loss.
@@ -187,7 +191,10 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
     let settings = EvalSettings {
         search: search.clone(),
         depth_dir: a.depth_dir,
-        mesh: MeshOptions::default(),
+        mesh: MeshOptions {
+            surface_filter: a.surface_filter,
+            ..MeshOptions::default()
+        },
         protocol: a.protocol,
         masks: a.masks,
     };

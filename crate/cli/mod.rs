@@ -4,10 +4,12 @@ mod bench_features;
 mod bench_msssim;
 mod bench_refine;
 mod bench_render;
+mod capture_info;
 mod demo;
 mod estimate;
 mod eval;
 mod features;
+mod file_inputs;
 mod msssim;
 mod pair_args;
 mod render;
@@ -36,8 +38,11 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Render a reference mesh at another image's ground-truth pose, beside that image's crop.
     Render(render::RenderArgs),
-    /// Estimate the rotation of a BOP query relative to a BOP reference (paper or product protocol).
+    /// Estimate the rotation of a query relative to a reference: a BOP pair (paper or product
+    /// protocol), phone captures' frames or plain pictures.
     Estimate(estimate::EstimateArgs),
+    /// What a phone capture (Record3D .r3d, Stray Scanner folder or zip) holds: frames, K, depth.
+    CaptureInfo(capture_info::CaptureInfoArgs),
     /// Evaluate on BOP pairs under the paper or product protocol: table, JSON, CSV.
     Eval(eval::EvalArgs),
     /// Join the JSON reports of `eval --shard` runs.
@@ -75,6 +80,7 @@ pub(crate) fn run(cli: Cli) -> CliResult {
         Command::Demo(a) => demo::run(a),
         Command::Render(a) => render::run(a),
         Command::Estimate(a) => estimate::run(a),
+        Command::CaptureInfo(a) => capture_info::run(a),
         Command::Eval(a) => eval::run(a),
         Command::EvalMerge(a) => eval::merge(a),
         Command::Features(a) => features::run(a),

@@ -5,20 +5,22 @@ use refpose::capture::bop::{BopScene, DepthDir};
 use refpose::mesh::MeshOptions;
 use refpose::protocol::{BopPair, MaskFrom, Masks, Protocol};
 use refpose::segment::BoxPx;
+use refpose::surface_filter::SurfaceFilter;
 use std::path::PathBuf;
 
 /// Where a pair comes from.
 #[derive(Args, Debug, Clone)]
 pub(crate) struct PairArgs {
-    /// BOP dataset folder (holding test/NNNNNN) or a scene folder.
+    /// BOP dataset folder (holding test/NNNNNN) or a scene folder; without it, `estimate` reads plain
+    /// files and phone captures.
     #[arg(long)]
-    pub(crate) bop: PathBuf,
+    pub(crate) bop: Option<PathBuf>,
     /// Scene id.
     #[arg(long, default_value_t = 2)]
     pub(crate) scene: u32,
-    /// Object id.
+    /// Object id (with --bop).
     #[arg(long)]
-    pub(crate) obj: u32,
+    pub(crate) obj: Option<u32>,
     /// Depth folder of the reference: depth (sensor) or depth_render (rendered from the models).
     #[arg(long, default_value = "depth")]
     pub(crate) depth_dir: DepthDir,
@@ -28,6 +30,10 @@ pub(crate) struct PairArgs {
     /// Long-edge filter ratio (4; 10 for YCB-V).
     #[arg(long, default_value_t = 4.0)]
     pub(crate) edge_ratio: f64,
+    /// Drop the reference's masked depth pixels that stand off the surface around them: off, on, or the
+    /// filter's JSON ({"radius":6,"tolerance":0.02,"passes":2,"fill":8}).
+    #[arg(long, default_value = "off", value_parser = refpose::surface_filter::parse)]
+    pub(crate) surface_filter: ::std::option::Option<SurfaceFilter>,
     /// paper (GT masks and translation, the mesh in the model frame) or product (masks only: the mesh in
     /// the reference camera frame, the translation estimated from the masks).
     #[arg(long, default_value = "paper")]
@@ -53,20 +59,28 @@ impl PairArgs {
         ]
     }
 
-    /// Opens the scene and prepares the pair `reference` -> `query` under the chosen protocol.
-    pub(crate) fn load(&self, reference: u32, query: u32) -> Result<BopPair, refpose::Error> {
-        let scene = BopScene::open(&self.bop, self.scene)?;
-        let opts = MeshOptions {
+    /// How the reference's mesh is built.
+    pub(crate) fn mesh_options(&self) -> MeshOptions {
+        MeshOptions {
             stride: self.stride,
             edge_ratio: self.edge_ratio,
-        };
+            surface_filter: self.surface_filter,
+        }
+    }
+
+    /// Opens the scene and prepares the pair `reference` -> `query` under the chosen protocol.
+    pub(crate) fn load(&self, reference: u32, query: u32) -> Result<BopPair, refpose::Error> {
+        let need = |what: &str| refpose::Error::Config(format!("a BOP pair needs {what}"));
+        let bop = self.bop.as_ref().ok_or_else(|| need("--bop DIR"))?;
+        let obj = self.obj.ok_or_else(|| need("--obj ID"))?;
+        let scene = BopScene::open(bop, self.scene)?;
         BopPair::load(
             &scene,
             reference,
             query,
-            self.obj,
+            obj,
             self.depth_dir,
-            &opts,
+            &self.mesh_options(),
             self.protocol,
             self.mask_sources(),
         )

@@ -28,12 +28,13 @@ impl SampleArgs {
     /// Loads the pair under the paper protocol with a mesh of the given pixel stride.
     pub(crate) fn load(&self, stride: u32) -> Result<BopPair, refpose::Error> {
         PairArgs {
-            bop: self.bop.clone(),
+            bop: Some(self.bop.clone()),
             scene: 2,
-            obj: SAMPLE_OBJECT,
+            obj: Some(SAMPLE_OBJECT),
             depth_dir: DepthDir::DepthRender,
             stride,
             edge_ratio: 4.0,
+            surface_filter: None,
             protocol: refpose::protocol::Protocol::Paper,
             masks: refpose::protocol::Masks::Gt,
             ref_box: None,

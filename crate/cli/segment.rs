@@ -1,5 +1,6 @@
 //! `refpose segment`: an object mask from a box, from RGB alone (a query) or RGB-D (a reference).
 
+use super::file_inputs::parse_k;
 use super::CliResult;
 use clap::Args;
 use refpose::capture::{decode, depth, upload, Mask};
@@ -42,16 +43,6 @@ pub(crate) struct SegmentArgs {
     overlay: Option<PathBuf>,
 }
 
-fn parse_k(s: &str) -> Result<[f64; 4], String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|p| p.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("--k {s:?} is not four numbers: give fx,fy,cx,cy in pixels"))?;
-    <[f64; 4]>::try_from(v)
-        .map_err(|v| format!("--k {s:?} has {} numbers: give fx,fy,cx,cy", v.len()))
-}
-
 fn read_mask(path: &Path) -> Result<Mask, refpose::Error> {
     Ok(decode::mask(
         &decode::read_file(path)?,
@@ -87,7 +78,7 @@ pub(crate) fn run(a: SegmentArgs) -> CliResult {
             let k = a.k.as_deref().ok_or(
                 "--depth needs --k fx,fy,cx,cy (the RGB image's intrinsics) to find the supporting plane",
             )?;
-            let k = upload::intrinsics(parse_k(k)?, w, h)?;
+            let k = upload::intrinsics(parse_k(k, "--k")?, w, h)?;
             if !(a.depth_scale.is_finite() && a.depth_scale > 0.0) {
                 return Err(format!(
                     "--depth-scale {} is not positive: give metres per raw value (0.001 for millimetres)",
