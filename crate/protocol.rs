@@ -182,10 +182,16 @@ impl Pair {
 
     /// Computes the semantic maps and puts the reference's into the mesh's spare channels.
     pub fn with_semantic(mut self, extractor: &FeatureExtractor) -> Result<Self, Error> {
+        self.add_semantic(extractor)?;
+        Ok(self)
+    }
+
+    /// [`Pair::with_semantic`] in place.
+    pub fn add_semantic(&mut self, extractor: &FeatureExtractor) -> Result<(), Error> {
         let maps = SemanticMaps::compute(extractor, &self.reference.crop1, &self.query)?;
         self.mesh.set_semantic(&maps.reference);
         self.semantic = Some(maps);
-        Ok(self)
+        Ok(())
     }
 
     /// The reference mesh rebuilt with another pixel stride (same filter, same frame, same attributes).

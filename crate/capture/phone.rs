@@ -77,6 +77,7 @@ pub struct PhoneCapture {
     files: Box<dyn Files>,
     layout: Layout,
     info: CaptureInfo,
+    k: Intrinsics,
     /// Camera to world, OpenCV camera axes (x right, y down, z forward), per frame number.
     poses: BTreeMap<u32, Pose>,
     /// Depth filtering.
@@ -130,6 +131,7 @@ impl PhoneCapture {
             files,
             layout: parsed.layout,
             info,
+            k,
             poses: parsed.poses,
             depth_options: DepthOptions::default(),
         })
@@ -251,16 +253,7 @@ impl PhoneCapture {
 
     /// The capture's K (for the RGB size it states).
     pub fn intrinsics(&self) -> Intrinsics {
-        let [fx, fy, cx, cy] = self.info.k;
-        let (width, height) = self.info.rgb_size;
-        Intrinsics {
-            fx,
-            fy,
-            cx,
-            cy,
-            width,
-            height,
-        }
+        self.k
     }
 
     /// The phone's camera pose of frame `n` (camera to world, OpenCV axes), where it has one.
@@ -323,6 +316,29 @@ pub(crate) fn pose_of(q: [f64; 4], t: [f64; 3], flip: bool, what: &str) -> Resul
         r: DMat3::from_quat(quat.normalize()) * axes,
         t: DVec3::from_array(t),
     })
+}
+
+/// Zeroes the depth whose confidence (one value per depth pixel) is below `min`.
+pub(crate) fn drop_unconfident(
+    map: &mut DepthMap,
+    confidence: &[u8],
+    min: u8,
+    what: &str,
+) -> Result<(), CaptureError> {
+    if confidence.len() != map.data.len() {
+        return Err(CaptureError::Invalid(format!(
+            "{what} holds {} values for a {}x{} depth map; the capture is damaged",
+            confidence.len(),
+            map.width,
+            map.height
+        )));
+    }
+    for (z, &c) in map.data.iter_mut().zip(confidence) {
+        if c < min {
+            *z = 0.0;
+        }
+    }
+    Ok(())
 }
 
 /// K from a capture's numbers, checked as any user's K is.

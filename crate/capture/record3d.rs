@@ -196,17 +196,7 @@ impl Layout {
             let what = format!("{}: {conf_name}", files.describe());
             let packed = files.read(&conf_name, MAX_PACKED_BYTES)?;
             let conf = lzfse(&packed, MAX_DEPTH_PIXELS, &what)?;
-            if conf.len() != map.data.len() {
-                return Err(CaptureError::Invalid(format!(
-                    "{what} holds {} values for a {w}x{h} depth map; the capture is damaged",
-                    conf.len()
-                )));
-            }
-            for (z, &c) in map.data.iter_mut().zip(&conf) {
-                if c < min_confidence {
-                    *z = 0.0;
-                }
-            }
+            phone::drop_unconfident(&mut map, &conf, min_confidence, &what)?;
         }
         Ok(map)
     }

@@ -161,20 +161,7 @@ impl Layout {
         if min_confidence > 0 && files.names().contains(&conf_name) {
             let what = format!("{}: {conf_name}", files.describe());
             let conf = decode::grey(&files.read(&conf_name, MAX_PICTURE_BYTES)?, &what)?;
-            if (conf.width(), conf.height()) != (map.width, map.height) {
-                return Err(CaptureError::Invalid(format!(
-                    "{what} is {}x{} but the depth is {}x{}; the capture is damaged",
-                    conf.width(),
-                    conf.height(),
-                    map.width,
-                    map.height
-                )));
-            }
-            for (z, &c) in map.data.iter_mut().zip(conf.as_raw()) {
-                if c < min_confidence {
-                    *z = 0.0;
-                }
-            }
+            phone::drop_unconfident(&mut map, conf.as_raw(), min_confidence, &what)?;
         }
         Ok(map)
     }

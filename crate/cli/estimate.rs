@@ -77,14 +77,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
     let t0 = now_s();
     let mut pair = a.pair.load(reference, query)?;
     let prepare = now_s() - t0;
-    let t1 = now_s();
-    if !a.no_semantic {
-        pair = pair.with_semantic(&a.model.load(None)?)?;
-    }
-    let features = now_s() - t1;
-    let ctx = a.device.context()?;
-    let backend = a.device.backend(ctx.as_ref());
-    let est = pollster::block_on(estimate(backend, &pair, &cfg))?;
+    let (est, features, device) = solve(&a, &mut pair.pair, &cfg)?;
     let result = &est.search;
     let relative = |r: &glam::DMat3| rows(&pair.relative_rotation(r));
     let err = |r: &glam::DMat3| geodesic_deg(&pair.query_rotation(r), &pair.query_gt.r);
@@ -100,7 +93,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
         "pair": {"bop": a.pair.bop, "scene": a.pair.scene, "obj": a.pair.obj, "ref": reference, "query": query,
                  "depth_dir": a.pair.depth_dir, "protocol": a.pair.protocol, "masks": a.pair.mask_sources().map(|m| format!("{m:?}"))},
         "config": cfg,
-        "device": backend.name(),
+        "device": device,
         "relative_rotation": relative(&est.rotation()),
         "loss": est.loss(),
         "error_deg": err(&est.rotation()),
@@ -152,6 +145,24 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
     write_json(&a.json, &out)
 }
 
+/// The semantic maps (unless --no-semantic), then the estimate; with the features' seconds and the
+/// device that ran it.
+fn solve(
+    a: &EstimateArgs,
+    pair: &mut Pair,
+    cfg: &SearchConfig,
+) -> Result<(Estimate, f64, String), Box<dyn std::error::Error>> {
+    let t = now_s();
+    if !a.no_semantic {
+        pair.add_semantic(&a.model.load(None)?)?;
+    }
+    let features = now_s() - t;
+    let ctx = a.device.context()?;
+    let backend = a.device.backend(ctx.as_ref());
+    let est = pollster::block_on(estimate(backend, pair, cfg))?;
+    Ok((est, features, backend.name()))
+}
+
 /// The relative rotation, the top hypotheses (with `error` where it is known) and the stage times.
 fn print_rotation_and_stages(
     rel: &[[f64; 3]; 3],
@@ -192,8 +203,11 @@ fn write_json(path: &Option<PathBuf>, out: &serde_json::Value) -> CliResult {
 
 /// A user's own files: no ground truth; the phone's tracking is the check where there is one.
 fn run_files(a: EstimateArgs) -> CliResult {
-    if a.pair.protocol == Protocol::Paper && a.pair.masks != refpose::protocol::Masks::Gt {
-        return Err("--masks applies to BOP pairs; give --ref-box/--query-box or masks".into());
+    if a.pair.masks != refpose::protocol::Masks::Gt {
+        return Err(
+            "--masks applies to BOP pairs: give --ref-box/--query-box or --ref-mask/--query-mask"
+                .into(),
+        );
     }
     let cfg = a.config(Protocol::Product)?;
     let t0 = now_s();
@@ -206,14 +220,7 @@ fn run_files(a: EstimateArgs) -> CliResult {
     let opts = a.pair.mesh_options();
     let mut pair = Pair::prepare(&inputs.reference, &inputs.query, &opts, Placement::Product)?;
     let prepare = now_s() - t0;
-    let t1 = now_s();
-    if !a.no_semantic {
-        pair = pair.with_semantic(&a.model.load(None)?)?;
-    }
-    let features = now_s() - t1;
-    let ctx = a.device.context()?;
-    let backend = a.device.backend(ctx.as_ref());
-    let est = pollster::block_on(estimate(backend, &pair, &cfg))?;
+    let (est, features, device) = solve(&a, &mut pair, &cfg)?;
     let relative = |r: &glam::DMat3| pair.relative_rotation(r);
     let phone = inputs.phone_rotation;
     let vs_phone = |r: &glam::DMat3| phone.map_or(f64::NAN, |p| geodesic_deg(&relative(r), &p));
@@ -258,7 +265,7 @@ fn run_files(a: EstimateArgs) -> CliResult {
                    "query_provenance": inputs.query.provenance, "query_k": inputs.query.k,
                    "query_k_approximate": inputs.approximate_k},
         "config": cfg,
-        "device": backend.name(),
+        "device": device,
         "relative_rotation": rows(&relative(&est.rotation())),
         "translation": t_query.to_array(),
         "loss": est.loss(),
