@@ -3,6 +3,7 @@
 //!
 //! The modules follow the data: capture -> crops/features/mesh -> render -> loss -> search/refine -> report.
 
+pub mod bundle;
 pub mod capture;
 pub mod clock;
 pub mod cpu;

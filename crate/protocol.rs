@@ -86,7 +86,8 @@ impl Masks {
 }
 
 /// Where the mesh and the query translation come from.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Placement {
     /// The paper protocol's oracle: the reference GT pose moves the mesh into the model frame, and the
     /// query's GT translation is used as is.
@@ -289,6 +290,10 @@ pub struct BopPair {
     pub query_gt: Pose,
     /// How well the masks made from boxes match the GT visible masks (None with GT masks).
     pub mask_iou: Option<MaskIou>,
+    /// The reference and the query as the pair was prepared from them (for a reproduction bundle).
+    pub frames: [Frame; 2],
+    /// How the pair was placed.
+    pub placement: Placement,
 }
 
 impl std::ops::Deref for BopPair {
@@ -337,6 +342,8 @@ impl BopPair {
             reference_gt: r.gt,
             query_gt: q.gt,
             mask_iou,
+            frames: [r.frame, q.frame],
+            placement,
         })
     }
 

@@ -301,6 +301,7 @@ fn the_sample_as_phone_captures_estimates_like_bop() {
     as_stray(&[&r, &q], &dir);
     let mut stray = PhoneCapture::open_path(&dir).expect("opens");
     assert!(stray.info().rgb_in_capture);
+    assert_eq!(stray.info().depth_size, Some(PHONE_DEPTH));
     let off = geodesic_deg(&stray.relative_rotation(0, 1).expect("poses"), &gt);
     assert!(
         off < 1e-4,

@@ -33,6 +33,19 @@ fn decode(bytes: &[u8], name: &str) -> Result<DynamicImage, CaptureError> {
     Ok(img)
 }
 
+/// The size of an encoded picture, from its header alone.
+pub fn dimensions(bytes: &[u8], name: &str) -> Result<(u32, u32), CaptureError> {
+    let bad = |e: ImageError| CaptureError::Image {
+        path: name.into(),
+        reason: e.to_string(),
+    };
+    ImageReader::new(Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| bad(ImageError::IoError(e)))?
+        .into_dimensions()
+        .map_err(bad)
+}
+
 /// Reads a whole file, naming it in the error.
 pub fn read_file(path: &std::path::Path) -> Result<Vec<u8>, CaptureError> {
     std::fs::read(path).map_err(|source| CaptureError::Io {

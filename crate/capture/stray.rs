@@ -128,11 +128,23 @@ pub(crate) fn parse(files: &mut dyn Files) -> Result<Parsed, CaptureError> {
     let rgb_in_capture = frames
         .first()
         .is_some_and(|&n| layout.rgb_name(n, files.names()).is_some());
+    // The depth size from the first depth map's header (the app writes them all alike).
+    let depth_size = match frames.first() {
+        Some(&n) => {
+            let name = layout.depth_name(n);
+            let what = format!("{}: {name}", files.describe());
+            Some(decode::dimensions(
+                &files.read(&name, MAX_PICTURE_BYTES)?,
+                &what,
+            )?)
+        }
+        None => None,
+    };
     Ok(Parsed {
         layout: phone::Layout::Stray(layout),
         frames,
         k,
-        depth_size: None,
+        depth_size,
         poses,
         rgb_in_capture,
     })
@@ -147,6 +159,10 @@ impl Layout {
             .find(|name| names.contains(name))
     }
 
+    fn depth_name(&self, n: u32) -> String {
+        format!("{}depth/{n:06}.png", self.prefix)
+    }
+
     /// Frame `n`'s depth (millimetres to metres), confidence below `min_confidence` dropped.
     pub(crate) fn depth(
         &self,
@@ -154,7 +170,7 @@ impl Layout {
         n: u32,
         min_confidence: u8,
     ) -> Result<DepthMap, CaptureError> {
-        let name = format!("{}depth/{n:06}.png", self.prefix);
+        let name = self.depth_name(n);
         let what = format!("{}: {name}", files.describe());
         let mut map = decode::depth_u16(&files.read(&name, MAX_PICTURE_BYTES)?, &what, 0.001)?;
         let conf_name = format!("{}confidence/{n:06}.png", self.prefix);

@@ -10,6 +10,8 @@ use super::pair_args::PairArgs;
 use super::render::Device;
 use super::CliResult;
 use clap::Args;
+use refpose::bundle::{Bundle, RecordedResult};
+use refpose::capture::Frame;
 use refpose::clock::now_s;
 use refpose::eval::metrics::translation_error;
 use refpose::geometry::geodesic_deg;
@@ -52,9 +54,42 @@ pub(crate) struct EstimateArgs {
     /// Also write the full result as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Also write a reproduction bundle (a ZIP of the inputs as used, the settings and the result) that
+    /// `refpose reproduce` reruns.
+    #[arg(long)]
+    bundle_out: Option<PathBuf>,
 }
 
 impl EstimateArgs {
+    /// Writes the run's reproduction bundle where --bundle-out asks for one.
+    fn write_bundle(
+        &self,
+        frames: [&Frame; 2],
+        placement: Placement,
+        pair: &Pair,
+        run: (&Estimate, &SearchConfig, &str),
+    ) -> CliResult {
+        let Some(path) = &self.bundle_out else {
+            return Ok(());
+        };
+        let (est, cfg, device) = run;
+        let model = (!self.no_semantic).then(|| self.model.model.display().to_string());
+        let bundle = Bundle::new(
+            frames[0],
+            frames[1],
+            placement,
+            pair.mesh_options,
+            cfg,
+            device,
+            model,
+            RecordedResult::of(pair, est),
+        );
+        std::fs::write(path, bundle.to_zip()?)
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        println!("  reproduction bundle: {}", path.display());
+        Ok(())
+    }
+
     fn config(&self, protocol: Protocol) -> Result<SearchConfig, String> {
         let mut cfg = SearchConfig::named(&self.config)?.for_protocol(protocol);
         if self.no_refine {
@@ -142,6 +177,8 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
         );
     }
     print_rotation_and_stages(&relative(&est.rotation()), &est, prepare, features, &err);
+    let [r, q] = &pair.frames;
+    a.write_bundle([r, q], pair.placement, &pair, (&est, &cfg, &device))?;
     write_json(&a.json, &out)
 }
 
@@ -276,5 +313,7 @@ fn run_files(a: EstimateArgs) -> CliResult {
         "semantic": !a.no_semantic,
         "seconds": {"prepare": prepare, "features": features, "stages": est.search.stages, "refine": est.refine_seconds},
     });
+    let frames = [&inputs.reference, &inputs.query];
+    a.write_bundle(frames, Placement::Product, &pair, (&est, &cfg, &device))?;
     write_json(&a.json, &out)
 }

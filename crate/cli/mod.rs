@@ -13,6 +13,7 @@ mod file_inputs;
 mod msssim;
 mod pair_args;
 mod render;
+mod reproduce;
 mod sample;
 mod segment;
 
@@ -41,6 +42,8 @@ enum Command {
     /// Estimate the rotation of a query relative to a reference: a BOP pair (paper or product
     /// protocol), phone captures' frames or plain pictures.
     Estimate(estimate::EstimateArgs),
+    /// Rerun a reproduction bundle (`estimate --bundle-out`) and check its recorded result.
+    Reproduce(reproduce::ReproduceArgs),
     /// What a phone capture (Record3D .r3d, Stray Scanner folder or zip) holds: frames, K, depth.
     CaptureInfo(capture_info::CaptureInfoArgs),
     /// Evaluate on BOP pairs under the paper or product protocol: table, JSON, CSV.
@@ -81,6 +84,7 @@ pub(crate) fn run(cli: Cli) -> CliResult {
         Command::Render(a) => render::run(a),
         Command::Estimate(a) => estimate::run(a),
         Command::CaptureInfo(a) => capture_info::run(a),
+        Command::Reproduce(a) => reproduce::run(a),
         Command::Eval(a) => eval::run(a),
         Command::EvalMerge(a) => eval::merge(a),
         Command::Features(a) => features::run(a),

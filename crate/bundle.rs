@@ -1,0 +1,340 @@
+//! Reproduction bundles: one ZIP holding a run's inputs as the estimate used them (both frames decoded:
+//! RGB, the reference's depth in metres, the masks, K), how the pair was placed, the mesh options, the
+//! configuration, the backend, the refpose version and the result. Rerunning it needs nothing else, and
+//! a result that does not come out again (an edited result, a changed input) is reported as such.
+
+use crate::capture::files::{Archive, Files};
+use crate::capture::{decode, CaptureError, DepthMap, Frame};
+use crate::geometry::rotation::rows;
+use crate::geometry::{geodesic_deg, Intrinsics, Pose};
+use crate::mesh::MeshOptions;
+use crate::protocol::{Pair, Placement};
+use crate::solve::estimate::Estimate;
+use crate::solve::SearchConfig;
+use glam::DMat3;
+use serde::{Deserialize, Serialize};
+use std::io::{Cursor, Write};
+
+/// The bundle format this build writes and reads.
+pub const FORMAT: u32 = 1;
+/// The manifest's name inside the ZIP.
+const MANIFEST: &str = "refpose-bundle.json";
+/// Largest manifest read (a configuration and a result are a few kB).
+const MAX_MANIFEST_BYTES: u64 = 1 << 20;
+/// Largest picture or depth entry read.
+const MAX_ENTRY_BYTES: u64 = 256 << 20;
+
+/// Another backend's rotation may differ from the recorded one by this much (degrees) and still count
+/// as reproduced (the same backend must give the identical rotation).
+pub const CROSS_BACKEND_DEG: f64 = 1.0;
+/// ... and its loss by this fraction of the recorded loss.
+pub const CROSS_BACKEND_LOSS: f64 = 0.02;
+
+/// What a frame's files do not say.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FrameRecord {
+    /// Intrinsics of the RGB image.
+    pub k: Intrinsics,
+    /// Where the frame came from (as the run described it).
+    pub provenance: String,
+    /// Whether the frame has depth (`*_depth.f32`: float32 little-endian metres, row-major).
+    pub depth: bool,
+}
+
+/// One reported hypothesis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RecordedHypothesis {
+    /// Relative rotation (reference camera -> query camera), rows.
+    pub relative_rotation: [[f64; 3]; 3],
+    /// Its loss.
+    pub loss: f32,
+}
+
+/// A run's result as a bundle records it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RecordedResult {
+    /// The final relative rotation (reference camera -> query camera), rows.
+    pub relative_rotation: [[f64; 3]; 3],
+    /// The mesh's final pose in the query camera.
+    pub pose: Pose,
+    /// The final loss.
+    pub loss: f32,
+    /// The search's distinct hypotheses, best first.
+    pub top: Vec<RecordedHypothesis>,
+}
+
+impl RecordedResult {
+    /// The result of `est` on `pair`.
+    pub fn of(pair: &Pair, est: &Estimate) -> Self {
+        let relative = |r: &DMat3| rows(&pair.relative_rotation(r));
+        Self {
+            relative_rotation: relative(&est.rotation()),
+            pose: est.pose(),
+            loss: est.loss(),
+            top: est
+                .search
+                .top
+                .iter()
+                .map(|h| RecordedHypothesis {
+                    relative_rotation: relative(&h.rotation),
+                    loss: h.loss,
+                })
+                .collect(),
+        }
+    }
+
+    fn rotation(&self) -> DMat3 {
+        DMat3::from_cols_array_2d(&self.relative_rotation).transpose()
+    }
+}
+
+/// Everything but the frames' pixels.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Manifest {
+    /// [`FORMAT`].
+    pub format: u32,
+    /// The refpose version that wrote it.
+    pub refpose: String,
+    /// The backend that ran (the solver's name for it).
+    pub backend: String,
+    /// The search configuration as run.
+    pub config: SearchConfig,
+    /// How the mesh and the query translation were placed.
+    pub placement: Placement,
+    /// How the mesh was built.
+    pub mesh: MeshOptions,
+    /// The feature model's file name when the semantic maps were on (None: the RGB loss alone).
+    pub model: Option<String>,
+    /// The reference frame.
+    pub reference: FrameRecord,
+    /// The query frame.
+    pub query: FrameRecord,
+    /// What the run gave.
+    pub result: RecordedResult,
+}
+
+/// A bundle: the manifest and both frames.
+#[derive(Debug, Clone)]
+pub struct Bundle {
+    /// Settings and result.
+    pub manifest: Manifest,
+    /// The reference as the estimate used it.
+    pub reference: Frame,
+    /// The query as the estimate used it.
+    pub query: Frame,
+}
+
+fn png(img: image::DynamicImage) -> Result<Vec<u8>, CaptureError> {
+    let mut out = Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png)
+        .map_err(|e| CaptureError::Invalid(format!("cannot encode a bundle picture: {e}")))?;
+    Ok(out.into_inner())
+}
+
+fn mask_png(frame: &Frame) -> Result<Vec<u8>, CaptureError> {
+    let m = &frame.mask;
+    let grey = image::GrayImage::from_fn(m.width, m.height, |x, y| {
+        image::Luma([255 * u8::from(m.get(x, y))])
+    });
+    png(grey.into())
+}
+
+/// How a rerun compares with the recorded result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Agreement {
+    /// Degrees between the recorded and the new rotation.
+    pub rotation_deg: f64,
+    /// |new loss - recorded loss| / recorded loss.
+    pub loss_change: f64,
+    /// Whether it counts as reproduced: identical on the same backend, within
+    /// [`CROSS_BACKEND_DEG`] and [`CROSS_BACKEND_LOSS`] on another.
+    pub reproduced: bool,
+}
+
+impl Bundle {
+    /// A bundle of a finished run.
+    #[allow(clippy::too_many_arguments)] // a run's inputs, its settings and its result, each a plain value
+    pub fn new(
+        reference: &Frame,
+        query: &Frame,
+        placement: Placement,
+        mesh: MeshOptions,
+        config: &SearchConfig,
+        backend: &str,
+        model: Option<String>,
+        result: RecordedResult,
+    ) -> Self {
+        let record = |f: &Frame| FrameRecord {
+            k: f.k,
+            provenance: f.provenance.clone(),
+            depth: f.depth.is_some(),
+        };
+        Self {
+            manifest: Manifest {
+                format: FORMAT,
+                refpose: env!("CARGO_PKG_VERSION").to_owned(),
+                backend: backend.to_owned(),
+                config: config.clone(),
+                placement,
+                mesh,
+                model,
+                reference: record(reference),
+                query: record(query),
+                result,
+            },
+            reference: reference.clone(),
+            query: query.clone(),
+        }
+    }
+
+    /// The bundle as a ZIP.
+    pub fn to_zip(&self) -> Result<Vec<u8>, CaptureError> {
+        let mut entries: Vec<(String, Vec<u8>)> = vec![(
+            MANIFEST.into(),
+            serde_json::to_vec_pretty(&self.manifest)
+                .map_err(|e| CaptureError::Invalid(format!("cannot write the manifest: {e}")))?,
+        )];
+        for (name, f) in [("reference", &self.reference), ("query", &self.query)] {
+            entries.push((format!("{name}_rgb.png"), png(f.rgb.clone().into())?));
+            entries.push((format!("{name}_mask.png"), mask_png(f)?));
+            if let Some(d) = &f.depth {
+                let raw = d.data.iter().flat_map(|z| z.to_le_bytes()).collect();
+                entries.push((format!("{name}_depth.f32"), raw));
+            }
+        }
+        let mut w = zip::ZipWriter::new(Cursor::new(Vec::new()));
+        let opts = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Deflated);
+        let bad = |e: String| CaptureError::Invalid(format!("cannot write the bundle: {e}"));
+        for (name, data) in &entries {
+            w.start_file(name.as_str(), opts)
+                .map_err(|e| bad(e.to_string()))?;
+            w.write_all(data).map_err(|e| bad(e.to_string()))?;
+        }
+        Ok(w.finish().map_err(|e| bad(e.to_string()))?.into_inner())
+    }
+
+    /// Reads a bundle, every entry checked against the manifest.
+    pub fn from_zip(bytes: Vec<u8>, name: &str) -> Result<Self, CaptureError> {
+        let mut zip = Archive::open(bytes, name)?;
+        let text = zip.read(MANIFEST, MAX_MANIFEST_BYTES).map_err(|e| {
+            CaptureError::Invalid(format!(
+                "{name} is not a refpose bundle (no readable {MANIFEST}: {e})"
+            ))
+        })?;
+        let value: serde_json::Value =
+            serde_json::from_slice(&text).map_err(|e| CaptureError::Json {
+                path: format!("{name}: {MANIFEST}"),
+                what: format!("not JSON ({e})"),
+            })?;
+        let format = value.get("format").and_then(|f| f.as_u64());
+        if format != Some(u64::from(FORMAT)) {
+            return Err(CaptureError::Invalid(format!(
+                "{name} is a bundle of format {format:?}; this refpose ({}) reads format {FORMAT}",
+                env!("CARGO_PKG_VERSION")
+            )));
+        }
+        let manifest: Manifest = serde_json::from_value(value).map_err(|e| CaptureError::Json {
+            path: format!("{name}: {MANIFEST}"),
+            what: format!("not a bundle manifest ({e})"),
+        })?;
+        let reference = read_frame(&mut zip, "reference", &manifest.reference)?;
+        let query = read_frame(&mut zip, "query", &manifest.query)?;
+        Ok(Self {
+            manifest,
+            reference,
+            query,
+        })
+    }
+
+    /// The pair the run estimated, prepared again from the bundle's frames.
+    pub fn pair(&self) -> Result<Pair, crate::Error> {
+        let m = &self.manifest;
+        Pair::prepare(&self.reference, &self.query, &m.mesh, m.placement)
+    }
+
+    /// How `new`, a rerun on `backend`, compares with the recorded result.
+    pub fn compare(&self, new: &RecordedResult, backend: &str) -> Agreement {
+        let recorded = &self.manifest.result;
+        let rotation_deg = geodesic_deg(&recorded.rotation(), &new.rotation());
+        let loss_change = (f64::from(new.loss) - f64::from(recorded.loss)).abs()
+            / f64::from(recorded.loss).max(1e-12);
+        let reproduced = if backend == self.manifest.backend {
+            new == recorded
+        } else {
+            rotation_deg <= CROSS_BACKEND_DEG && loss_change <= CROSS_BACKEND_LOSS
+        };
+        Agreement {
+            rotation_deg,
+            loss_change,
+            reproduced,
+        }
+    }
+}
+
+/// Frame `name`'s pictures and depth from the bundle, checked against its record.
+fn read_frame(zip: &mut Archive, name: &str, record: &FrameRecord) -> Result<Frame, CaptureError> {
+    let archive = zip.describe().to_owned();
+    let what = |file: &str| format!("{archive}: {file}");
+    let rgb_name = format!("{name}_rgb.png");
+    let rgb = decode::rgb(&zip.read(&rgb_name, MAX_ENTRY_BYTES)?, &what(&rgb_name))?;
+    let (w, h) = rgb.dimensions();
+    if (record.k.width, record.k.height) != (w, h) {
+        return Err(CaptureError::Invalid(format!(
+            "{}: the manifest's K is for {}x{} but the picture is {w}x{h}; the bundle was altered",
+            what(&rgb_name),
+            record.k.width,
+            record.k.height
+        )));
+    }
+    let k = crate::capture::upload::intrinsics(
+        [record.k.fx, record.k.fy, record.k.cx, record.k.cy],
+        w,
+        h,
+    )?;
+    let mask_name = format!("{name}_mask.png");
+    let mask = decode::mask(&zip.read(&mask_name, MAX_ENTRY_BYTES)?, &what(&mask_name))?;
+    if (mask.width, mask.height) != (w, h) {
+        return Err(CaptureError::Invalid(format!(
+            "{} is {}x{} but its picture is {w}x{h}; the bundle was altered",
+            what(&mask_name),
+            mask.width,
+            mask.height
+        )));
+    }
+    let depth = if record.depth {
+        let depth_name = format!("{name}_depth.f32");
+        let raw = zip.read(&depth_name, 4 * u64::from(w) * u64::from(h))?;
+        if raw.len() != 4 * w as usize * h as usize {
+            return Err(CaptureError::Invalid(format!(
+                "{} holds {} bytes, not the {w}x{h} float32 values of its picture; the bundle was altered",
+                what(&depth_name),
+                raw.len()
+            )));
+        }
+        let data = raw
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .map(|z| if z.is_finite() && z > 0.0 { z } else { 0.0 })
+            .collect();
+        let map = DepthMap {
+            width: w,
+            height: h,
+            data,
+        };
+        Some(crate::capture::depth::check(
+            map,
+            &what(&depth_name),
+            (w, h),
+        )?)
+    } else {
+        None
+    };
+    Ok(Frame {
+        rgb,
+        depth,
+        k,
+        mask,
+        provenance: record.provenance.clone(),
+    })
+}

@@ -1,0 +1,85 @@
+//! `refpose reproduce`: reruns a reproduction bundle and says whether its recorded result comes out again
+//! (exit status 1 when it does not, or when the bundle is malformed), printing both results.
+
+use super::features::ModelArgs;
+use super::render::Device;
+use super::CliResult;
+use clap::Args;
+use refpose::bundle::{Bundle, RecordedResult, CROSS_BACKEND_DEG, CROSS_BACKEND_LOSS};
+use refpose::capture::decode;
+use refpose::solve::estimate::estimate;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub(crate) struct ReproduceArgs {
+    /// The bundle (`estimate --bundle-out`, or the web app's download).
+    bundle: PathBuf,
+    /// Rasterizer and loss for the rerun (the recorded backend must give the identical rotation; another
+    /// one a rotation within the cross-backend bound).
+    #[arg(long, value_enum, default_value = "auto")]
+    device: Device,
+    #[command(flatten)]
+    model: ModelArgs,
+}
+
+fn print_result(what: &str, r: &RecordedResult) {
+    let rows = r
+        .relative_rotation
+        .map(|row| row.map(|v| (v * 1e6).round() / 1e6));
+    println!(
+        "  {what}: loss {:.6}, relative rotation rows {rows:?}",
+        r.loss
+    );
+}
+
+pub(crate) fn run(a: ReproduceArgs) -> CliResult {
+    let name = a.bundle.display().to_string();
+    let bundle = Bundle::from_zip(decode::read_file(&a.bundle)?, &name)?;
+    let m = &bundle.manifest;
+    let mut pair = bundle.pair()?;
+    if let Some(recorded) = &m.model {
+        let file = |p: &str| std::path::Path::new(p).file_name().map(|f| f.to_owned());
+        if file(recorded) != file(&a.model.model.display().to_string()) {
+            eprintln!(
+                "note: the bundle was made with the model {recorded}; this rerun uses {} (--model)",
+                a.model.model.display()
+            );
+        }
+        pair.add_semantic(&a.model.load(None)?)?;
+    }
+    let ctx = a.device.context()?;
+    let backend = a.device.backend(ctx.as_ref());
+    let est = pollster::block_on(estimate(backend, &pair, &m.config))?;
+    let new = RecordedResult::of(&pair, &est);
+    let agreement = bundle.compare(&new, &backend.name());
+    println!(
+        "{name}: refpose {} on {}, config {}, rerun here on {}",
+        m.refpose,
+        m.backend,
+        m.config.name,
+        backend.name()
+    );
+    print_result("recorded", &m.result);
+    print_result("rerun   ", &new);
+    println!(
+        "  {:.6} deg apart, loss changed by {:.4}%",
+        agreement.rotation_deg,
+        100.0 * agreement.loss_change
+    );
+    if agreement.reproduced {
+        println!("reproduced");
+        return Ok(());
+    }
+    let rule = if backend.name() == m.backend {
+        "the same backend must give the identical result".to_owned()
+    } else {
+        format!(
+            "another backend must come within {CROSS_BACKEND_DEG} deg and {}% of the loss",
+            100.0 * CROSS_BACKEND_LOSS
+        )
+    };
+    Err(format!(
+        "{name} does not reproduce: {rule}; the bundle's inputs or result differ from what was run"
+    )
+    .into())
+}
