@@ -47,6 +47,7 @@ targets!(
     exif,
     segment,
     mesh,
+    bundle,
 );
 
 #[test]

@@ -71,9 +71,9 @@ pub(crate) fn fix_png_crcs(data: &mut [u8]) {
 }
 
 fn png_fields(data: &[u8], out: &mut Vec<Field>) {
-    for (at, _) in png_chunks(data) {
+    for (at, len) in png_chunks(data) {
         out.push(Field::new(at, 4, true));
-        if &data[at + 4..at + 8] == b"IHDR" {
+        if &data[at + 4..at + 8] == b"IHDR" && len >= 8 {
             out.push(Field::new(at + 8, 4, true));
             out.push(Field::new(at + 12, 4, true));
         }
@@ -99,8 +99,11 @@ fn jpeg_fields(data: &[u8], out: &mut Vec<Field>) {
     }
 }
 
-/// (signature, [(offset after the signature's start, width)]) of ZIP records' size and count fields.
-const ZIP_RECORDS: [(&[u8], &[(usize, usize)]); 3] = [
+/// A record's signature and its little-endian fields as (offset from the signature, width).
+type Record = (&'static [u8], &'static [(usize, usize)]);
+
+/// ZIP records' size and count fields.
+const ZIP_RECORDS: [Record; 3] = [
     // Local file header: compressed and uncompressed sizes, name and extra lengths.
     (b"PK\x03\x04", &[(18, 4), (22, 4), (26, 2), (28, 2)]),
     // Central directory header: sizes, name/extra/comment lengths, the local header's offset.
@@ -113,17 +116,13 @@ const ZIP_RECORDS: [(&[u8], &[(usize, usize)]); 3] = [
 ];
 
 /// LZFSE block magics and the offsets of their size fields (raw bytes, payload bytes).
-const LZFSE_BLOCKS: [(&[u8], &[(usize, usize)]); 3] = [
+const LZFSE_BLOCKS: [Record; 3] = [
     (b"bvx-", &[(4, 4)]),
     (b"bvxn", &[(4, 4), (8, 4), (12, 4)]),
     (b"bvx2", &[(4, 4), (8, 4), (12, 4)]),
 ];
 
-fn little_endian_records(
-    data: &[u8],
-    records: &[(&[u8], &[(usize, usize)])],
-    out: &mut Vec<Field>,
-) {
+fn little_endian_records(data: &[u8], records: &[Record], out: &mut Vec<Field>) {
     for (magic, fields) in records {
         let starts = data.windows(magic.len()).enumerate();
         for (at, _) in starts.filter(|(_, w)| w == magic) {

@@ -60,14 +60,14 @@ const FLOATS: [f64; 9] = [
     1e9,
 ];
 
-fn flip_bit(data: &mut Vec<u8>, rng: &mut SplitMix64) {
+fn flip_bit(data: &mut [u8], rng: &mut SplitMix64) {
     if !data.is_empty() {
         let i = below(rng, data.len());
         data[i] ^= 1 << below(rng, 8);
     }
 }
 
-fn overwrite_byte(data: &mut Vec<u8>, rng: &mut SplitMix64) {
+fn overwrite_byte(data: &mut [u8], rng: &mut SplitMix64) {
     if !data.is_empty() {
         let i = below(rng, data.len());
         let values = [0, 1, 0x7f, 0x80, 0xff, rng.next_u64() as u8];
@@ -99,7 +99,7 @@ fn duplicate_chunk(data: &mut Vec<u8>, rng: &mut SplitMix64) {
 }
 
 /// A 16- or 32-bit value anywhere, in either byte order, set large.
-fn grow_any_field(data: &mut Vec<u8>, rng: &mut SplitMix64) {
+fn grow_any_field(data: &mut [u8], rng: &mut SplitMix64) {
     let width = *pick(rng, &[2, 4]);
     if data.len() >= width {
         let field = fields::Field {
@@ -112,7 +112,7 @@ fn grow_any_field(data: &mut Vec<u8>, rng: &mut SplitMix64) {
 }
 
 /// A size or count field of the part's format set to a boundary value or off by one.
-fn grow_format_field(data: &mut Vec<u8>, rng: &mut SplitMix64) {
+fn grow_format_field(data: &mut [u8], rng: &mut SplitMix64) {
     let found = fields::find(data);
     if found.is_empty() {
         return grow_any_field(data, rng);
@@ -149,7 +149,7 @@ fn replace_number(data: &mut Vec<u8>, rng: &mut SplitMix64) {
 }
 
 /// An aligned 8-byte slot set to an extreme float (little-endian, as the harness stores K).
-fn extreme_float(data: &mut Vec<u8>, rng: &mut SplitMix64) {
+fn extreme_float(data: &mut [u8], rng: &mut SplitMix64) {
     if data.len() >= 8 {
         let at = 8 * below(rng, data.len() / 8);
         data[at..at + 8].copy_from_slice(&pick(rng, &FLOATS).to_le_bytes());

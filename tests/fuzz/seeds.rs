@@ -252,6 +252,58 @@ fn bop() -> Case {
     ])
 }
 
+/// A reproduction bundle of the 32x24 pair (its result made up: reading it does not check it), as its
+/// entries.
+fn bundle() -> Case {
+    let params = [K[0], K[1], K[2], K[3]];
+    let reference = refpose::capture::upload::reference(
+        &png(rgb(0)),
+        &png(depth_mm(W, H)),
+        0.001,
+        &png(mask(0)),
+        params,
+    )
+    .expect("the seed's reference");
+    let query =
+        refpose::capture::upload::query(&png(rgb(SHIFT)), &png(mask(SHIFT)), params, "query")
+            .expect("the seed's query");
+    let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let result = refpose::bundle::RecordedResult {
+        relative_rotation: identity,
+        pose: refpose::geometry::Pose {
+            r: glam::DMat3::IDENTITY,
+            t: glam::DVec3::new(0.0, 0.0, 0.7),
+        },
+        loss: 0.25,
+        top: vec![refpose::bundle::RecordedHypothesis {
+            relative_rotation: identity,
+            loss: 0.25,
+        }],
+    };
+    let zip = refpose::bundle::Bundle::new(
+        &reference,
+        &query,
+        refpose::protocol::Placement::Product,
+        refpose::mesh::MeshOptions::default(),
+        &refpose::solve::SearchConfig::fast(),
+        "cpu",
+        None,
+        result,
+    )
+    .to_zip()
+    .expect("the seed's bundle");
+    let mut archive = zip::ZipArchive::new(Cursor::new(zip)).expect("a zip");
+    let parts = (0..archive.len())
+        .map(|i| {
+            let mut entry = archive.by_index(i).expect("an entry");
+            let mut bytes = Vec::new();
+            std::io::Read::read_to_end(&mut entry, &mut bytes).expect("read");
+            (entry.name().expect("a name").into_owned(), bytes)
+        })
+        .collect();
+    Case { parts }
+}
+
 /// The seeds of every target, by target name.
 pub(crate) fn all() -> Vec<(&'static str, Vec<(&'static str, Case)>)> {
     let one = |part: &'static str, bytes: Vec<u8>| Case::new(vec![(part, bytes)]);
@@ -381,6 +433,7 @@ pub(crate) fn all() -> Vec<(&'static str, Vec<(&'static str, Case)>)> {
             ],
         ),
         ("mesh", vec![("stride1", mesh(1)), ("stride2", mesh(2))]),
+        ("bundle", vec![("product", bundle())]),
     ]
 }
 

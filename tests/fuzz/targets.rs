@@ -215,7 +215,14 @@ fn mesh(case: &Case) -> Outcome {
     done(Pair::prepare(&reference, &query, &mesh, Placement::Product))
 }
 
-pub(crate) const ALL: [Target; 12] = [
+/// A reproduction bundle whose entries are the case's parts, read and its pair prepared as `refpose
+/// reproduce` does.
+fn bundle(case: &Case) -> Outcome {
+    let bytes = seeds::zipped(case, zip::CompressionMethod::Stored);
+    done(refpose::bundle::Bundle::from_zip(bytes, "fuzz.zip")?.pair())
+}
+
+pub(crate) const ALL: [Target; 13] = [
     Target {
         name: "decode_rgb",
         run: decode_rgb,
@@ -263,5 +270,9 @@ pub(crate) const ALL: [Target; 12] = [
     Target {
         name: "mesh",
         run: mesh,
+    },
+    Target {
+        name: "bundle",
+        run: bundle,
     },
 ];
