@@ -82,3 +82,13 @@ fn a_case_survives_its_file_and_a_seed_remakes_its_mutation() {
 fn write_seeds() {
     seeds::write_corpus();
 }
+
+/// The harness itself: a target that panics on every input fails, naming the panic and its input.
+#[test]
+#[should_panic(expected = "FUZZ FAILURE target=config (seed)")]
+fn a_panicking_target_is_reported_with_its_input() {
+    runner::fuzz(&runner::Target {
+        name: "config",
+        run: |case| panic!("planted panic on {} parts", case.parts.len()),
+    });
+}
