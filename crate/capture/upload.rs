@@ -4,6 +4,11 @@
 use super::{decode, depth, CaptureError, Frame, Mask};
 use crate::geometry::Intrinsics;
 
+/// The shortest plausible focal length, in image sides (the longer side).
+const MIN_FOCAL: f64 = 0.05;
+/// The longest plausible focal length, in image sides.
+const MAX_FOCAL: f64 = 100.0;
+
 /// K for an RGB image of `width` x `height`, checked: positive focal lengths, principal point inside.
 pub fn intrinsics(k: [f64; 4], width: u32, height: u32) -> Result<Intrinsics, CaptureError> {
     let [fx, fy, cx, cy] = k;
@@ -13,6 +18,22 @@ pub fn intrinsics(k: [f64; 4], width: u32, height: u32) -> Result<Intrinsics, Ca
         )));
     }
     let (w, h) = (width as f64, height as f64);
+    if width == 0 || height == 0 {
+        return Err(CaptureError::Invalid(format!(
+            "K is for a {width}x{height} image: an image has pixels; give K for the RGB image's size"
+        )));
+    }
+    // A focal length of a twentieth of the image (a 170-degree view) to a hundred images (half a degree)
+    // covers every real camera; outside it K is in other units or mistyped.
+    let side = w.max(h);
+    if !(fx.max(fy) <= MAX_FOCAL * side && fx.min(fy) >= MIN_FOCAL * side) {
+        return Err(CaptureError::Invalid(format!(
+            "focal lengths fx = {fx}, fy = {fy} are implausible for a {width}x{height} image (expected \
+             {:.0}-{:.0} pixels): give K in pixels of the RGB image",
+            MIN_FOCAL * side,
+            MAX_FOCAL * side
+        )));
+    }
     if !((0.0..=w).contains(&cx) && (0.0..=h).contains(&cy)) {
         return Err(CaptureError::Invalid(format!(
             "the principal point ({cx}, {cy}) is outside the {width}x{height} RGB image: K must be for the \
@@ -141,6 +162,9 @@ mod tests {
         ))
         .contains("principal point"));
         assert!(err(reference(&rgb, &depth, 0.0, &mask, k)).contains("not positive"));
+        let tiny = [1e-300, 1e-300, 3.5, 2.5];
+        assert!(err(reference(&rgb, &depth, 0.001, &mask, tiny)).contains("implausible"));
+        assert!(intrinsics(k, 0, 0).is_err());
         assert!(err(reference(&rgb, &rgb, 0.001, &mask, k)).contains("16-bit"));
         let bare = query_image(&rgb, k, "query").expect("valid");
         assert_eq!(

@@ -139,11 +139,53 @@ impl SearchConfig {
     }
 
     /// A configuration from its JSON (the `config` object that `estimate --json` and `eval --json`
-    /// write); `source` names it in the error.
+    /// write); `source` names it in the error. A configuration comes from files and links that anyone
+    /// can write, so its sizes are held to what a run can do.
     pub fn from_json(text: &str, source: &str) -> Result<Self, String> {
-        serde_json::from_str(text).map_err(|e| {
+        let cfg: Self = serde_json::from_str(text).map_err(|e| {
             format!("{source} is not a search configuration (as `estimate --json` writes under \"config\"): {e}")
-        })
+        })?;
+        cfg.validate()
+            .map_err(|e| format!("{source} cannot run: {e}"))?;
+        Ok(cfg)
+    }
+
+    /// Refuses sizes no run can afford or values that make no search: what is wrong and the bound.
+    pub fn validate(&self) -> Result<(), String> {
+        let within = |what: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{what} is {v}; it must be within {lo}..={hi}"))
+            }
+        };
+        if let Sampler::Uniform { count } = self.sampler {
+            within("sampler.count", count as f64, 1.0, 100_000.0)?;
+        }
+        if let Some(c) = &self.coarse {
+            within("coarse.halvings", c.halvings.into(), 0.0, 3.0)?;
+            within("coarse.stride", c.stride.into(), 1.0, 64.0)?;
+            within("coarse.keep", c.keep as f64, 1.0, 10_000.0)?;
+        }
+        if let Some(l) = &self.local {
+            within("local.seeds", l.seeds as f64, 1.0, 100.0)?;
+            within("local.axes", l.axes as f64, 1.0, 1_000.0)?;
+            within("local.radius_deg", l.radius_deg, 0.0, 180.0)?;
+        }
+        within("w_rgb", self.w_rgb.into(), 0.0, 1e3)?;
+        within("w_sem", self.w_sem.into(), 0.0, 1e3)?;
+        within("top_k", self.top_k as f64, 1.0, 100.0)?;
+        within("refine_starts", self.refine_starts as f64, 0.0, 32.0)?;
+        if let Some(r) = &self.refine {
+            within("refine.evaluations", r.evaluations as f64, 1.0, 10_000.0)?;
+            for (what, v) in [
+                ("refine.lr", r.lr),
+                ("refine.translation_lr", r.translation_lr),
+            ] {
+                within(what, v, 0.0, 10.0)?;
+            }
+        }
+        Ok(())
     }
 
     /// A built-in configuration by name, or the JSON of one (what the web app passes).
@@ -192,6 +234,14 @@ mod tests {
         let err = SearchConfig::named(&path).expect_err("not a config");
         assert!(err.contains("not a search configuration"), "{err}");
         assert!(SearchConfig::named("quick").is_err());
+        let mut huge = SearchConfig::fast();
+        huge.sampler = Sampler::Uniform {
+            count: 1_000_000_000_000,
+        };
+        let text = serde_json::to_string(&huge).expect("serialises");
+        let err = SearchConfig::from_json(&text, "a link").expect_err("too big");
+        assert!(err.contains("sampler.count"), "{err}");
+        assert!(SearchConfig::paper().validate().is_ok());
         std::fs::remove_dir_all(&dir).ok();
     }
 }
