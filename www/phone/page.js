@@ -101,7 +101,7 @@ async function open(file) {
 
 function showSummary(name, info) {
   const size = (s) => (s ? `${s[0]}x${s[1]}` : 'not stated (found from each frame)');
-  const app = { Record3d: 'Record3D', Stray: 'Stray Scanner' }[info.app] || info.app;
+  const app = { record3d: 'Record3D', stray: 'Stray Scanner' }[info.app] || info.app;
   const [first, last] = [info.frames[0], info.frames[info.frames.length - 1]];
   $('phone-summary').textContent = `${name}: a ${app} capture, ${info.frames.length} frames with depth (${first}–${last}), ` +
     `RGB ${size(info.rgb_size)}, depth ${size(info.depth_size)}, K fx ${info.k[0].toFixed(1)} fy ${info.k[1].toFixed(1)} ` +
