@@ -4,7 +4,7 @@
 //! a result that does not come out again (an edited result, a changed input) is reported as such.
 
 use crate::capture::files::{Archive, Files};
-use crate::capture::{decode, CaptureError, DepthMap, Frame};
+use crate::capture::{decode, depth, CaptureError, Frame};
 use crate::geometry::rotation::rows;
 use crate::geometry::{geodesic_deg, Intrinsics, Pose};
 use crate::mesh::MeshOptions;
@@ -305,28 +305,14 @@ fn read_frame(zip: &mut Archive, name: &str, record: &FrameRecord) -> Result<Fra
     let depth = if record.depth {
         let depth_name = format!("{name}_depth.f32");
         let raw = zip.read(&depth_name, 4 * u64::from(w) * u64::from(h))?;
-        if raw.len() != 4 * w as usize * h as usize {
-            return Err(CaptureError::Invalid(format!(
+        let map = depth::from_f32_le(&raw, w, h).ok_or_else(|| {
+            CaptureError::Invalid(format!(
                 "{} holds {} bytes, not the {w}x{h} float32 values of its picture; the bundle was altered",
                 what(&depth_name),
                 raw.len()
-            )));
-        }
-        let data = raw
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .map(|z| if z.is_finite() && z > 0.0 { z } else { 0.0 })
-            .collect();
-        let map = DepthMap {
-            width: w,
-            height: h,
-            data,
-        };
-        Some(crate::capture::depth::check(
-            map,
-            &what(&depth_name),
-            (w, h),
-        )?)
+            ))
+        })?;
+        Some(depth::check(map, &what(&depth_name), (w, h))?)
     } else {
         None
     };

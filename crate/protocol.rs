@@ -112,6 +112,17 @@ impl Protocol {
 }
 
 impl Placement {
+    /// How a BOP pair with these GT poses is placed under `protocol`.
+    pub fn of(protocol: Protocol, reference_gt: &Pose, query_gt: &Pose) -> Self {
+        match protocol {
+            Protocol::Paper => Placement::Paper {
+                reference_gt: *reference_gt,
+                query_translation: query_gt.t,
+            },
+            Protocol::Product => Placement::Product,
+        }
+    }
+
     /// The protocol this placement belongs to.
     pub fn protocol(&self) -> Protocol {
         match self {
@@ -292,8 +303,6 @@ pub struct BopPair {
     pub mask_iou: Option<MaskIou>,
     /// The reference and the query as the pair was prepared from them (for a reproduction bundle).
     pub frames: [Frame; 2],
-    /// How the pair was placed.
-    pub placement: Placement,
 }
 
 impl std::ops::Deref for BopPair {
@@ -330,21 +339,19 @@ impl BopPair {
                 })
             })
             .transpose()?;
-        let placement = match protocol {
-            Protocol::Paper => Placement::Paper {
-                reference_gt: r.gt,
-                query_translation: q.gt.t,
-            },
-            Protocol::Product => Placement::Product,
-        };
+        let placement = Placement::of(protocol, &r.gt, &q.gt);
         Ok(Self {
             pair: Pair::prepare(&r.frame, &q.frame, mesh, placement)?,
             reference_gt: r.gt,
             query_gt: q.gt,
             mask_iou,
             frames: [r.frame, q.frame],
-            placement,
         })
+    }
+
+    /// How the pair was placed.
+    pub fn placement(&self) -> Placement {
+        Placement::of(self.protocol, &self.reference_gt, &self.query_gt)
     }
 
     /// Computes the semantic maps (see [`Pair::with_semantic`]).

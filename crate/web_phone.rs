@@ -4,11 +4,8 @@
 //! fills. The phone's own tracking gives the rotation a static object should be estimated at. Also the
 //! approximate K of a plain photo from its EXIF.
 
-use crate::capture::{exif, phone};
+use crate::capture::{decode, exif, phone};
 use crate::web::{js_error, Query, Reference};
-use image::metadata::Orientation;
-use image::{ImageDecoder, ImageReader};
-use std::io::Cursor;
 use wasm_bindgen::prelude::*;
 
 /// A phone capture held in wasm memory.
@@ -75,30 +72,11 @@ impl PhoneCapture {
     }
 }
 
-/// The size of an encoded picture once turned upright by its EXIF orientation, read from its header
-/// (the pixels are not decoded).
-fn upright_size(bytes: &[u8]) -> Option<(u32, u32)> {
-    let mut decoder = ImageReader::new(Cursor::new(bytes))
-        .with_guessed_format()
-        .ok()?
-        .into_decoder()
-        .ok()?;
-    let (w, h) = decoder.dimensions();
-    let turned = matches!(
-        decoder.orientation().ok()?,
-        Orientation::Rotate90
-            | Orientation::Rotate270
-            | Orientation::Rotate90FlipH
-            | Orientation::Rotate270FlipH
-    );
-    Some(if turned { (h, w) } else { (w, h) })
-}
-
 /// An approximate K for a photo without calibration, from its EXIF focal length, as JSON `{k: [fx, fy,
 /// cx, cy], how}` (`how` says what it came from, for the result's label), or undefined when the photo
 /// has no usable focal length (then the user gives K).
 #[wasm_bindgen(js_name = approximateK)]
 pub fn approximate_k(bytes: &[u8]) -> Option<String> {
-    let (w, h) = upright_size(bytes)?;
+    let (w, h) = decode::upright_size(bytes, "the photo").ok()?;
     serde_json::to_string(&exif::approximate_k(bytes, w, h)?).ok()
 }

@@ -42,7 +42,7 @@ fn sample() -> (BopPair, SearchConfig, Bundle) {
     let bundle = Bundle::new(
         r,
         q,
-        pair.placement,
+        pair.placement(),
         pair.mesh_options,
         &cfg,
         Backend::Cpu.name().as_str(),

@@ -2,6 +2,7 @@
 //! an out-of-memory abort.
 
 use super::{CaptureError, DepthMap, Mask};
+use image::metadata::Orientation;
 use image::{DynamicImage, ImageDecoder, ImageError, ImageReader, Limits};
 use std::io::Cursor;
 
@@ -33,17 +34,27 @@ fn decode(bytes: &[u8], name: &str) -> Result<DynamicImage, CaptureError> {
     Ok(img)
 }
 
-/// The size of an encoded picture, from its header alone.
-pub fn dimensions(bytes: &[u8], name: &str) -> Result<(u32, u32), CaptureError> {
+/// The size of an encoded picture once turned upright by its EXIF orientation, as [`rgb`] would decode
+/// it, from its header alone (the pixels are not decoded).
+pub fn upright_size(bytes: &[u8], name: &str) -> Result<(u32, u32), CaptureError> {
     let bad = |e: ImageError| CaptureError::Image {
         path: name.into(),
         reason: e.to_string(),
     };
-    ImageReader::new(Cursor::new(bytes))
+    let mut decoder = ImageReader::new(Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| bad(ImageError::IoError(e)))?
-        .into_dimensions()
-        .map_err(bad)
+        .into_decoder()
+        .map_err(bad)?;
+    let (w, h) = decoder.dimensions();
+    let turned = matches!(
+        decoder.orientation().map_err(bad)?,
+        Orientation::Rotate90
+            | Orientation::Rotate270
+            | Orientation::Rotate90FlipH
+            | Orientation::Rotate270FlipH
+    );
+    Ok(if turned { (h, w) } else { (w, h) })
 }
 
 /// Reads a whole file, naming it in the error.
@@ -132,5 +143,13 @@ mod tests {
         assert_eq!(g.get_pixel(1, 0).0[0], 0);
         let plain = decode(&png_with_orientation(1), "plain.png").expect("decodes");
         assert_eq!((plain.width(), plain.height()), (3, 2));
+        assert_eq!(
+            upright_size(&png_with_orientation(6), "s").expect("header"),
+            (2, 3)
+        );
+        assert_eq!(
+            upright_size(&png_with_orientation(1), "p").expect("header"),
+            (3, 2)
+        );
     }
 }

@@ -35,6 +35,24 @@ pub fn resampled(
     Ok(out)
 }
 
+/// Depth from `width` x `height` float32 little-endian metres, row-major (NaN, infinities and values
+/// <= 0 become 0, invalid); `None` when `raw` does not hold exactly that many values.
+pub fn from_f32_le(raw: &[u8], width: u32, height: u32) -> Option<DepthMap> {
+    if raw.len() != 4 * width as usize * height as usize {
+        return None;
+    }
+    let data = raw
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .map(|z| if z.is_finite() && z > 0.0 { z } else { 0.0 })
+        .collect();
+    Some(DepthMap {
+        width,
+        height,
+        data,
+    })
+}
+
 /// Rejects depth whose size does not match the RGB image or whose values are implausible in metres.
 pub fn check(map: DepthMap, name: &str, rgb_size: (u32, u32)) -> Result<DepthMap, CaptureError> {
     if (map.width, map.height) != rgb_size {

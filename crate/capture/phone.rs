@@ -318,13 +318,31 @@ pub(crate) fn pose_of(q: [f64; 4], t: [f64; 3], flip: bool, what: &str) -> Resul
     })
 }
 
-/// Zeroes the depth whose confidence (one value per depth pixel) is below `min`.
-pub(crate) fn drop_unconfident(
+/// The frame numbers of the files `folder`N`ext` (N not necessarily zero-padded), ascending.
+pub(crate) fn frame_numbers(names: &[String], folder: &str, ext: &str) -> Vec<u32> {
+    let mut frames: Vec<u32> = names
+        .iter()
+        .filter_map(|n| n.strip_prefix(folder)?.strip_suffix(ext)?.parse().ok())
+        .collect();
+    frames.sort_unstable();
+    frames
+}
+
+/// Zeroes `map`'s depth whose confidence is below `min`, where the capture has the confidence file
+/// `name`: `decode` turns its bytes (at most `max_bytes`) into one value per depth pixel.
+pub(crate) fn apply_confidence(
+    files: &mut dyn Files,
+    name: &str,
+    max_bytes: u64,
     map: &mut DepthMap,
-    confidence: &[u8],
     min: u8,
-    what: &str,
+    decode: impl FnOnce(&[u8], &str) -> Result<Vec<u8>, CaptureError>,
 ) -> Result<(), CaptureError> {
+    if min == 0 || !files.names().iter().any(|n| n == name) {
+        return Ok(());
+    }
+    let what = format!("{}: {name}", files.describe());
+    let confidence = decode(&files.read(name, max_bytes)?, &what)?;
     if confidence.len() != map.data.len() {
         return Err(CaptureError::Invalid(format!(
             "{what} holds {} values for a {}x{} depth map; the capture is damaged",
@@ -333,7 +351,7 @@ pub(crate) fn drop_unconfident(
             map.height
         )));
     }
-    for (z, &c) in map.data.iter_mut().zip(confidence) {
+    for (z, &c) in map.data.iter_mut().zip(&confidence) {
         if c < min {
             *z = 0.0;
         }

@@ -5,7 +5,7 @@
 
 use super::files::Files;
 use super::phone::{self, intrinsics_of, pose_of, Parsed, MAX_TABLE_BYTES};
-use super::{CaptureError, DepthMap};
+use super::{depth, CaptureError, DepthMap};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::io::Read;
@@ -94,13 +94,7 @@ pub(crate) fn parse(files: &mut dyn Files) -> Result<Parsed, CaptureError> {
         .map_err(CaptureError::Invalid)?;
         poses.insert(n as u32, pose);
     }
-    let rgbd = format!("{prefix}rgbd/");
-    let mut frames: Vec<u32> = files
-        .names()
-        .iter()
-        .filter_map(|n| n.strip_prefix(&rgbd)?.strip_suffix(".depth")?.parse().ok())
-        .collect();
-    frames.sort_unstable();
+    let frames = phone::frame_numbers(files.names(), &format!("{prefix}rgbd/"), ".depth");
     Ok(Parsed {
         layout: phone::Layout::Record3d(Layout {
             prefix,
@@ -182,22 +176,19 @@ impl Layout {
             )));
         }
         let (w, h) = self.depth_size(raw.len() / 4, &what)?;
-        let mut map = DepthMap {
-            width: w,
-            height: h,
-            data: raw
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .map(|z| if z.is_finite() && z > 0.0 { z } else { 0.0 })
-                .collect(),
-        };
+        // The size was found from the length, so the values fill it.
+        let mut map = depth::from_f32_le(&raw, w, h).ok_or_else(|| {
+            CaptureError::Invalid(format!("{what}: {} bytes for {w}x{h} depth", raw.len()))
+        })?;
         let conf_name = format!("{}rgbd/{n}.conf", self.prefix);
-        if min_confidence > 0 && files.names().contains(&conf_name) {
-            let what = format!("{}: {conf_name}", files.describe());
-            let packed = files.read(&conf_name, MAX_PACKED_BYTES)?;
-            let conf = lzfse(&packed, MAX_DEPTH_PIXELS, &what)?;
-            phone::drop_unconfident(&mut map, &conf, min_confidence, &what)?;
-        }
+        phone::apply_confidence(
+            files,
+            &conf_name,
+            MAX_PACKED_BYTES,
+            &mut map,
+            min_confidence,
+            |packed, what| lzfse(packed, MAX_DEPTH_PIXELS, what),
+        )?;
         Ok(map)
     }
 }

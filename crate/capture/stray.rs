@@ -117,13 +117,7 @@ pub(crate) fn parse(files: &mut dyn Files) -> Result<Parsed, CaptureError> {
     } else {
         BTreeMap::new()
     };
-    let depth = format!("{prefix}depth/");
-    let mut frames: Vec<u32> = files
-        .names()
-        .iter()
-        .filter_map(|n| n.strip_prefix(&depth)?.strip_suffix(".png")?.parse().ok())
-        .collect();
-    frames.sort_unstable();
+    let frames = phone::frame_numbers(files.names(), &format!("{prefix}depth/"), ".png");
     let layout = Layout { prefix };
     let rgb_in_capture = frames
         .first()
@@ -133,7 +127,7 @@ pub(crate) fn parse(files: &mut dyn Files) -> Result<Parsed, CaptureError> {
         Some(&n) => {
             let name = layout.depth_name(n);
             let what = format!("{}: {name}", files.describe());
-            Some(decode::dimensions(
+            Some(decode::upright_size(
                 &files.read(&name, MAX_PICTURE_BYTES)?,
                 &what,
             )?)
@@ -174,11 +168,14 @@ impl Layout {
         let what = format!("{}: {name}", files.describe());
         let mut map = decode::depth_u16(&files.read(&name, MAX_PICTURE_BYTES)?, &what, 0.001)?;
         let conf_name = format!("{}confidence/{n:06}.png", self.prefix);
-        if min_confidence > 0 && files.names().contains(&conf_name) {
-            let what = format!("{}: {conf_name}", files.describe());
-            let conf = decode::grey(&files.read(&conf_name, MAX_PICTURE_BYTES)?, &what)?;
-            phone::drop_unconfident(&mut map, conf.as_raw(), min_confidence, &what)?;
-        }
+        phone::apply_confidence(
+            files,
+            &conf_name,
+            MAX_PICTURE_BYTES,
+            &mut map,
+            min_confidence,
+            |png, what| Ok(decode::grey(png, what)?.into_raw()),
+        )?;
         Ok(map)
     }
 }

@@ -178,7 +178,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
     }
     print_rotation_and_stages(&relative(&est.rotation()), &est, prepare, features, &err);
     let [r, q] = &pair.frames;
-    a.write_bundle([r, q], pair.placement, &pair, (&est, &cfg, &device))?;
+    a.write_bundle([r, q], pair.placement(), &pair, (&est, &cfg, &device))?;
     write_json(&a.json, &out)
 }
 

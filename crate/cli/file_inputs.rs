@@ -195,7 +195,7 @@ pub(crate) fn load(
                 None,
             ),
             None => {
-                let (w, h) = decode::rgb(&bytes, query)?.dimensions();
+                let (w, h) = decode::upright_size(&bytes, query)?;
                 let guess = approximate_k(&bytes, w, h).ok_or_else(|| {
                     refpose::Error::Config(format!(
                         "{query} has no K: give --query-k fx,fy,cx,cy (its EXIF has no focal length to \
