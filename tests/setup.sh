@@ -27,8 +27,10 @@ if ! command -v chromium >/dev/null 2>&1; then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium >/dev/null
 fi
-if [ ! -d node_modules/playwright-core ]; then
-  echo "setup: npm ci (playwright-core)"
+# binaryen's wasm-opt shrinks the browser build's wasm (tests/build_web.sh); Debian's binaryen makes modules
+# Chromium refuses.
+if [ ! -d node_modules/playwright-core ] || [ ! -x node_modules/.bin/wasm-opt ]; then
+  echo "setup: npm ci (playwright-core, binaryen)"
   npm ci --no-audit --no-fund >/dev/null
 fi
 
