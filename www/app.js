@@ -9,6 +9,7 @@ const SAMPLE = { dir: 'sample/test/000002', obj: 5, reference: 1107, query: 79 }
 
 const state = {
   pair: null, gt: null, gtName: null, isSample: false, useGpu: false, worker: null, timer: null, busy: false,
+  wasmReady: false, // the worker has its wasm running
   sampleMasks: null, // the sample's ground-truth mask PNGs, used when the checkbox asks for them
   params: new URLSearchParams(location.search),
   seq: 0, // ids of mask requests: the worker answers each, the page keeps the latest per image
@@ -204,6 +205,7 @@ async function choosePair(loader) {
     await Promise.all(WHICH.map((w) => showImage(w, pair[w].rgb, boxes[w])));
     $('pair-status').textContent = `Loaded ${label}.`;
     $('run').disabled = false;
+    markUsable();
   } catch (e) {
     showError(e.message);
   }
@@ -539,6 +541,12 @@ function onMessage(e) {
     onPhoneMessage(m);
   } else if (m.type === 'mask' || m.type === 'mask-error') {
     onMask(m);
+  } else if (m.type === 'download') {
+    onDownload(m);
+  } else if (m.type === 'ready') {
+    onReady(m);
+  } else if (m.type === 'load-error') {
+    onLoadError(m);
   } else if (m.type === 'progress') {
     $('stage').textContent = m.stage + '…';
     $('bar').value = m.fraction;
@@ -622,9 +630,85 @@ function showResult({ summary, pictures, mesh, times, kHow }) {
   $('result').dataset.initRows = JSON.stringify(summary.init.relative_rotation.rows.flat());
 }
 
+// ---- First load: the service worker and the downloads ------------------------------------------------
+
+/** Milliseconds since the page's navigation began. */
+const sinceStart = () => Math.round(performance.now());
+const mb = (n) => (n / 1e6).toFixed(1);
+
+/** Lets the service worker (sw.js) keep the page, the wasm and the model, so that a second visit starts
+ * offline. On a first visit the worker is created only once the service worker controls the page, so that
+ * its downloads pass through it and are kept (it waits at most a few seconds for that). */
+async function keepForOffline() {
+  if (!('serviceWorker' in navigator)) return;
+  const sw = navigator.serviceWorker;
+  const controlled = sw.controller ? null : new Promise((ok) => sw.addEventListener('controllerchange', ok, { once: true }));
+  const registration = await sw.register('sw.js').catch((err) => {
+    console.warn(`refpose: no service worker, so no offline copy (${err.message})`);
+  });
+  // A service worker being installed takes over the page once it runs; one that is already running and
+  // does not control the page (after a forced reload) is left so.
+  const installing = registration && (registration.installing || registration.waiting);
+  if (controlled && installing) {
+    const failed = new Promise((ok) => installing.addEventListener('statechange', () => { if (installing.state === 'redundant') ok(); }));
+    await Promise.race([controlled, failed, new Promise((ok) => setTimeout(ok, 5000))]);
+  }
+  $('downloads').dataset.swMs = String(sinceStart());
+}
+
+/** A download's progress, as the worker reports it: bytes of total, then the seconds it took. */
+function onDownload(m) {
+  const row = $(`dl-${m.what}`);
+  row.hidden = false;
+  const bar = row.querySelector('progress');
+  const text = row.querySelector('.dl-text');
+  bar.hidden = m.done;
+  if (m.total) bar.value = m.loaded / m.total;
+  else bar.removeAttribute('value'); // the server did not say how much
+  let shown;
+  if (m.done) {
+    shown = `${mb(m.loaded)} MB in ${m.seconds.toFixed(1)} s${m.what === 'wasm' ? ', starting…' : ''}`;
+  } else {
+    shown = m.total ? `${mb(m.loaded)} of ${mb(m.total)} MB` : `${mb(m.loaded)} MB`;
+    // What the end-to-end test reads: that the page showed a download under way.
+    if (!row.dataset.partial) row.dataset.partial = shown;
+    row.dataset.updates = String(Number(row.dataset.updates || 0) + 1);
+  }
+  text.textContent = shown;
+  row.dataset.state = m.done ? 'done' : 'loading';
+  if (m.what === 'model' && state.busy && !m.done) $('stage').textContent = `downloading the feature model: ${shown}…`;
+}
+
+function onReady(m) {
+  const row = $('dl-wasm');
+  row.querySelector('.dl-text').textContent = row.querySelector('.dl-text').textContent.replace(', starting…', '') +
+    `; running ${m.seconds.toFixed(1)} s after the worker started`;
+  row.dataset.state = 'ready';
+  $('downloads').dataset.readyMs = String(sinceStart());
+  state.wasmReady = true;
+  markUsable();
+}
+
+function onLoadError(m) {
+  const row = $(`dl-${m.what}`);
+  row.hidden = false;
+  row.querySelector('progress').hidden = true;
+  row.querySelector('.dl-text').textContent = m.message;
+  row.dataset.state = 'error';
+  if (m.what === 'wasm') showError(`refpose could not start: ${m.message}`);
+}
+
+/** The page is usable once its code runs in the worker and a pair is loaded: a run starts at once. */
+function markUsable() {
+  if (!state.wasmReady || !state.pair || $('downloads').dataset.usableMs) return;
+  $('downloads').dataset.usableMs = String(sinceStart());
+}
+
 // ---- Start ---------------------------------------------------------------------------------------------
 
 async function main() {
+  const gpu = checkGpu();
+  await keepForOffline();
   state.worker = new Worker('worker.js', { type: 'module' });
   state.worker.onmessage = onMessage;
   state.worker.onerror = (e) => { setBusy(false); showError(`the worker failed: ${e.message || 'see the console'}`); };
@@ -644,9 +728,14 @@ async function main() {
       gtMasks ? 'with its ground-truth masks.' : 'with boxes only (no masks).');
   };
   for (const id of ['c-ref-sem', 'c-q-sem', 'c-render', 'c-overlay']) $(id).closest('figure').hidden = true;
-  state.useGpu = await checkGpu();
-  if (!state.useGpu) $('device').value = 'cpu';
   const params = state.params;
+  if (params.get('semantic') === '0') $('semantic').checked = false;
+  // The feature model is downloaded only for semantic maps: now if they are on, else when they are turned on.
+  const wantModel = () => { if ($('semantic').checked) state.worker.postMessage({ type: 'model' }); };
+  $('semantic').onchange = wantModel;
+  wantModel();
+  state.useGpu = await gpu;
+  if (!state.useGpu) $('device').value = 'cpu';
   if (params.get('masks') === 'gt') $('sample-gt-masks').checked = true;
   const config = params.get('config');
   if (config && config.trim().startsWith('{')) {
@@ -655,7 +744,6 @@ async function main() {
   } else if (config) {
     $('config').value = config;
   }
-  if (params.get('semantic') === '0') $('semantic').checked = false;
   if (['auto', 'gpu', 'cpu'].includes(params.get('device'))) $('device').value = params.get('device');
   await choosePair(loadSample);
   if (params.get('run') === '1') run();

@@ -6,6 +6,13 @@
 //     {type: 'mask-error', ...} (kHow: how an approximate K was found, or undefined);
 //   {type: 'run', pair, ids, config, semantic, device}: out: progress, then result ({summary, pictures,
 //     mesh, times, kHow}) or error;
+//   {type: 'model'}: starts downloading the feature model (after the wasm), for a run with semantic maps;
+//     answered by downloads only, not queued behind the other messages.
+// Downloads (the wasm when the worker starts, the model when asked for or first needed) report as
+//   {type: 'download', what: 'wasm' | 'model', loaded, total, done, seconds} (bytes; total 0 where the
+//   server does not say), then {type: 'ready', seconds} once the wasm runs, or {type: 'load-error', what,
+//   message}. Both files are asked for with their build's version (pkg/version.js), which the service
+//   worker (sw.js) keeps them under.
 //   {type: 'phone', id, op, args}: a request about the phone capture the worker holds (phone/worker.js);
 //     out: {type: 'phone-progress', id, stage} while it works, then {type: 'phone-reply', id, value} or
 //     {type: 'phone-reply', id, error}. The ops and their values:
@@ -18,11 +25,58 @@
 // A capture is one of the page's uploads ({rgb, depth?, unit?, mask, k, box, include, exclude, files}; a
 // query's k may be null: its EXIF gives an approximate one) or a frame of the phone capture ({phone:
 // {handle, frame, rgb, minConfidence}, mask, box, include, exclude, files}).
+import './pkg/version.js'; // self.REFPOSE_VERSION: {build, model}, written by tests/build_web.sh
 import init, { Extractor, Query, Reference, Session, approximateK } from './pkg/refpose.js';
 import { answer, frameCapture } from './phone/worker.js';
 
-const ready = init();
+const VERSION = self.REFPOSE_VERSION;
+const WASM_URL = `pkg/refpose_bg.wasm?v=${VERSION.build}`;
+const MODEL_URL = `models/efficientnet-lite0-dense.onnx?v=${VERSION.model}`;
+/** Least milliseconds between two download reports (the first and the last are always sent). */
+const REPORT_MS = 50;
+
+const messageOf = (err) => String(err && err.message ? err.message : err);
+
+/** Fetches `url` as a Response whose body reports its bytes as they arrive ({type: 'download'}), so that
+ * the page can show them; the wasm is compiled from it as it streams in. */
+async function download(what, url) {
+  const t0 = performance.now();
+  let res;
+  try {
+    res = await fetch(url);
+  } catch (err) {
+    throw new Error(`cannot fetch ${url.split('?')[0]} (${messageOf(err)}): this browser has no copy of it yet; connect to the network once`);
+  }
+  if (!res.ok) throw new Error(`cannot fetch ${url.split('?')[0]} (HTTP ${res.status})`);
+  // A compressed response's length is not the length of its bytes as read here.
+  const total = res.headers.get('content-encoding') ? 0 : Number(res.headers.get('content-length')) || 0;
+  let loaded = 0;
+  let last = -Infinity;
+  const report = (done) => {
+    last = performance.now();
+    postMessage({ type: 'download', what, loaded, total, done, seconds: (last - t0) / 1000 });
+  };
+  report(false);
+  const body = res.body.pipeThrough(new TransformStream({
+    transform(chunk, out) {
+      loaded += chunk.byteLength;
+      if (performance.now() - last >= REPORT_MS) report(false);
+      out.enqueue(chunk);
+    },
+    flush() { report(true); },
+  }));
+  return new Response(body, { status: res.status, headers: res.headers });
+}
+
+const t0 = performance.now();
+const ready = init({ module_or_path: download('wasm', WASM_URL) });
+ready.then(
+  () => postMessage({ type: 'ready', seconds: (performance.now() - t0) / 1000 }),
+  (err) => postMessage({ type: 'load-error', what: 'wasm', message: messageOf(err) }),
+);
 let extractor = null;
+/** The feature model's bytes, downloaded once (after the wasm, so that the two do not share the line). */
+let modelBytes = null;
 /** The latest capture built for each image: {id, capture, kHow, seconds, fromBox, files} (capture is a
  * wasm object; id 0 while its mask is not the one of a request; kHow says how an approximate K was found). */
 const built = { reference: null, query: null };
@@ -31,7 +85,6 @@ const latest = { reference: 0, query: 0 };
 const TITLE = { reference: 'The reference', query: 'The query' };
 
 const progress = (stage, fraction) => postMessage({ type: 'progress', stage, fraction });
-const messageOf = (err) => String(err && err.message ? err.message : err);
 
 /** Runs `f` and records its seconds under `name` in `times`. */
 async function timed(times, name, f) {
@@ -41,11 +94,30 @@ async function timed(times, name, f) {
   return out;
 }
 
+/** Starts the feature model's download unless it has started (a failed one starts again). */
+function fetchModel() {
+  if (!modelBytes) {
+    modelBytes = ready
+      .then(() => download('model', MODEL_URL))
+      .then(async (res) => new Uint8Array(await res.arrayBuffer()));
+    modelBytes.catch((err) => {
+      modelBytes = null;
+      postMessage({ type: 'load-error', what: 'model', message: messageOf(err) });
+    });
+  }
+  return modelBytes;
+}
+
 async function loadExtractor() {
   if (!extractor) {
-    const res = await fetch('models/efficientnet-lite0-dense.onnx');
-    if (!res.ok) throw new Error(`cannot fetch the feature model (HTTP ${res.status})`);
-    extractor = new Extractor(new Uint8Array(await res.arrayBuffer()), 0);
+    let bytes;
+    try {
+      bytes = await fetchModel();
+    } catch (err) {
+      throw new Error(`the feature model: ${messageOf(err)} (or turn the semantic maps off)`);
+    }
+    extractor = new Extractor(bytes, 0);
+    modelBytes = null; // its bytes are in the extractor now
   }
   return extractor;
 }
@@ -189,6 +261,10 @@ async function handle(m) {
 
 let queue = Promise.resolve();
 onmessage = (e) => {
+  if (e.data.type === 'model') {
+    if (!extractor) fetchModel().catch(() => {}); // reported by fetchModel
+    return;
+  }
   if (e.data.type === 'segment') latest[e.data.which] = e.data.id;
   queue = queue.then(() => handle(e.data));
 };
