@@ -12,23 +12,45 @@ const TYPES = {
   '.md': 'text/plain; charset=utf-8',
 };
 
-/** Serves www/ and resolves to the listening server. */
-export function serve(port = 8080) {
+/** Bytes written at a time when the responses are paced. */
+const CHUNK = 64 * 1024;
+
+/** Serves www/ and resolves to the listening server; `server.requests` lists the paths asked for, in order.
+ * Options (for the end-to-end test): `bytesPerSecond` paces every response's body as a connection of that
+ * speed would (0: as fast as it goes); `files` maps a path to the bytes served instead of the file's. */
+export function serve(port = 8080, { bytesPerSecond = 0, files = {} } = {}) {
+  const requests = [];
   const server = createServer(async (req, res) => {
     const path = decodeURIComponent(new URL(req.url, 'http://127.0.0.1').pathname);
+    requests.push(path);
     const file = normalize(join(ROOT, path.endsWith('/') ? `${path}index.html` : path));
     if (!file.startsWith(ROOT)) {
       res.writeHead(403).end('outside www/');
       return;
     }
+    let body;
     try {
-      const body = await readFile(file);
-      res.writeHead(200, { 'content-type': TYPES[extname(file)] || 'application/octet-stream', 'cache-control': 'no-store' });
-      res.end(body);
+      body = path in files ? Buffer.from(files[path]) : await readFile(file);
     } catch {
       res.writeHead(404).end(`${path} not found`);
+      return;
     }
+    res.writeHead(200, {
+      'content-type': TYPES[extname(file)] || 'application/octet-stream', 'content-length': body.length, 'cache-control': 'no-store',
+    });
+    if (!bytesPerSecond) {
+      res.end(body);
+      return;
+    }
+    const t0 = Date.now();
+    for (let at = 0; at < body.length && !res.destroyed; at += CHUNK) {
+      const due = t0 + (1000 * at) / bytesPerSecond - Date.now();
+      if (due > 0) await new Promise((ok) => setTimeout(ok, due));
+      res.write(body.subarray(at, at + CHUNK));
+    }
+    res.end();
   });
+  server.requests = requests;
   return new Promise((ok) => server.listen(port, '127.0.0.1', () => ok(server)));
 }
 

@@ -19,9 +19,15 @@
 //   video the browser cannot decode, the page says so and takes stills instead; the sample as a .r3d, frames picked
 //   from the strip, boxes typed, is estimated within MAX_PHONE_ERROR_DEG of the phone's rotation; then with a
 //   query photo from elsewhere without K, whose K the page approximates from its EXIF and says so.
-// Usage: node tests/e2e/app.mjs [auto|kernels|nogpu|upload|boxes|phone|all]   (screenshots in out/e2e/)
+// - load: the first load (issue 17) on a connection paced at FAST_BYTES_PER_S: the wasm is under
+//   MAX_WASM_BYTES, its download shows bytes of total, the page is usable (its wasm running, the sample
+//   loaded) within USABLE_MS and its main thread is never blocked for long; with the semantic maps off the
+//   model is not fetched, not even by a run; turned on, the model's download shows bytes of total and a run
+//   uses it; then, the server stopped and the context offline, a second visit starts from the service
+//   worker's cache and runs with semantic maps; a new build (another pkg/version.js) replaces the cached one.
+// Usage: node tests/e2e/app.mjs [load|auto|kernels|nogpu|upload|boxes|phone|all]   (screenshots in out/e2e/)
 import { chromium } from 'playwright-core';
-import { mkdir, readFile, writeFile } from 'node:fs/promises';
+import { mkdir, readFile, stat, writeFile } from 'node:fs/promises';
 import { serve } from '../serve.mjs';
 import { broken, longR3d, queryPhoto, sampleR3d, sampleStray } from './captures.mjs';
 
@@ -41,6 +47,14 @@ const MIN_IOU = { reference: 0.9, query: 0.8 };
 const OPEN_MS = 2000;
 // The estimate on the sample as a phone capture against the phone's rotation (the issue's bound).
 const MAX_PHONE_ERROR_DEG = 10;
+// The first load (issue 17's targets): the wasm's size, and the page usable in under 3 s on a fast
+// connection, here 100 Mbit/s.
+const MAX_WASM_BYTES = 8e6;
+const FAST_BYTES_PER_S = 12.5e6;
+const USABLE_MS = 3000;
+// The longest the page's own thread may be busy at once while it loads (the wasm compiles in the worker).
+const MAX_TASK_MS = 500;
+const mb = (n) => (n / 1e6).toFixed(1);
 
 function check(ok, what) {
   if (!ok) throw new Error(`e2e: ${what}`);
@@ -172,6 +186,7 @@ const angleBetween = (a, b) => {
 };
 
 const which = process.argv[2] || 'all';
+if (which === 'load' || which === 'all') await firstLoad();
 const server = await serve(0);
 const base = `http://127.0.0.1:${server.address().port}`;
 try {
@@ -462,5 +477,134 @@ async function phone(base) {
     check(problems.length === 0, `[phone] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
   } finally {
     await browser.close();
+  }
+}
+
+/** What the page shows of its downloads and when it became usable (ms since its navigation began). */
+function loadState(page) {
+  return page.locator('#downloads').evaluate((d) => {
+    const row = (id) => ({ ...document.getElementById(id).dataset, text: document.getElementById(id).textContent.replace(/\s+/g, ' ').trim() });
+    return { ...Object.fromEntries(Object.entries(d.dataset).map(([k, v]) => [k, Number(v)])), wasm: row('dl-wasm'), model: row('dl-model'), longestTask: window.longestTask || 0 };
+  });
+}
+
+/** Waits for a run's result (a message instead fails the test). */
+async function result(page, name) {
+  const done = await Promise.race([
+    page.locator('#result').waitFor({ state: 'visible', timeout: 300_000 }).then(() => 'result'),
+    page.locator('#error').waitFor({ state: 'visible', timeout: 300_000 }).then(() => 'error'),
+  ]);
+  if (done === 'error') throw new Error(`e2e [${name}]: the page reports: ${await page.locator('#error').textContent()}`);
+  return page.locator('#details').textContent();
+}
+
+/** The names of the cache entries the service worker holds, by cache. */
+function cached(page) {
+  return page.evaluate(async () => {
+    const out = {};
+    for (const k of await caches.keys()) out[k] = (await (await caches.open(k)).keys()).map((r) => new URL(r.url).pathname);
+    return out;
+  });
+}
+
+/** Polls the service worker's caches until `ok` holds of them (60 s at most) and returns them. */
+async function until(page, ok, what) {
+  for (const t0 = Date.now(); Date.now() - t0 < 60_000; await page.waitForTimeout(200)) {
+    const c = await cached(page);
+    if (ok(c)) return c;
+  }
+  throw new Error(`e2e [load]: waited 60 s for this: ${what}; the caches: ${JSON.stringify(await cached(page))}`);
+}
+
+async function firstLoad() {
+  const wasmFile = new URL('../../www/pkg/refpose_bg.wasm', import.meta.url);
+  const wasmBytes = (await stat(wasmFile)).size;
+  check(wasmBytes < MAX_WASM_BYTES, `[load] the wasm is ${wasmBytes} bytes (${mb(wasmBytes)} MB) < ${MAX_WASM_BYTES / 1e6} MB`);
+  const small = encodeURIComponent(await readFile(new URL('small.json', import.meta.url), 'utf8'));
+  let server = await serve(0, { bytesPerSecond: FAST_BYTES_PER_S });
+  const port = server.address().port;
+  const base = `http://127.0.0.1:${port}`;
+  const stop = () => new Promise((ok) => { server.closeAllConnections(); server.close(ok); });
+  const browser = await chromium.launch({ executablePath: CHROMIUM, args: [...FLAGS, '--enable-unsafe-webgpu'] });
+  try {
+    const context = await browser.newContext();
+    // The longest task on the page's thread while it loads (a frozen page is one long task).
+    await context.addInitScript(() => {
+      window.longestTask = 0;
+      new PerformanceObserver((list) => {
+        for (const e of list.getEntries()) window.longestTask = Math.max(window.longestTask, e.duration);
+      }).observe({ type: 'longtask', buffered: true });
+    });
+    const problems = [];
+    const open = async (query, name, { allow = () => false } = {}) => {
+      const page = await context.newPage();
+      page.on('pageerror', (e) => problems.push(`[${name}] page error: ${e.message}`));
+      page.on('console', (m) => {
+        if (m.type() !== 'error') return;
+        if (allow(m.text())) console.log(`e2e [load]: ${name}: the console says, as expected: ${m.text()}`);
+        else problems.push(`[${name}] console: ${m.text()}`);
+      });
+      await page.goto(`${base}/?${query}`);
+      await page.waitForFunction(() => document.getElementById('downloads').dataset.usableMs, null, { timeout: 60_000 });
+      return page;
+    };
+
+    // The first visit, with the semantic maps off: a whole run, and the model is never asked for.
+    const first = await open(`semantic=0&run=1&config=${small}&device=cpu`, 'first visit');
+    const load = await loadState(first);
+    console.log(`e2e [load]: first visit at ${mb(FAST_BYTES_PER_S * 8)} Mbit/s: service worker in control ${load.swMs} ms, ` +
+      `wasm running ${load.readyMs} ms, usable ${load.usableMs} ms; longest task on the page's thread ${load.longestTask} ms; "${load.wasm.text}"`);
+    check(/^[0-9.]+ of [0-9.]+ MB$/.test(load.wasm.partial) && Number(load.wasm.updates) >= 2,
+      `[load] the wasm's download showed bytes of total (first "${load.wasm.partial}", ${load.wasm.updates} updates)`);
+    check(load.wasm.text.includes(`${mb(wasmBytes)} MB in`), `[load] the page names the wasm's size: "${load.wasm.text}"`);
+    check(load.usableMs < USABLE_MS, `[load] usable after ${load.usableMs} ms < ${USABLE_MS} on a ${mb(FAST_BYTES_PER_S * 8)} Mbit/s connection`);
+    check(load.longestTask < MAX_TASK_MS, `[load] the page's thread was never busy for long: longest task ${load.longestTask} ms < ${MAX_TASK_MS}`);
+    await result(first, 'load');
+    check(await first.locator('#dl-model').isHidden() && !server.requests.some((p) => p.startsWith('/models/')),
+      `[load] with the semantic maps off the model is not fetched, not even by a run (${server.requests.length} requests)`);
+
+    // Turned on, the model downloads with its progress, and the next run has semantic maps.
+    await first.check('#semantic');
+    await first.waitForFunction(() => document.getElementById('dl-model').dataset.state === 'done', null, { timeout: 60_000 });
+    const model = (await loadState(first)).model;
+    check(/^[0-9.]+ of [0-9.]+ MB$/.test(model.partial) && Number(model.updates) >= 2,
+      `[load] turned on, the model's download showed bytes of total (first "${model.partial}", ${model.updates} updates): "${model.text}"`);
+    await first.locator('#run').click();
+    await result(first, 'load');
+    check(await first.locator('#c-q-sem').isVisible(), '[load] the run after has semantic maps');
+    check(server.requests.filter((p) => p.startsWith('/models/')).length === 1, '[load] the model was fetched once');
+    // The service worker keeps both big files as they pass (it may still be writing them).
+    const kept = await until(first, (c) => Object.values(c).flat().some((p) => p.endsWith('refpose_bg.wasm')) &&
+      Object.values(c).flat().some((p) => p.endsWith('.onnx')), 'the wasm and the model are cached');
+    console.log(`e2e [load]: caches: ${Object.entries(kept).map(([k, v]) => `${k} (${v.length} files)`).join(', ')}`);
+
+    // The second visit offline: no server, no network; the page starts and runs from the cache.
+    await stop();
+    await context.setOffline(true);
+    const seen = server.requests.length;
+    // Offline the browser cannot look for a newer service worker, and says so in the console.
+    const offline = await open(`run=1&config=${small}&device=cpu`, 'offline', { allow: (t) => /ServiceWorker|service worker/i.test(t) });
+    const again = await loadState(offline);
+    const details = await result(offline, 'offline');
+    check(await offline.locator('#c-q-sem').isVisible() && /search on cpu/.test(details),
+      `[load] offline, a second visit is usable after ${again.usableMs} ms (wasm running ${again.readyMs} ms) and runs with semantic maps`);
+    check(server.requests.length === seen, '[load] offline, nothing reached the server');
+    await offline.screenshot({ path: 'out/e2e/offline.png', fullPage: true });
+
+    // A new build: another pkg/version.js. Its service worker takes over and the old build's cache goes.
+    const version = await readFile(new URL('../../www/pkg/version.js', import.meta.url), 'utf8');
+    const old = /build: '([0-9a-f]+)'/.exec(version)[1];
+    const next = [...old].reverse().join('') === old ? `${old}0` : [...old].reverse().join('');
+    server = await serve(port, { files: { '/pkg/version.js': version.replace(old, next) } });
+    await context.setOffline(false);
+    const updated = await open('semantic=0', 'new build');
+    // The browser looks for a new service worker once the page has loaded.
+    const after = await until(updated, (c) => c[`refpose-app-${next}`] && !c[`refpose-app-${old}`], 'the old build\'s cache is replaced');
+    check(after[`refpose-app-${next}`].includes('/pkg/refpose_bg.wasm') && Object.keys(after).some((k) => k.startsWith('refpose-model-')),
+      `[load] a new build's service worker replaces the old build's cache (with the new wasm) and keeps the model's: ${Object.keys(after).join(', ')}`);
+    check(problems.length === 0, `[load] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
+  } finally {
+    await browser.close();
+    server.close();
   }
 }
