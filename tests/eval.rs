@@ -94,6 +94,7 @@ fn record(obj: u32, i: u32, err: f64) -> PairRecord {
             init: 0.5,
             ..Default::default()
         },
+        top: Vec::new(),
     }
 }
 

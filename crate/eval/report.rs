@@ -78,6 +78,19 @@ pub struct PairRecord {
     pub mask_iou: Option<MaskIou>,
     /// Timings.
     pub seconds: Seconds,
+    /// The search's distinct hypotheses, best first: where the right mode ranked, and by how much it
+    /// lost (reports written before they were recorded read as empty).
+    #[serde(default)]
+    pub top: Vec<RankedError>,
+}
+
+/// One of the search's hypotheses: its rotation error and its loss.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RankedError {
+    /// Plain rotation error in degrees.
+    pub error_deg: f64,
+    /// Loss at full resolution.
+    pub loss: f32,
 }
 
 /// Stats of a group of records.

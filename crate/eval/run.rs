@@ -2,7 +2,7 @@
 
 use super::metrics::{translation_error, Symmetries};
 use super::pairs::PairSpec;
-use super::report::{PairRecord, Seconds, StageErrors, TranslationError};
+use super::report::{PairRecord, RankedError, Seconds, StageErrors, TranslationError};
 use crate::capture::bop::{BopScene, DepthDir};
 use crate::clock::now_s;
 use crate::features::FeatureExtractor;
@@ -76,6 +76,15 @@ pub async fn evaluate_pair(
             mm: 1000.0 * t_err,
             percent: t_pct,
         },
+        top: est
+            .search
+            .top
+            .iter()
+            .map(|h| RankedError {
+                error_deg: errors(&h.rotation).plain,
+                loss: h.loss,
+            })
+            .collect(),
         seconds: Seconds {
             prepare: tf - t0,
             features: t1 - tf,

@@ -29,6 +29,9 @@ pub enum Align {
     /// `Box` for the candidates; the ones kept for full resolution are scored both where `Box` places
     /// them and at the pair's translation.
     BoxAndFixed,
+    /// The candidates at the pair's translation; the ones kept for full resolution are scored both
+    /// there and where `Box` places them.
+    FixedThenBox,
 }
 
 impl std::str::FromStr for Align {
@@ -39,8 +42,9 @@ impl std::str::FromStr for Align {
             "box" => Ok(Self::Box),
             "moments" => Ok(Self::Moments),
             "box_and_fixed" => Ok(Self::BoxAndFixed),
+            "fixed_then_box" => Ok(Self::FixedThenBox),
             _ => Err(format!(
-                "unknown alignment {s:?}: use none, box, moments or box_and_fixed"
+                "unknown alignment {s:?}: use none, box, moments, box_and_fixed or fixed_then_box"
             )),
         }
     }
@@ -150,7 +154,13 @@ impl<'a> Aligner<'a> {
 
     /// Whether the poses kept for full resolution are also scored at the pair's translation.
     pub fn keeps_fixed(&self) -> bool {
-        self.rule == Align::BoxAndFixed
+        matches!(self.rule, Align::BoxAndFixed | Align::FixedThenBox)
+    }
+
+    /// Whether every candidate is placed before the first stage (otherwise only the ones kept for
+    /// full resolution).
+    pub fn places_all(&self) -> bool {
+        self.rule != Align::FixedThenBox
     }
 
     /// `pose` with its translation moved so that its silhouette matches the query mask's.
@@ -165,7 +175,7 @@ impl<'a> Aligner<'a> {
         let q = &self.target;
         let (from, to, scale) = match self.rule {
             Align::None => return pose,
-            Align::Box | Align::BoxAndFixed => {
+            Align::Box | Align::BoxAndFixed | Align::FixedThenBox => {
                 let ratio = q.size() / s.size().max(DVec2::splat(1e-9));
                 (s.centre(), q.centre(), (ratio.x * ratio.y).sqrt())
             }
@@ -320,6 +330,19 @@ mod tests {
             (start - truth).length(),
         );
         assert!(placed < 0.5 * fixed, "{placed} vs {fixed}");
+        // Placing only the kept candidates: the same number scored at full resolution, and placed
+        // as well.
+        let later = run(Align::FixedThenBox);
+        assert_eq!(full(&later), 2 * keep);
+        assert!((later.best.translation - truth).length() < 0.5 * fixed);
+        let align = |r: &crate::solve::SearchResult| {
+            r.stages
+                .iter()
+                .find(|s| s.stage == "align")
+                .expect("align")
+                .candidates
+        };
+        assert_eq!((align(&both), align(&later)), (50, keep));
         assert_eq!(run(Align::None).best.translation, start);
     }
 
@@ -336,6 +359,7 @@ mod tests {
         let aligner = Aligner::new(Align::Box, &mesh, k(), &mask).expect("aligner");
         assert_eq!(aligner.place(pose), pose);
         assert_eq!("moments".parse::<Align>(), Ok(Align::Moments));
+        assert_eq!("fixed_then_box".parse::<Align>(), Ok(Align::FixedThenBox));
         assert!("boxes".parse::<Align>().is_err());
     }
 }
