@@ -9,7 +9,9 @@ use refpose::capture::bop::BopScene;
 use refpose::geometry::{geodesic_deg, Pose};
 use refpose::protocol::{BopPair, Masks, Protocol};
 use refpose::solve::estimate::{estimate, refine_rotation, Backend};
-use refpose::solve::SearchConfig;
+use refpose::solve::score::{CpuScorer, ScoreSetup};
+use refpose::solve::target::LossTarget;
+use refpose::solve::{Scorer, SearchConfig};
 
 fn product_sample() -> BopPair {
     let scene = BopScene::open(&common::sample(), 2).expect("sample");
@@ -155,4 +157,59 @@ fn the_sample_pair_is_estimated_from_boxes_alone() {
     let err = geodesic_deg(&pair.query_rotation(&est.rotation()), &pair.query_gt.r);
     println!("sample from boxes: IoU {iou:?}, refined error {err:.2} deg");
     assert!(err < 10.0, "error {err} deg");
+}
+
+/// The distance along the viewing ray at which the loss is lowest, at the GT rotation (factors of the GT
+/// distance), and the loss's rise 10% nearer and farther over its lowest.
+fn loss_along_the_ray(pair: &BopPair) -> (f64, f32) {
+    let target = LossTarget::new(&pair.query.crop2.rgb, None);
+    let cfg = SearchConfig::fast();
+    let mut scorer = CpuScorer::new(ScoreSetup {
+        mesh: &pair.mesh,
+        k: pair.loss_k(),
+        target: &target,
+        config: &cfg,
+    })
+    .expect("scorer");
+    let gt = pair.gt_pose();
+    let factors: Vec<f64> = (0..=20).map(|i| 0.8 + 0.02 * f64::from(i)).collect();
+    let poses: Vec<Pose> = factors
+        .iter()
+        .map(|f| Pose {
+            r: gt.r,
+            t: gt.t * *f,
+        })
+        .collect();
+    let losses = pollster::block_on(scorer.losses(&poses)).expect("losses");
+    let (best, lowest) = losses
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .expect("losses");
+    (factors[best], losses[5].min(losses[15]) - lowest)
+}
+
+/// The search can place each candidate's distance by its loss because the loss is not flat in depth:
+/// at the true rotation it is lowest within a few percent of the true distance and clearly higher 10%
+/// nearer or farther (BENCHMARKS.md, "No ground truth (session 6)").
+#[test]
+fn the_loss_is_lowest_near_the_true_distance() {
+    let mut pairs = vec![("sample".to_string(), product_sample())];
+    if let Some(lmo) = common::shared_lmo() {
+        let scene = BopScene::open(&lmo, 2).expect("scene");
+        for (obj, r, q) in [(12, 310, 266), (11, 322, 41), (10, 703, 1157)] {
+            pairs.push((
+                format!("object {obj} {r} -> {q}"),
+                common::pair(&scene, obj, r, q, Protocol::Product),
+            ));
+        }
+    }
+    for (name, pair) in &pairs {
+        let (at, rise) = loss_along_the_ray(pair);
+        println!(
+            "{name}: lowest loss at {at:.2} of the true distance, {rise:.3} higher at 0.9 / 1.1"
+        );
+        assert!((0.92..=1.06).contains(&at), "{name}: lowest at {at}");
+        assert!(rise > 0.015, "{name}: the loss rises by only {rise}");
+    }
 }
