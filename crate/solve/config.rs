@@ -74,14 +74,6 @@ pub struct SearchConfig {
     /// best only).
     #[serde(default)]
     pub refine_starts: usize,
-    /// Where the translation is an estimate: distance factors at which every candidate of the coarse
-    /// stage is also scored (the coarse stage then keeps its best distance per rotation).
-    #[serde(default)]
-    pub coarse_depths: Vec<f64>,
-    /// Where the translation is an estimate: distance factors at which every candidate of the full
-    /// stage is also scored.
-    #[serde(default)]
-    pub full_depths: Vec<f64>,
 }
 
 impl SearchConfig {
@@ -100,8 +92,6 @@ impl SearchConfig {
             refine: Some(RefineConfig::default()),
             align: Align::None,
             refine_starts: 1,
-            coarse_depths: Vec::new(),
-            full_depths: Vec::new(),
         }
     }
 
@@ -186,20 +176,6 @@ impl SearchConfig {
         within("w_sem", self.w_sem.into(), 0.0, 1e3)?;
         within("top_k", self.top_k as f64, 1.0, 100.0)?;
         within("refine_starts", self.refine_starts as f64, 0.0, 32.0)?;
-        for (what, factors) in [
-            ("coarse_depths", &self.coarse_depths),
-            ("full_depths", &self.full_depths),
-        ] {
-            within(
-                &format!("the number of {what}"),
-                factors.len() as f64,
-                0.0,
-                16.0,
-            )?;
-            for f in factors {
-                within(what, *f, 0.5, 2.0)?;
-            }
-        }
         if let Some(r) = &self.refine {
             within("refine.evaluations", r.evaluations as f64, 1.0, 10_000.0)?;
             for (what, v) in [

@@ -139,23 +139,6 @@ fn at(rotations: impl IntoIterator<Item = DMat3>, t: DVec3) -> Vec<Pose> {
     rotations.into_iter().map(|r| Pose { r, t }).collect()
 }
 
-/// `poses`, and when the translation is an estimate each of them also moved along its viewing ray to
-/// each distance factor.
-fn at_depths(poses: Vec<Pose>, factors: &[f64], estimated: bool) -> Vec<Pose> {
-    if !estimated || factors.is_empty() {
-        return poses;
-    }
-    poses
-        .iter()
-        .flat_map(|p| {
-            std::iter::once(*p).chain(factors.iter().map(|f| Pose {
-                r: p.r,
-                t: p.t * *f,
-            }))
-        })
-        .collect()
-}
-
 /// Runs the search from translation `t`: `coarse` scores every candidate when the config has a coarse
 /// stage (it is not used otherwise), `fine` scores at the loss resolution. When `depths` is not empty
 /// (the product protocol, whose `t` is only an estimate), the best hypotheses are also scored with their
@@ -189,17 +172,13 @@ pub async fn search<C: Scorer, F: Scorer>(
     if places_all {
         all = place(all, &mut stages);
     }
-    let estimated = !depths.is_empty();
     let mut pool: Vec<Pose> = match (cfg.coarse, coarse) {
-        (Some(c), Some(scorer)) => {
-            let tried = at_depths(all, &cfg.coarse_depths, estimated);
-            let ranked = timed(scorer, "coarse", tried, &mut stages).await?;
-            // One pose per rotation: the coarse stage may have scored each at several distances.
-            greedy(&ranked, c.keep, |a, b| a.rotation != b.rotation)
-                .iter()
-                .map(Hypothesis::pose)
-                .collect()
-        }
+        (Some(c), Some(scorer)) => timed(scorer, "coarse", all, &mut stages)
+            .await?
+            .into_iter()
+            .take(c.keep)
+            .map(|h| h.pose())
+            .collect(),
         _ => all,
     };
     if !places_all {
@@ -209,9 +188,8 @@ pub async fn search<C: Scorer, F: Scorer>(
         let fixed = at(pool.iter().map(|p| p.r), t);
         pool.extend(fixed);
     }
-    let pool = at_depths(pool, &cfg.full_depths, estimated);
     let mut ranked = timed(fine, "full", pool, &mut stages).await?;
-    if estimated {
+    if !depths.is_empty() {
         let seeds = cfg.local.map_or(DEPTH_SEEDS, |l| l.seeds.max(DEPTH_SEEDS));
         let scaled: Vec<Pose> = ranked
             .iter()
@@ -296,10 +274,10 @@ mod tests {
             r: DMat3::from_axis_angle(DVec3::new(0.3, 1.0, 0.2).normalize(), 0.7),
             t: start * 1.08,
         };
-        let run = |cfg: &SearchConfig, depths: &[f64]| {
+        let run = |depths: &[f64]| {
             let (mut coarse, mut fine) = (Towards(truth), Towards(truth));
             pollster::block_on(search(
-                cfg,
+                &cfg,
                 Some(&mut coarse),
                 &mut fine,
                 start,
@@ -308,29 +286,10 @@ mod tests {
             ))
             .expect("search")
         };
-        let fixed = run(&cfg, &[]);
+        let fixed = run(&[]);
         assert_eq!(fixed.best.translation, start);
         assert!(fixed.stages.iter().all(|s| s.stage != "depth"));
-        let searched = run(&cfg, &DEPTH_FACTORS);
-        // Distances tried at the coarse and the full stage: the coarse stage keeps one per rotation.
-        cfg.coarse_depths = vec![0.94, 1.08];
-        cfg.full_depths = vec![0.96];
-        let both = run(&cfg, &DEPTH_FACTORS);
-        let stage = |r: &SearchResult, name: &str| {
-            r.stages
-                .iter()
-                .find(|s| s.stage == name)
-                .expect(name)
-                .candidates
-        };
-        assert_eq!(stage(&both, "coarse"), 3 * 300);
-        assert_eq!(stage(&both, "full"), 2 * 20);
-        assert!((both.best.translation - truth.t).length() < 1e-12);
-        assert_eq!(
-            stage(&run(&cfg, &[]), "coarse"),
-            300,
-            "the paper protocol's t stays"
-        );
+        let searched = run(&DEPTH_FACTORS);
         assert!((searched.best.translation - truth.t).length() < 1e-12);
         assert!(searched.best.loss < fixed.best.loss);
         let local = searched
