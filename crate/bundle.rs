@@ -229,8 +229,9 @@ impl Bundle {
             })?;
         let format = value.get("format").and_then(|f| f.as_u64());
         if format != Some(u64::from(FORMAT)) {
+            let written = format.map_or("no format number".to_string(), |f| format!("format {f}"));
             return Err(CaptureError::Invalid(format!(
-                "{name} is a bundle of format {format:?}; this refpose ({}) reads format {FORMAT}",
+                "{name} is a bundle of {written}; this refpose ({}) reads format {FORMAT}: rerun it with the refpose that wrote it",
                 env!("CARGO_PKG_VERSION")
             )));
         }

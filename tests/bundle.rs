@@ -129,9 +129,16 @@ fn malformed_bundles_are_refused_with_what_is_wrong() {
             .map(|e| e.to_string())
             .unwrap_or_default()
     };
-    assert!(refused(zip[..zip.len() / 2].to_vec()).contains("not a readable ZIP"));
-    let e = refused(with_entry(&zip, "refpose-bundle.json", None));
-    assert!(e.contains("not a refpose bundle"), "{e}");
+    common::refused(
+        "a bundle cut short",
+        &refused(zip[..zip.len() / 2].to_vec()),
+        "not a readable ZIP",
+    );
+    common::refused(
+        "a ZIP without a bundle manifest",
+        &refused(with_entry(&zip, "refpose-bundle.json", None)),
+        "not a refpose bundle",
+    );
     let mut manifest = serde_json::to_value(&bundle.manifest).expect("json");
     manifest["format"] = 2.into();
     let e = refused(with_entry(
@@ -139,7 +146,7 @@ fn malformed_bundles_are_refused_with_what_is_wrong() {
         "refpose-bundle.json",
         Some(manifest.to_string().into_bytes()),
     ));
-    assert!(e.contains("reads format 1"), "{e}");
+    common::refused("a bundle of a later format", &e, "reads format 1");
     manifest["format"] = 1.into();
     manifest["config"] = "<script>alert(1)</script>".into();
     let e = refused(with_entry(
@@ -147,14 +154,21 @@ fn malformed_bundles_are_refused_with_what_is_wrong() {
         "refpose-bundle.json",
         Some(manifest.to_string().into_bytes()),
     ));
-    assert!(e.contains("not a bundle manifest"), "{e}");
-    let e = refused(with_entry(&zip, "reference_depth.f32", Some(vec![0; 12])));
-    assert!(e.contains("float32 values"), "{e}");
+    common::refused("a script in a bundle's field", &e, "not a bundle manifest");
+    common::refused(
+        "a bundle's depth of the wrong length",
+        &refused(with_entry(&zip, "reference_depth.f32", Some(vec![0; 12]))),
+        "float32 values",
+    );
     let small = image::RgbImage::new(8, 8);
     let mut png = Cursor::new(Vec::new());
     image::DynamicImage::from(small)
         .write_to(&mut png, image::ImageFormat::Png)
         .expect("png");
     let e = refused(with_entry(&zip, "query_rgb.png", Some(png.into_inner())));
-    assert!(e.contains("the bundle was altered"), "{e}");
+    common::refused(
+        "a bundle whose query picture was replaced",
+        &e,
+        "the bundle was altered",
+    );
 }

@@ -42,10 +42,11 @@ fn load(dir: &Path) -> Result<BopPair, refpose::Error> {
     )
 }
 
+/// The message a broken copy of the sample gets, its folder written as `SCENE`.
 fn error_of(dir: &Path) -> String {
     let e = load(dir).expect_err("must fail").to_string();
     println!("{e}");
-    e
+    e.replace(&dir.display().to_string(), "SCENE")
 }
 
 fn edit_json(path: &Path, f: impl FnOnce(&mut serde_json::Value)) {
@@ -73,15 +74,20 @@ fn missing_scene_names_what_was_expected() {
 fn malformed_json_names_file_and_field() {
     let d = scratch("json");
     std::fs::write(d.join("scene_gt.json"), b"{\"1107\": [").expect("write");
-    assert!(error_of(&d).contains("scene_gt.json"));
+    common::refused(
+        "a BOP scene file cut short (scene_gt.json)",
+        &error_of(&d),
+        "scene_gt.json",
+    );
 
     let d = scratch("camk");
     edit_json(&d.join("scene_camera.json"), |v| {
         v["1107"]["cam_K"] = serde_json::json!([1, 2, 3])
     });
     let e = error_of(&d);
+    common::refused("a K with 3 numbers (cam_K)", &e, "expected 9");
     assert!(
-        e.contains("scene_camera.json") && e.contains("1107.cam_K") && e.contains("expected 9"),
+        e.contains("scene_camera.json") && e.contains("1107.cam_K"),
         "{e}"
     );
 
@@ -89,8 +95,11 @@ fn malformed_json_names_file_and_field() {
     edit_json(&d.join("scene_gt.json"), |v| {
         v["79"][0]["cam_R_m2c"] = serde_json::json!("identity")
     });
-    let e = error_of(&d);
-    assert!(e.contains("79[0].cam_R_m2c"), "{e}");
+    common::refused(
+        "a rotation given as a word (cam_R_m2c)",
+        &error_of(&d),
+        "79[0].cam_R_m2c",
+    );
 }
 
 #[test]
@@ -108,7 +117,8 @@ fn absent_object_lists_the_objects_present() {
     )
     .expect_err("no object 9")
     .to_string();
-    assert!(e.contains("object 9") && e.contains("[5]"), "{e}");
+    common::refused("an object the scene does not hold", &e, "[5]");
+    assert!(e.contains("object 9"), "{e}");
 }
 
 #[test]
@@ -145,17 +155,16 @@ fn truncated_and_huge_images_are_rejected() {
     let bytes = std::fs::read(&p).expect("read");
     std::fs::write(&p, &bytes[..bytes.len() / 3]).expect("write");
     let e = error_of(&d);
-    assert!(
-        e.contains("000079.png") && e.contains("not a readable image"),
-        "{e}"
-    );
+    common::refused("a PNG cut short", &e, "not a readable image");
+    assert!(e.contains("000079.png"), "{e}");
 
     let d = scratch("huge");
     image::RgbImage::new(9000, 4)
         .save(d.join("rgb/000079.png"))
         .expect("save");
     let e = error_of(&d);
-    assert!(e.contains("000079.png") && e.contains("limit"), "{e}");
+    common::refused("an image 9000 pixels wide", &e, "scale it down");
+    assert!(e.contains("000079.png"), "{e}");
 }
 
 #[test]
@@ -166,19 +175,30 @@ fn wrong_depth_units_and_missing_depth_are_explained() {
         v["1107"]["depth_scale"] = serde_json::json!(0.001)
     });
     let e = error_of(&d);
-    assert!(e.contains("depth unit") && e.contains("depth_scale"), "{e}");
+    common::refused(
+        "depth in the wrong unit (depth_scale 1000 times too small)",
+        &e,
+        "depth unit",
+    );
+    assert!(e.contains("depth_scale"), "{e}");
 
     let d = scratch("nodepth");
     std::fs::remove_file(d.join("depth_render/001107.png")).expect("rm");
-    let e = error_of(&d);
-    assert!(e.contains("depth_render/001107.png"), "{e}");
+    common::refused(
+        "the reference's depth missing",
+        &error_of(&d),
+        "depth_render/001107.png",
+    );
 
     let d = scratch("rgbdepth");
     image::RgbImage::new(288, 288)
         .save(d.join("depth_render/001107.png"))
         .expect("save");
-    let e = error_of(&d);
-    assert!(e.contains("16-bit"), "{e}");
+    common::refused(
+        "an 8-bit colour picture as the depth",
+        &error_of(&d),
+        "16-bit",
+    );
 }
 
 #[test]
@@ -187,13 +207,17 @@ fn empty_and_misaligned_masks_on_disk_are_explained() {
     image::GrayImage::new(288, 288)
         .save(d.join("mask_visib/000079_000000.png"))
         .expect("save");
-    assert!(error_of(&d).contains("empty"));
+    common::refused("an empty mask", &error_of(&d), "empty");
 
     let d = scratch("misaligned");
     image::GrayImage::from_pixel(100, 80, image::Luma([255]))
         .save(d.join("mask_visib/000079_000000.png"))
         .expect("save");
-    assert!(error_of(&d).contains("aligned"));
+    common::refused(
+        "a mask of another size than its image",
+        &error_of(&d),
+        "aligned",
+    );
 }
 
 #[test]
@@ -207,6 +231,5 @@ fn a_mask_without_depth_under_it_is_explained() {
         }
     }
     z.save(d.join("depth_render/001107.png")).expect("save");
-    let e = error_of(&d);
-    assert!(e.contains("registered"), "{e}");
+    common::refused("a mask with no depth under it", &error_of(&d), "registered");
 }

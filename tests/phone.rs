@@ -402,39 +402,81 @@ fn broken_captures_are_refused_with_what_is_wrong() {
     let f = ok.reference(0, None).expect("a 4x3 depth for an 8x6 RGB");
     assert_eq!(f.depth.map(|d| (d.width, d.height)), Some((8, 6)));
     let e = ok.reference(3, None).expect_err("no frame 3").to_string();
-    assert!(e.contains("no frame 3"), "{e}");
+    common::refused("a capture's frame that is not there", &e, "no frame 3");
 
     let bytes = zip_of(&good);
-    assert!(refused(bytes[..bytes.len() - 30].to_vec()).contains("not a readable ZIP"));
-    assert!(refused(zip_of(&r3d_entries(meta.clone(), 13))).contains("no depth map of the RGB"));
+    common::refused(
+        "a Record3D capture cut short",
+        &refused(bytes[..bytes.len() - 30].to_vec()),
+        "not a readable ZIP",
+    );
+    common::refused(
+        "a Record3D depth map whose size fits no RGB aspect",
+        &refused(zip_of(&r3d_entries(meta.clone(), 13))),
+        "no depth map of the RGB",
+    );
     let sized = serde_json::json!({"K": [8.0, 0, 0, 0, 8.0, 0, 3.5, 2.5, 1], "w": 8, "h": 6, "dw": 2, "dh": 2});
-    assert!(refused(zip_of(&r3d_entries(sized, 12))).contains("the metadata says 2x2"));
+    common::refused(
+        "a Record3D depth map of another size than its metadata says",
+        &refused(zip_of(&r3d_entries(sized, 12))),
+        "the metadata says 2x2",
+    );
     let far = serde_json::json!({"K": [8.0, 0, 0, 0, 8.0, 0, 30.5, 2.5, 1], "w": 8, "h": 6});
-    assert!(refused(zip_of(&r3d_entries(far, 12))).contains("principal point"));
+    common::refused(
+        "a K whose principal point is outside the image",
+        &refused(zip_of(&r3d_entries(far, 12))),
+        "principal point",
+    );
     let posed = serde_json::json!({"K": [8.0, 0, 0, 0, 8.0, 0, 3.5, 2.5, 1], "w": 8, "h": 6,
                                    "poses": [[0, 0, 0, 3, 0, 0, 0]]});
-    assert!(refused(zip_of(&r3d_entries(posed, 12))).contains("not a unit quaternion"));
+    common::refused(
+        "a phone pose that is not a rotation",
+        &refused(zip_of(&r3d_entries(posed, 12))),
+        "not a unit quaternion",
+    );
     let mut junk = good.clone();
     junk[0].1 = b"{\"K\": 3}".to_vec();
-    assert!(refused(zip_of(&junk)).contains("not Record3D's metadata"));
+    common::refused(
+        "Record3D metadata of the wrong shape",
+        &refused(zip_of(&junk)),
+        "not Record3D's metadata",
+    );
     let mut lying = good.clone();
     lying[2].1 = b"bvx2 this is not lzfse".to_vec();
-    assert!(refused(zip_of(&lying)).contains("not a valid LZFSE stream"));
+    common::refused(
+        "a Record3D depth map that is not LZFSE",
+        &refused(zip_of(&lying)),
+        "not a valid LZFSE stream",
+    );
     let mut bomb = good.clone();
     bomb.push(("rgbd/0.conf".into(), lzfse(&vec![2u8; 64 << 20])));
-    assert!(refused(zip_of(&bomb)).contains("expands to more than"));
+    common::refused(
+        "an LZFSE stream that expands to 64 MB",
+        &refused(zip_of(&bomb)),
+        "expands to more than",
+    );
     let zeros = vec![0u8; 32 << 20];
     let mut zip_bomb = good.clone();
     zip_bomb[1].1 = zeros;
-    assert!(refused(zip_of(&zip_bomb)).contains("zip bomb"));
-    let e = refused(zip_of(&[("readme.txt".into(), b"hi".to_vec())]));
-    assert!(e.contains("neither a Record3D export"), "{e}");
+    common::refused(
+        "a ZIP entry compressed more than 200 times (a zip bomb)",
+        &refused(zip_of(&zip_bomb)),
+        "zip bomb",
+    );
+    common::refused(
+        "a ZIP that is no phone capture",
+        &refused(zip_of(&[("readme.txt".into(), b"hi".to_vec())])),
+        "neither a Record3D export",
+    );
 
     let many: Vec<(String, Vec<u8>)> = (0..=MAX_ENTRIES)
         .map(|i| (format!("f{i}"), Vec::new()))
         .collect();
-    let e = refused(zip_of(&many));
-    assert!(e.contains("files, more than the"), "{e}");
+    common::refused(
+        "a ZIP of more than 100,000 files",
+        &refused(zip_of(&many)),
+        "files, more than the",
+    );
 }
 
 #[test]

@@ -14,17 +14,24 @@ const MAX_ALLOC: u64 = 512 << 20;
 fn decode(bytes: &[u8], name: &str) -> Result<DynamicImage, CaptureError> {
     let bad = |e: ImageError| CaptureError::Image {
         path: name.into(),
-        reason: e.to_string(),
+        reason: format!("{e}; is the file complete? Save it again as PNG or JPEG"),
     };
     let mut reader = ImageReader::new(Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| bad(ImageError::IoError(e)))?;
     let mut limits = Limits::default();
-    limits.max_image_width = Some(MAX_SIDE);
-    limits.max_image_height = Some(MAX_SIDE);
     limits.max_alloc = Some(MAX_ALLOC);
     reader.limits(limits.clone());
     let mut decoder = reader.into_decoder().map_err(bad)?;
+    let (w, h) = decoder.dimensions();
+    if w.max(h) > MAX_SIDE {
+        return Err(CaptureError::Image {
+            path: name.into(),
+            reason: format!(
+                "it is {w}x{h} pixels, more than the {MAX_SIDE} a side refpose reads; scale it down (with its K)"
+            ),
+        });
+    }
     // The pixels' buffer, refused before it is allocated when it is too big.
     limits.reserve(decoder.total_bytes()).map_err(bad)?;
     // Phones store pictures in the sensor's axis with an EXIF orientation: frames are upright.
@@ -92,7 +99,7 @@ pub fn depth_u16(bytes: &[u8], name: &str, to_metres: f64) -> Result<DepthMap, C
         return Err(CaptureError::Image {
             path: name.into(),
             reason: format!(
-                "depth must be a 16-bit single-channel PNG, this one is {:?}",
+                "depth must be a 16-bit single-channel PNG, this one is {:?}; save the depth itself, not a picture of it",
                 img.color()
             ),
         });

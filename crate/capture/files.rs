@@ -43,7 +43,7 @@ impl Archive {
     pub fn open(bytes: Vec<u8>, name: &str) -> Result<Self, CaptureError> {
         let bad = |e: zip::result::ZipError| {
             CaptureError::Invalid(format!(
-                "{name} is not a readable ZIP archive ({e}); is the file complete? Export the capture again"
+                "{name} is not a readable ZIP archive ({e}); is the file complete? Download or export it again"
             ))
         };
         let zip = zip::ZipArchive::new(Cursor::new(bytes)).map_err(bad)?;
@@ -82,7 +82,7 @@ impl Files for Archive {
         let archive = self.name.clone();
         let bad = |e: String| {
             CaptureError::Invalid(format!(
-                "{archive}: cannot read {name} ({e}); the archive is damaged, export the capture again"
+                "{archive}: cannot read {name} ({e}); the archive is damaged or incomplete, download or export it again"
             ))
         };
         let mut entry = self.zip.by_name(name).map_err(|e| bad(e.to_string()))?;

@@ -110,7 +110,7 @@ pub enum CaptureError {
         source: std::io::Error,
     },
     /// A file is not a valid image or is truncated.
-    #[error("{path} is not a readable image ({reason}); re-export it as PNG")]
+    #[error("{path} is not a readable image: {reason}")]
     Image {
         /// The file.
         path: String,

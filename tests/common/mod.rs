@@ -74,3 +74,26 @@ pub(crate) fn gpu() -> GpuContext {
     std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     GpuContext::new_blocking().unwrap_or_else(|e| panic!("{e}"))
 }
+
+/// Where the refusals the tests check are recorded for the bad-input table (README.md, "Bad input"),
+/// one file per case; `tests/all.sh` empties it before the tests and renders the table after them.
+pub(crate) fn refusals_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("bad-inputs")
+}
+
+/// Checks that a refused input's `message` (what the CLI prints after "Error:") says `expected`, and
+/// records the case for the bad-input table: `input` says what is wrong with it, as a user would.
+pub(crate) fn refused(input: &str, message: &str, expected: &str) {
+    assert!(
+        message.contains(expected),
+        "{input}: the message does not say {expected:?}: {message}"
+    );
+    let dir = refusals_dir();
+    std::fs::create_dir_all(&dir).expect("refusals folder");
+    let slug: String = input
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .collect();
+    let record = serde_json::json!({"where": "CLI", "input": input, "message": message});
+    std::fs::write(dir.join(format!("{slug}.json")), record.to_string()).expect("record");
+}
