@@ -28,6 +28,7 @@ if [ "${WASM_OPT:-1}" != 0 ]; then
     echo "build_web: wasm-opt took $((SECONDS - start)) s"
   fi
   cp "$kept" "$wasm"
+  find "$target/wasm-opt" -name '*.wasm' ! -name "$key.wasm" -delete # one build's is kept
 fi
 
 # The versions the page asks for its large files with, and the service worker keeps them under.
