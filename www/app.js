@@ -730,10 +730,6 @@ async function main() {
   for (const id of ['c-ref-sem', 'c-q-sem', 'c-render', 'c-overlay']) $(id).closest('figure').hidden = true;
   const params = state.params;
   if (params.get('semantic') === '0') $('semantic').checked = false;
-  // The feature model is downloaded only for semantic maps: now if they are on, else when they are turned on.
-  const wantModel = () => { if ($('semantic').checked) state.worker.postMessage({ type: 'model' }); };
-  $('semantic').onchange = wantModel;
-  wantModel();
   state.useGpu = await gpu;
   if (!state.useGpu) $('device').value = 'cpu';
   if (params.get('masks') === 'gt') $('sample-gt-masks').checked = true;
@@ -746,6 +742,11 @@ async function main() {
   }
   if (['auto', 'gpu', 'cpu'].includes(params.get('device'))) $('device').value = params.get('device');
   await choosePair(loadSample);
+  // The feature model is downloaded only for semantic maps: once the sample's masks are found if they are
+  // on, else when they are turned on.
+  const wantModel = () => { if ($('semantic').checked) state.worker.postMessage({ type: 'model' }); };
+  $('semantic').onchange = wantModel;
+  wantModel();
   if (params.get('run') === '1') run();
 }
 

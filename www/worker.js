@@ -7,7 +7,8 @@
 //   {type: 'run', pair, ids, config, semantic, device}: out: progress, then result ({summary, pictures,
 //     mesh, times, kHow}) or error;
 //   {type: 'model'}: starts downloading the feature model (after the wasm), for a run with semantic maps;
-//     answered by downloads only, not queued behind the other messages.
+//     answered by downloads only; queued like the others, so that the masks asked for before it are found
+//     first, but a run after it does not wait for the download to start it.
 // Downloads (the wasm when the worker starts, the model when asked for or first needed) report as
 //   {type: 'download', what: 'wasm' | 'model', loaded, total, done, seconds} (bytes; total 0 where the
 //   server does not say), then {type: 'ready', seconds} once the wasm runs, or {type: 'load-error', what,
@@ -262,7 +263,7 @@ async function handle(m) {
 let queue = Promise.resolve();
 onmessage = (e) => {
   if (e.data.type === 'model') {
-    if (!extractor) fetchModel().catch(() => {}); // reported by fetchModel
+    queue = queue.then(() => { if (!extractor) fetchModel().catch(() => {}); }); // reported by fetchModel
     return;
   }
   if (e.data.type === 'segment') latest[e.data.which] = e.data.id;
