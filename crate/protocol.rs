@@ -14,6 +14,7 @@ use crate::crop::{paper_crops, product_crops, CropError, Crops};
 use crate::features::{FeatureExtractor, SemanticMaps};
 use crate::geometry::{Intrinsics, Pose};
 use crate::mesh::{Mesh, MeshOptions};
+use crate::segment::semantic::SemanticPrior;
 use crate::segment::{segment_frame, BoxPx, Hints, SegmentError, SegmentOptions};
 use crate::Error;
 use glam::{DMat3, DVec3};
@@ -242,28 +243,25 @@ pub struct MaskIou {
     pub box_fallbacks: u32,
 }
 
-/// Replaces a BOP frame's GT mask by the segmentation inside a box (from depth where the frame has
-/// depth) and returns the segmentation's IoU against the GT mask (1 when the GT mask is kept) and
-/// whether it fell back to the whole box. An evaluation must score every pair: where the segmentation
-/// finds nothing, or less than its own floor of the box (a user would be asked to mark the object), the
-/// box itself is the mask.
-fn segmented(
-    scene: &BopScene,
-    imid: u32,
-    obj: u32,
-    from: MaskFrom,
-    frame: &mut Frame,
-) -> Result<(f64, bool), Error> {
-    let bbox = match from {
-        MaskFrom::Gt => return Ok((1.0, false)),
-        MaskFrom::Box(b) => b,
+/// The box a frame's mask is segmented in, or `None` where its GT mask is kept.
+fn mask_box(scene: &BopScene, imid: u32, obj: u32, from: MaskFrom) -> Result<Option<BoxPx>, Error> {
+    Ok(match from {
+        MaskFrom::Gt => None,
+        MaskFrom::Box(b) => Some(b),
         MaskFrom::VisibleBox => {
             let [x, y, w, h] = scene.visible_box(imid, obj)?.map(|v| v.max(0.0) as u32);
-            BoxPx { x, y, w, h }
+            Some(BoxPx { x, y, w, h })
         }
-    };
-    let (hints, opts) = (Hints::none(), SegmentOptions::default());
-    let seg = segment_frame(frame, bbox, &hints, &opts);
+    })
+}
+
+/// Replaces a frame's GT mask by the segmentation inside `bbox` (from depth where the frame has
+/// depth) with `hints`, and returns the segmentation's IoU against the GT mask and whether it fell back
+/// to the whole box. An evaluation must score every pair: where the segmentation finds nothing, or less
+/// than its own floor of the box (a user would be asked to mark the object), the box itself is the mask.
+fn segmented(bbox: BoxPx, hints: &Hints, frame: &mut Frame) -> Result<(f64, bool), Error> {
+    let opts = SegmentOptions::default();
+    let seg = segment_frame(frame, bbox, hints, &opts);
     let box_area = f64::from(bbox.w) * f64::from(bbox.h);
     let (mask, fallback) = match seg {
         // Less than the segmenter's own floor of the box is not a plausible object in a box drawn
@@ -290,6 +288,28 @@ fn segmented(
     Ok((iou, fallback))
 }
 
+/// The query's hints for its box: the semantic prior learnt from the reference's mask as it now is
+/// (segmented or GT), unless the reference fell back to its whole box or its object is too small to
+/// learn from.
+fn query_hints(
+    prior: Option<&SemanticPrior<'_>>,
+    reference: &Frame,
+    reference_fell_back: bool,
+    query: &Frame,
+    bbox: BoxPx,
+) -> Result<Hints, Error> {
+    let Some(sp) = prior.filter(|_| !reference_fell_back) else {
+        return Ok(Hints::none());
+    };
+    let Some(protos) = sp.prototypes(&reference.rgb, &reference.mask)? else {
+        return Ok(Hints::none());
+    };
+    Ok(Hints {
+        prior: Some(sp.query(&protos, &query.rgb, &bbox)?),
+        ..Hints::none()
+    })
+}
+
 /// A BOP pair: the prepared pair and the ground truth that scores it.
 #[derive(Debug, Clone)]
 pub struct BopPair {
@@ -314,7 +334,7 @@ impl std::ops::Deref for BopPair {
 
 impl BopPair {
     /// Loads and prepares image `reference` (with depth from `depth_dir`) and image `query` of object `obj`,
-    /// with their masks from `masks` (reference, query).
+    /// with their masks from `masks` (reference, query); a query segmented from a box uses colour alone.
     #[allow(clippy::too_many_arguments)] // a pair's identity and how it is prepared, each a plain value
     pub fn load(
         scene: &BopScene,
@@ -326,12 +346,44 @@ impl BopPair {
         protocol: Protocol,
         masks: [MaskFrom; 2],
     ) -> Result<Self, Error> {
+        Self::load_with_prior(
+            scene, reference, query, obj, depth_dir, mesh, protocol, masks, None,
+        )
+    }
+
+    /// [`BopPair::load`], with a query segmented from a box helped by `prior`: the reference is
+    /// segmented first, and the query's foreground prior is learnt from the reference's mask.
+    #[allow(clippy::too_many_arguments)] // a pair's identity and how it is prepared, each a plain value
+    pub fn load_with_prior(
+        scene: &BopScene,
+        reference: u32,
+        query: u32,
+        obj: u32,
+        depth_dir: DepthDir,
+        mesh: &MeshOptions,
+        protocol: Protocol,
+        masks: [MaskFrom; 2],
+        prior: Option<&SemanticPrior<'_>>,
+    ) -> Result<Self, Error> {
         let mut r: BopFrame = scene.frame(reference, obj, Some(depth_dir))?;
         let mut q: BopFrame = scene.frame(query, obj, None)?;
-        let mask_iou = (masks != [MaskFrom::Gt; 2])
+        let boxes = [
+            mask_box(scene, reference, obj, masks[0])?,
+            mask_box(scene, query, obj, masks[1])?,
+        ];
+        let mask_iou = (boxes != [None; 2])
             .then(|| -> Result<MaskIou, Error> {
-                let (reference, fr) = segmented(scene, reference, obj, masks[0], &mut r.frame)?;
-                let (query, fq) = segmented(scene, query, obj, masks[1], &mut q.frame)?;
+                let (reference, fr) = match boxes[0] {
+                    Some(b) => segmented(b, &Hints::none(), &mut r.frame)?,
+                    None => (1.0, false),
+                };
+                let (query, fq) = match boxes[1] {
+                    Some(b) => {
+                        let hints = query_hints(prior, &r.frame, fr, &q.frame, b)?;
+                        segmented(b, &hints, &mut q.frame)?
+                    }
+                    None => (1.0, false),
+                };
                 Ok(MaskIou {
                     reference,
                     query,

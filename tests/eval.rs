@@ -165,6 +165,7 @@ fn a_sample_pair_evaluates_deterministically_on_the_gpu() {
         mesh: MeshOptions::default(),
         protocol: Protocol::Paper,
         masks: Masks::Gt,
+        box_prior: None,
     };
     let spec = PairSpec {
         obj: 5,

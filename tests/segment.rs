@@ -10,9 +10,12 @@ mod common;
 use refpose::capture::bop::{BopScene, DepthDir};
 use refpose::capture::{DepthMap, Mask};
 use refpose::clock::now_s;
+use refpose::features::{ExtractorOptions, FeatureExtractor};
 use refpose::geometry::rotation::SplitMix64;
 use refpose::geometry::Intrinsics;
-use refpose::segment::{segment_query, segment_reference, BoxPx, Hints, SegmentOptions};
+use refpose::segment::{
+    segment_query, segment_reference, semantic, BoxPx, Hints, PriorOptions, SegmentOptions,
+};
 use serde_json::Value;
 
 fn options() -> SegmentOptions {
@@ -441,4 +444,215 @@ fn lmo_masks_from_bbox_visib_match_the_visible_masks() {
         "query {q_median} / {q_p10}"
     );
     assert!(s_median >= 0.75, "sensor {s_median}");
+}
+
+/// One setting of the semantic-prior measurement: the prior's options (None: colour alone) and the
+/// segmentation's.
+#[derive(serde::Deserialize)]
+struct PriorSetting {
+    #[serde(default)]
+    name: String,
+    #[serde(default)]
+    prior: Option<PriorOptions>,
+    #[serde(default)]
+    segment: Option<SegmentOptions>,
+}
+
+/// An LM-O instance as the prior measurement keeps it: the picture, the GT visible mask, the box and
+/// the reference mask segmented from depth inside that box.
+struct Instance {
+    im: u32,
+    rgb: image::RgbImage,
+    truth: Mask,
+    bbox: BoxPx,
+    reference_mask: Mask,
+}
+
+/// The query masks of LM-O scene 2 with a foreground prior from the semantic features of a reference:
+/// each instance of an object is the query of the instance half the object's image list away (another
+/// view), whose mask is segmented from its depth inside its `bbox_visib` (no GT but the boxes). Settings
+/// from `SEGMENT_PRIOR_SWEEP` (a JSON list of `{"name", "prior": PriorOptions|null, "segment":
+/// SegmentOptions}`; default: colour alone and the default prior), working size from
+/// `SEGMENT_PRIOR_SIZE` (default the extractor's); every fourth image unless `SEGMENT_IMAGES=all`.
+#[test]
+fn lmo_query_masks_with_a_semantic_prior() {
+    let Some(lmo) = common::shared_lmo() else {
+        return;
+    };
+    let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("www/models/efficientnet-lite0-dense.onnx");
+    let size = std::env::var("SEGMENT_PRIOR_SIZE")
+        .ok()
+        .map(|s| s.parse::<u32>().expect("SEGMENT_PRIOR_SIZE is a number"));
+    let extractor = FeatureExtractor::from_file(
+        &model,
+        &ExtractorOptions {
+            input_size: size,
+            ..ExtractorOptions::default()
+        },
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let settings: Vec<PriorSetting> = match std::env::var("SEGMENT_PRIOR_SWEEP") {
+        Ok(json) => serde_json::from_str(&json)
+            .unwrap_or_else(|e| panic!("SEGMENT_PRIOR_SWEEP is not a list of settings: {e}")),
+        Err(_) => vec![
+            PriorSetting {
+                name: "colour alone".into(),
+                prior: None,
+                segment: None,
+            },
+            PriorSetting {
+                name: "semantic prior (defaults)".into(),
+                prior: Some(PriorOptions::default()),
+                segment: None,
+            },
+        ],
+    };
+    let scene = BopScene::open(&lmo, 2).expect("scene");
+    let every = if std::env::var("SEGMENT_IMAGES").as_deref() == Ok("all") {
+        1
+    } else {
+        4
+    };
+    let ids: Vec<u32> = scene.image_ids().into_iter().step_by(every).collect();
+    println!(
+        "working size {}, {} images (every {every})",
+        extractor.input_size(),
+        ids.len()
+    );
+    let mut tallies: Vec<Tally> = settings.iter().map(|_| Tally::default()).collect();
+    let mut per_object: Vec<Vec<(u32, f64)>> = settings.iter().map(|_| Vec::new()).collect();
+    let (mut extract_s, mut extracted, mut prior_s, mut priors) = (0.0, 0usize, 0.0, 0usize);
+    for obj in [1u32, 5, 10, 11, 12] {
+        let mut instances = Vec::new();
+        for &im in &ids {
+            let Ok(f) = scene.frame(im, obj, Some(DepthDir::DepthRender)) else {
+                continue;
+            };
+            let Ok([x, y, w, h]) = scene.visible_box(im, obj) else {
+                continue;
+            };
+            let bbox = BoxPx {
+                x: x.max(0.0) as u32,
+                y: y.max(0.0) as u32,
+                w: w.max(0.0) as u32,
+                h: h.max(0.0) as u32,
+            };
+            let frame = f.frame;
+            let Ok(bbox) = bbox.checked(frame.rgb.width(), frame.rgb.height()) else {
+                continue;
+            };
+            let depth = frame.depth.as_ref().expect("rendered depth");
+            let Ok(r) = segment_reference(
+                &frame.rgb,
+                depth,
+                &frame.k,
+                bbox,
+                &Hints::none(),
+                &SegmentOptions::default(),
+            ) else {
+                continue;
+            };
+            instances.push(Instance {
+                im,
+                rgb: frame.rgb,
+                truth: frame.mask,
+                bbox,
+                reference_mask: r.mask,
+            });
+        }
+        let n = instances.len();
+        // Crops by (instance, as reference, margin), extracted once for every setting.
+        let mut crops: std::collections::HashMap<(usize, bool, u64), semantic::SquareFeatures> =
+            std::collections::HashMap::new();
+        for (qi, q) in instances.iter().enumerate() {
+            let ri = (qi + n / 2) % n;
+            let r = &instances[ri];
+            for (s, setting) in settings.iter().enumerate() {
+                let o = setting.segment.unwrap_or_default();
+                let mut hints = Hints::none();
+                let mut seconds = 0.0;
+                if let Some(po) = &setting.prior {
+                    let m = po.margin.to_bits();
+                    for (i, as_ref) in [(ri, true), (qi, false)] {
+                        if let std::collections::hash_map::Entry::Vacant(e) =
+                            crops.entry((i, as_ref, m))
+                        {
+                            let inst = &instances[i];
+                            let b = if as_ref {
+                                BoxPx::of_mask(&inst.reference_mask).expect("a mask")
+                            } else {
+                                inst.bbox
+                            };
+                            let t = now_s();
+                            let c = semantic::SquareFeatures::extract(
+                                &extractor, &inst.rgb, &b, po.margin,
+                            )
+                            .unwrap_or_else(|e| panic!("{e}"));
+                            extract_s += now_s() - t;
+                            extracted += 1;
+                            e.insert(c);
+                        }
+                    }
+                    let t = now_s();
+                    let protos = semantic::Prototypes::of_reference(
+                        &crops[&(ri, true, m)],
+                        &r.reference_mask,
+                        po,
+                    );
+                    hints.prior = protos.ok().map(|p| {
+                        let qc = &crops[&(qi, false, m)];
+                        semantic::to_pixels(qc, &semantic::cell_prior(&p, qc, &q.bbox, po))
+                    });
+                    seconds += now_s() - t;
+                    prior_s += seconds;
+                    priors += 1;
+                }
+                let what = format!("object {obj} image {} (reference {})", q.im, r.im);
+                let t = now_s();
+                let m = segment_query(&q.rgb, q.bbox, &hints, &o)
+                    .map(|s| s.mask)
+                    .map_err(|e| e.to_string());
+                tallies[s].add(m, &q.truth, now_s() - t, &what);
+                let iou = tallies[s].iou.last().copied().unwrap_or(0.0);
+                per_object[s].push((obj, iou));
+            }
+        }
+    }
+    if extracted > 0 {
+        println!(
+            "features: {extracted} crops, {:.1} ms each; prior from the features {:.1} ms each",
+            extract_s / extracted as f64 * 1e3,
+            prior_s / priors.max(1) as f64 * 1e3
+        );
+    }
+    let mut measured = Vec::new();
+    for ((setting, tally), objs) in settings.iter().zip(&mut tallies).zip(&per_object) {
+        let by_object: Vec<String> = [1u32, 5, 10, 11, 12]
+            .iter()
+            .map(|&o| {
+                let mut v: Vec<f64> = objs.iter().filter(|p| p.0 == o).map(|p| p.1).collect();
+                format!("{o}: {:.3}", quantile(&mut v, 0.5))
+            })
+            .collect();
+        println!(
+            "setting {:?}: prior {}, segment {}",
+            setting.name,
+            serde_json::to_string(&setting.prior).unwrap_or_default(),
+            serde_json::to_string(&setting.segment).unwrap_or_default()
+        );
+        let mean = tally.iou.iter().sum::<f64>() / tally.iou.len().max(1) as f64;
+        let (median, p10) = tally.report(&format!("  query ({})", by_object.join(", ")));
+        measured.push((median, p10, mean));
+    }
+    if let [colour, prior] = measured[..] {
+        if std::env::var("SEGMENT_PRIOR_SWEEP").is_err() {
+            // Measured (every fourth image): colour 0.799 / 0.562 / 0.754, the prior 0.808 / 0.610 / 0.773
+            // (median / p10 / mean).
+            assert!(
+                prior.2 > colour.2 + 0.01 && prior.1 > colour.1 + 0.02 && prior.0 >= colour.0,
+                "the semantic prior does not help: colour {colour:?}, prior {prior:?}"
+            );
+        }
+    }
 }

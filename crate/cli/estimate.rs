@@ -14,6 +14,7 @@ use refpose::bundle::{Bundle, RecordedResult};
 use refpose::capture::Frame;
 use refpose::clock::now_s;
 use refpose::eval::metrics::translation_error;
+use refpose::features::FeatureExtractor;
 use refpose::geometry::geodesic_deg;
 use refpose::geometry::rotation::rows;
 use refpose::protocol::{Pair, Placement, Protocol};
@@ -90,6 +91,13 @@ impl EstimateArgs {
         Ok(())
     }
 
+    /// The feature extractor, unless --no-semantic (the semantic maps and the box prior need it).
+    fn extractor(&self) -> Result<Option<FeatureExtractor>, refpose::Error> {
+        (!self.no_semantic)
+            .then(|| self.model.load(None))
+            .transpose()
+    }
+
     fn config(&self, protocol: Protocol) -> Result<SearchConfig, String> {
         let mut cfg = SearchConfig::named(&self.config)?.for_protocol(protocol);
         if self.no_refine {
@@ -109,10 +117,11 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
     };
     let (reference, query) = (id(&a.reference, "ref")?, id(&a.query, "query")?);
     let cfg = a.config(a.pair.protocol)?;
+    let extractor = a.extractor()?;
     let t0 = now_s();
-    let mut pair = a.pair.load(reference, query)?;
+    let mut pair = a.pair.load_with(reference, query, extractor.as_ref())?;
     let prepare = now_s() - t0;
-    let (est, features, device) = solve(&a, &mut pair.pair, &cfg)?;
+    let (est, features, device) = solve(&a, extractor.as_ref(), &mut pair.pair, &cfg)?;
     let result = &est.search;
     let relative = |r: &glam::DMat3| rows(&pair.relative_rotation(r));
     let err = |r: &glam::DMat3| geodesic_deg(&pair.query_rotation(r), &pair.query_gt.r);
@@ -182,16 +191,17 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
     write_json(&a.json, &out)
 }
 
-/// The semantic maps (unless --no-semantic), then the estimate; with the features' seconds and the
-/// device that ran it.
+/// The semantic maps (with `extractor`, None under --no-semantic), then the estimate; with the features'
+/// seconds and the device that ran it.
 fn solve(
     a: &EstimateArgs,
+    extractor: Option<&FeatureExtractor>,
     pair: &mut Pair,
     cfg: &SearchConfig,
 ) -> Result<(Estimate, f64, String), Box<dyn std::error::Error>> {
     let t = now_s();
-    if !a.no_semantic {
-        pair.add_semantic(&a.model.load(None)?)?;
+    if let Some(e) = extractor {
+        pair.add_semantic(e)?;
     }
     let features = now_s() - t;
     let ctx = a.device.context()?;
@@ -247,17 +257,19 @@ fn run_files(a: EstimateArgs) -> CliResult {
         );
     }
     let cfg = a.config(Protocol::Product)?;
+    let extractor = a.extractor()?;
     let t0 = now_s();
     let inputs = file_inputs::load(
         &a.reference,
         &a.query,
         &a.files,
         [a.pair.ref_box, a.pair.query_box],
+        a.pair.box_prior(extractor.as_ref()).as_ref(),
     )?;
     let opts = a.pair.mesh_options();
     let mut pair = Pair::prepare(&inputs.reference, &inputs.query, &opts, Placement::Product)?;
     let prepare = now_s() - t0;
-    let (est, features, device) = solve(&a, &mut pair, &cfg)?;
+    let (est, features, device) = solve(&a, extractor.as_ref(), &mut pair, &cfg)?;
     let relative = |r: &glam::DMat3| pair.relative_rotation(r);
     let phone = inputs.phone_rotation;
     let vs_phone = |r: &glam::DMat3| phone.map_or(f64::NAN, |p| geodesic_deg(&relative(r), &p));

@@ -14,6 +14,7 @@ use refpose::eval::run::{evaluate_pair, EvalSettings};
 use refpose::mesh::MeshOptions;
 use refpose::protocol::{Masks, Protocol};
 use refpose::render::Culling;
+use refpose::segment::PriorOptions;
 use refpose::solve::align::Align;
 use refpose::solve::SearchConfig;
 use serde_json::json;
@@ -49,6 +50,11 @@ pub(crate) struct EvalArgs {
     /// from depth and colour, the query from colour; the GT masks only score them, as mask IoU).
     #[arg(long, default_value = "gt")]
     masks: Masks,
+    /// With --masks box: segment the query on colour alone, without the foreground prior learnt from
+    /// the semantic features of the reference's mask (the prior also needs the semantic maps'
+    /// extractor, so --no-semantic drops it too).
+    #[arg(long)]
+    no_box_prior: bool,
     /// Search configuration: paper, fast or a JSON file (the "config" of a --json result).
     #[arg(long, default_value = "paper")]
     config: String,
@@ -197,6 +203,8 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
         },
         protocol: a.protocol,
         masks: a.masks,
+        box_prior: (a.masks == Masks::Box && !a.no_box_prior && !a.no_semantic)
+            .then(PriorOptions::default),
     };
     let extractor = if a.no_semantic {
         None
@@ -207,7 +215,7 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
     let backend = a.device.backend(ctx.as_ref());
     let config = json!({
         "bop": a.bop, "scene": a.scene, "pairs": a.pairs, "objects": a.objects, "limit": a.limit, "seed": a.seed,
-        "protocol": a.protocol, "masks": a.masks, "depth_dir": a.depth_dir, "search": search, "mesh": settings.mesh,
+        "protocol": a.protocol, "masks": a.masks, "box_prior": settings.box_prior, "depth_dir": a.depth_dir, "search": search, "mesh": settings.mesh,
         "semantic": !a.no_semantic, "model": (!a.no_semantic).then(|| a.model.model.clone()), "rgb": !a.no_rgb, "refine": search.refine.is_some(), "shard": a.shard,
         "device": backend.name(),
     });

@@ -6,6 +6,7 @@ use clap::Args;
 use refpose::capture::exif::approximate_k;
 use refpose::capture::phone::{split_frame, PhoneCapture};
 use refpose::capture::{decode, upload, Frame};
+use refpose::segment::semantic::SemanticPrior;
 use refpose::segment::{segment_frame, BoxPx, Hints, SegmentOptions};
 use std::path::{Path, PathBuf};
 
@@ -98,13 +99,15 @@ fn open_capture(spec: &str, a: &FileArgs) -> Result<Option<CaptureFrame>, refpos
     }))
 }
 
-/// Gives `frame` its mask: the mask file, or the segmentation inside the box.
+/// Gives `frame` its mask: the mask file, or the segmentation inside the box (with `prior`, the query's
+/// foreground prior learnt from the reference, where given).
 fn set_mask(
     frame: &mut Frame,
     mask: &Option<PathBuf>,
     bbox: Option<BoxPx>,
     which: &str,
     phone_depth: bool,
+    prior: Option<(&SemanticPrior<'_>, &Frame)>,
 ) -> Result<(), refpose::Error> {
     match (mask, bbox) {
         (Some(path), _) => upload::set_mask(frame, &decode::read_file(path)?, which)?,
@@ -114,7 +117,17 @@ fn set_mask(
                 refine_reference: phone_depth,
                 ..SegmentOptions::default()
             };
-            let seg = segment_frame(frame, b, &Hints::none(), &opts).map_err(|e| {
+            let mut hints = Hints::none();
+            if let Some((sp, reference)) = prior {
+                if let Some(protos) = sp.prototypes(&reference.rgb, &reference.mask)? {
+                    hints.prior = Some(sp.query(&protos, &frame.rgb, &b).map_err(|e| {
+                        refpose::Error::Config(format!(
+                            "the {which}'s prior inside the box {b}: {e}"
+                        ))
+                    })?);
+                }
+            }
+            let seg = segment_frame(frame, b, &hints, &opts).map_err(|e| {
                 refpose::Error::Config(format!("the {which} inside the box {b}: {e}"))
             })?;
             frame.mask = seg.mask;
@@ -129,12 +142,14 @@ fn set_mask(
     Ok(())
 }
 
-/// Reads both frames and their masks.
+/// Reads both frames and their masks; a query segmented from its box is helped by `prior`, learnt
+/// from the reference's mask, where given.
 pub(crate) fn load(
     reference: &str,
     query: &str,
     a: &FileArgs,
     boxes: [Option<BoxPx>; 2],
+    prior: Option<&SemanticPrior<'_>>,
 ) -> Result<FilePair, refpose::Error> {
     let ref_rgb = read_optional(&a.ref_rgb)?;
     let mut capture = open_capture(reference, a)?;
@@ -170,6 +185,7 @@ pub(crate) fn load(
         boxes[0],
         "reference",
         capture.is_some(),
+        None,
     )?;
     let query_rgb = read_optional(&a.query_rgb)?;
     let (query_path, query_n) = split_frame(query);
@@ -207,7 +223,14 @@ pub(crate) fn load(
         };
         (upload::query_image(&bytes, k, "query")?, None, how)
     };
-    set_mask(&mut query_frame, &a.query_mask, boxes[1], "query", false)?;
+    set_mask(
+        &mut query_frame,
+        &a.query_mask,
+        boxes[1],
+        "query",
+        false,
+        prior.map(|p| (p, &reference_frame)),
+    )?;
     Ok(FilePair {
         reference: reference_frame,
         query: query_frame,

@@ -2,9 +2,11 @@
 
 use clap::Args;
 use refpose::capture::bop::{BopScene, DepthDir};
+use refpose::features::FeatureExtractor;
 use refpose::mesh::MeshOptions;
 use refpose::protocol::{BopPair, MaskFrom, Masks, Protocol};
-use refpose::segment::BoxPx;
+use refpose::segment::semantic::SemanticPrior;
+use refpose::segment::{BoxPx, PriorOptions};
 use refpose::surface_filter::SurfaceFilter;
 use std::path::PathBuf;
 
@@ -47,6 +49,10 @@ pub(crate) struct PairArgs {
     /// The query's mask segmented inside this box, x,y,w,h (colour), instead of --masks.
     #[arg(long)]
     pub(crate) query_box: Option<BoxPx>,
+    /// A query segmented from a box uses colour alone, without the foreground prior learnt from the
+    /// semantic features of the reference's mask.
+    #[arg(long)]
+    pub(crate) no_box_prior: bool,
 }
 
 impl PairArgs {
@@ -70,11 +76,35 @@ impl PairArgs {
 
     /// Opens the scene and prepares the pair `reference` -> `query` under the chosen protocol.
     pub(crate) fn load(&self, reference: u32, query: u32) -> Result<BopPair, refpose::Error> {
+        self.load_with(reference, query, None)
+    }
+
+    /// The semantic prior of a query segmented from a box, from `extractor` (unless --no-box-prior).
+    pub(crate) fn box_prior<'a>(
+        &self,
+        extractor: Option<&'a FeatureExtractor>,
+    ) -> Option<SemanticPrior<'a>> {
+        extractor
+            .filter(|_| !self.no_box_prior)
+            .map(|extractor| SemanticPrior {
+                extractor,
+                options: PriorOptions::default(),
+            })
+    }
+
+    /// [`PairArgs::load`], a query segmented from a box helped by the semantic prior where `extractor`
+    /// is given.
+    pub(crate) fn load_with(
+        &self,
+        reference: u32,
+        query: u32,
+        extractor: Option<&FeatureExtractor>,
+    ) -> Result<BopPair, refpose::Error> {
         let need = |what: &str| refpose::Error::Config(format!("a BOP pair needs {what}"));
         let bop = self.bop.as_ref().ok_or_else(|| need("--bop DIR"))?;
         let obj = self.obj.ok_or_else(|| need("--obj ID"))?;
         let scene = BopScene::open(bop, self.scene)?;
-        BopPair::load(
+        BopPair::load_with_prior(
             &scene,
             reference,
             query,
@@ -83,6 +113,7 @@ impl PairArgs {
             &self.mesh_options(),
             self.protocol,
             self.mask_sources(),
+            self.box_prior(extractor).as_ref(),
         )
     }
 }

@@ -39,6 +39,7 @@ impl SampleArgs {
             masks: refpose::protocol::Masks::Gt,
             ref_box: None,
             query_box: None,
+            no_box_prior: false,
         }
         .load(self.reference, self.query)
     }

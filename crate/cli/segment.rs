@@ -1,11 +1,15 @@
 //! `refpose segment`: an object mask from a box, from RGB alone (a query) or RGB-D (a reference).
 
+use super::features::ModelArgs;
 use super::file_inputs::parse_k;
 use super::CliResult;
 use clap::Args;
 use refpose::capture::{decode, depth, upload, Mask};
 use refpose::clock::now_s;
-use refpose::segment::{segment_query, segment_reference, BoxPx, Hints, SegmentOptions};
+use refpose::segment::semantic::SemanticPrior;
+use refpose::segment::{
+    segment_query, segment_reference, BoxPx, Hints, PriorOptions, SegmentOptions,
+};
 use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
@@ -35,6 +39,15 @@ pub(crate) struct SegmentArgs {
     /// A mask of pixels that are not object (white = exclude).
     #[arg(long)]
     exclude: Option<PathBuf>,
+    /// A reference picture of the same object (with --reference-mask): the query's cut is helped by a
+    /// foreground prior learnt from the semantic features of its mask (RGB only).
+    #[arg(long, requires = "reference_mask", conflicts_with = "depth")]
+    reference: Option<PathBuf>,
+    /// The reference's mask (PNG, white = object), for --reference.
+    #[arg(long, requires = "reference")]
+    reference_mask: Option<PathBuf>,
+    #[command(flatten)]
+    model: ModelArgs,
     /// Output mask PNG (white = object).
     #[arg(long)]
     out: PathBuf,
@@ -62,7 +75,7 @@ pub(crate) fn run(a: SegmentArgs) -> CliResult {
     let name = |p: &PathBuf| p.display().to_string();
     let rgb = decode::rgb(&decode::read_file(&a.image)?, &name(&a.image))?;
     let (w, h) = rgb.dimensions();
-    let hints = Hints {
+    let mut hints = Hints {
         include: a.include.as_deref().map(read_mask).transpose()?,
         exclude: a.exclude.as_deref().map(read_mask).transpose()?,
         prior: None,
@@ -71,6 +84,40 @@ pub(crate) fn run(a: SegmentArgs) -> CliResult {
         refine_reference: a.refine,
         ..SegmentOptions::default()
     };
+    let mut prior_note = "null".to_string();
+    if let (Some(rp), Some(mp)) = (&a.reference, &a.reference_mask) {
+        let reference = decode::rgb(&decode::read_file(rp)?, &name(rp))?;
+        let mask = read_mask(mp)?;
+        if mask.width != reference.width() || mask.height != reference.height() {
+            return Err(format!(
+                "the reference mask {} is {}x{} but the reference {} is {}x{}: give the mask of that picture",
+                name(mp),
+                mask.width,
+                mask.height,
+                name(rp),
+                reference.width(),
+                reference.height()
+            )
+            .into());
+        }
+        let extractor = a.model.load(None)?;
+        let sp = SemanticPrior {
+            extractor: &extractor,
+            options: PriorOptions::default(),
+        };
+        let t = now_s();
+        match sp.prototypes(&reference, &mask)? {
+            Some(protos) => {
+                hints.prior = Some(sp.query(&protos, &rgb, &a.bbox)?);
+                prior_note = format!("{{\"ms\": {:.1}}}", (now_s() - t) * 1e3);
+            }
+            None => {
+                eprintln!(
+                    "the reference's object covers too few feature cells to learn a prior from: colour alone"
+                );
+            }
+        }
+    }
     let start = now_s();
     let seg = match &a.depth {
         None => segment_query(&rgb, a.bbox, &hints, &opts)?,
@@ -120,11 +167,12 @@ pub(crate) fn run(a: SegmentArgs) -> CliResult {
     });
     println!(
         "{{\"out\": {:?}, \"pixels\": {}, \"mask_box\": {tight}, \"box\": \"{}\", \"mode\": \"{}\", \
-         \"plane\": {plane}, \"ms\": {ms:.1}}}",
+         \"plane\": {plane}, \"semantic_prior\": {prior_note}, \"ms\": {ms:.1}}}",
         name(&a.out),
         mask.count(),
         seg.bbox,
         match (&a.depth, a.refine) {
+            (None, _) if hints.prior.is_some() => "query (colour and the reference's semantic prior)",
             (None, _) => "query (colour)",
             (Some(_), false) => "reference (depth)",
             (Some(_), true) => "reference (depth, refined on colour)",

@@ -9,6 +9,8 @@ use crate::features::FeatureExtractor;
 use crate::geometry::geodesic_deg;
 use crate::mesh::MeshOptions;
 use crate::protocol::{BopPair, Masks, Protocol};
+use crate::segment::semantic::SemanticPrior;
+use crate::segment::PriorOptions;
 use crate::solve::estimate::{estimate, Backend};
 use crate::solve::SearchConfig;
 use crate::Error;
@@ -26,6 +28,9 @@ pub struct EvalSettings {
     pub protocol: Protocol,
     /// Where the masks come from.
     pub masks: Masks,
+    /// The semantic prior of a query segmented from its box, learnt from the reference's mask (used
+    /// when the semantic maps' extractor is given; None: colour alone).
+    pub box_prior: Option<PriorOptions>,
 }
 
 /// Estimates one pair under the settings' protocol (with semantic maps when `extractor` is given) and scores it
@@ -39,7 +44,10 @@ pub async fn evaluate_pair(
     symmetries: &Symmetries,
 ) -> Result<PairRecord, Error> {
     let t0 = now_s();
-    let mut pair = BopPair::load(
+    let prior = extractor
+        .zip(settings.box_prior)
+        .map(|(extractor, options)| SemanticPrior { extractor, options });
+    let mut pair = BopPair::load_with_prior(
         scene,
         spec.reference,
         spec.query,
@@ -48,6 +56,7 @@ pub async fn evaluate_pair(
         &settings.mesh,
         settings.protocol,
         settings.masks.sources(),
+        prior.as_ref(),
     )?;
     let tf = now_s();
     if let Some(ext) = extractor {

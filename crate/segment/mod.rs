@@ -15,11 +15,13 @@ pub mod maxflow;
 pub mod morph;
 pub mod plane;
 pub mod region;
+pub mod semantic;
 
 pub use bbox::BoxPx;
 pub use depth::DepthOptions;
 pub use grabcut::GrabCutOptions;
 pub use plane::PlaneFit;
+pub use semantic::PriorOptions;
 
 use crate::capture::{CaptureError, DepthMap, Mask, Plane};
 use crate::geometry::Intrinsics;
