@@ -334,27 +334,10 @@ impl std::ops::Deref for BopPair {
 
 impl BopPair {
     /// Loads and prepares image `reference` (with depth from `depth_dir`) and image `query` of object `obj`,
-    /// with their masks from `masks` (reference, query); a query segmented from a box uses colour alone.
+    /// with their masks from `masks` (reference, query); a query segmented from a box is helped by
+    /// `prior` where given (learnt from the reference's mask, segmented first), else uses colour alone.
     #[allow(clippy::too_many_arguments)] // a pair's identity and how it is prepared, each a plain value
     pub fn load(
-        scene: &BopScene,
-        reference: u32,
-        query: u32,
-        obj: u32,
-        depth_dir: DepthDir,
-        mesh: &MeshOptions,
-        protocol: Protocol,
-        masks: [MaskFrom; 2],
-    ) -> Result<Self, Error> {
-        Self::load_with_prior(
-            scene, reference, query, obj, depth_dir, mesh, protocol, masks, None,
-        )
-    }
-
-    /// [`BopPair::load`], with a query segmented from a box helped by `prior`: the reference is
-    /// segmented first, and the query's foreground prior is learnt from the reference's mask.
-    #[allow(clippy::too_many_arguments)] // a pair's identity and how it is prepared, each a plain value
-    pub fn load_with_prior(
         scene: &BopScene,
         reference: u32,
         query: u32,

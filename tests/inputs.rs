@@ -39,6 +39,7 @@ fn load(dir: &Path) -> Result<BopPair, refpose::Error> {
         &MeshOptions::default(),
         Protocol::Paper,
         Masks::Gt.sources(),
+        None,
     )
 }
 
@@ -114,6 +115,7 @@ fn absent_object_lists_the_objects_present() {
         &MeshOptions::default(),
         Protocol::Paper,
         Masks::Gt.sources(),
+        None,
     )
     .expect_err("no object 9")
     .to_string();

@@ -146,6 +146,7 @@ fn the_sample_pair_is_estimated_from_boxes_alone() {
         &refpose::mesh::MeshOptions::default(),
         Protocol::Product,
         Masks::Box.sources(),
+        None,
     )
     .expect("the sample loads with masks from its boxes");
     let iou = pair.mask_iou.expect("masks from boxes are scored");

@@ -104,7 +104,7 @@ impl PairArgs {
         let bop = self.bop.as_ref().ok_or_else(|| need("--bop DIR"))?;
         let obj = self.obj.ok_or_else(|| need("--obj ID"))?;
         let scene = BopScene::open(bop, self.scene)?;
-        BopPair::load_with_prior(
+        BopPair::load(
             &scene,
             reference,
             query,

@@ -47,7 +47,7 @@ pub async fn evaluate_pair(
     let prior = extractor
         .zip(settings.box_prior)
         .map(|(extractor, options)| SemanticPrior { extractor, options });
-    let mut pair = BopPair::load_with_prior(
+    let mut pair = BopPair::load(
         scene,
         spec.reference,
         spec.query,

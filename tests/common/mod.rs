@@ -29,6 +29,7 @@ pub(crate) fn pair(
         &MeshOptions::default(),
         protocol,
         Masks::Gt.sources(),
+        None,
     )
     .unwrap_or_else(|e| panic!("object {obj} {reference} -> {query} ({protocol:?}) loads: {e}"))
 }
