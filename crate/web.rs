@@ -3,7 +3,7 @@
 //! a box (and strokes), and a product-mode session that prepares a pair, estimates its rotation on WebGPU
 //! (or the CPU twins) and draws its crops and renders.
 
-use crate::capture::{decode, upload, Frame, Mask};
+use crate::capture::{decode, upload, Frame, Mask, Plane};
 use crate::crop::{rgb_of, Rgb};
 use crate::features::{ExtractorOptions, FeatureExtractor};
 use crate::geometry::Pose;
@@ -11,7 +11,8 @@ use crate::gpu::GpuContext;
 use crate::mesh::MeshOptions;
 use crate::picture::byte;
 use crate::protocol::{Pair, Placement};
-use crate::segment::{segment_frame, BoxPx, Hints, SegmentOptions};
+use crate::segment::semantic::SemanticPrior;
+use crate::segment::{segment_frame, BoxPx, Hints, PriorOptions, SegmentOptions};
 use crate::solve::estimate::{estimate, Backend};
 use crate::solve::summary::Summary;
 use crate::solve::SearchConfig;
@@ -128,24 +129,26 @@ impl Capture {
         exclude: Option<Vec<u8>>,
     ) -> Result<Self, JsValue> {
         let mut c = Self::uploaded(frame);
-        c.segment(bbox, include, exclude)?;
+        c.segment(bbox, include, exclude, None)?;
         Ok(c)
     }
 
     /// Finds the mask inside `bbox` ("x,y,w,h") with the strokes: from depth refined on colour where the
-    /// frame has depth (a reference), by colour alone otherwise. On an error the frame is unchanged.
+    /// frame has depth (a reference), by colour otherwise, helped by the foreground `prior` where given.
+    /// On an error the frame is unchanged.
     fn segment(
         &mut self,
         bbox: &str,
         include: Option<Vec<u8>>,
         exclude: Option<Vec<u8>>,
+        prior: Option<Plane<f32>>,
     ) -> Result<(), JsValue> {
         let bbox: BoxPx = bbox.parse().map_err(js_error)?;
         let (w, h) = self.frame.rgb.dimensions();
         let hints = Hints {
             include: strokes(include, w, h, "include")?,
             exclude: strokes(exclude, w, h, "exclude")?,
-            prior: None,
+            prior,
         };
         let o = SegmentOptions::default();
         let seg = segment_frame(&self.frame, bbox, &hints, &o).map_err(js_error)?;
@@ -265,6 +268,35 @@ impl Query {
         let frame = upload::query_image(rgb, k4(k)?, "query").map_err(js_error)?;
         Ok(Query(Capture::from_box(frame, bbox, include, exclude)?))
     }
+
+    /// Finds the mask again inside `bbox` with the strokes (as `segment`), helped by a foreground prior
+    /// learnt from the semantic features of `reference`'s mask (its object and its surroundings; two
+    /// runs of the extractor). Returns false, the capture unchanged, where the reference's object covers
+    /// too few feature cells to learn from. On an error the capture is unchanged.
+    #[wasm_bindgen(js_name = segmentWithPrior)]
+    pub fn segment_with_prior(
+        &mut self,
+        bbox: &str,
+        include: Option<Vec<u8>>,
+        exclude: Option<Vec<u8>>,
+        extractor: &Extractor,
+        reference: &Reference,
+    ) -> Result<bool, JsValue> {
+        let r = &reference.0.frame;
+        let sp = SemanticPrior {
+            extractor: &extractor.0,
+            options: PriorOptions::default(),
+        };
+        let Some(prototypes) = sp.prototypes(&r.rgb, &r.mask).map_err(js_error)? else {
+            return Ok(false);
+        };
+        let b: BoxPx = bbox.parse().map_err(js_error)?;
+        let prior = sp
+            .query(&prototypes, &self.0.frame.rgb, &b)
+            .map_err(js_error)?;
+        self.0.segment(bbox, include, exclude, Some(prior))?;
+        Ok(true)
+    }
 }
 
 /// What a reference and a query share once decoded: finding the mask again or taking an uploaded one,
@@ -289,7 +321,7 @@ macro_rules! capture_methods {
                 include: Option<Vec<u8>>,
                 exclude: Option<Vec<u8>>,
             ) -> Result<(), JsValue> {
-                self.0.segment(bbox, include, exclude)
+                self.0.segment(bbox, include, exclude, None)
             }
 
             /// Takes an uploaded mask (a PNG aligned with the RGB image, white = object) in place of the

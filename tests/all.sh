@@ -11,9 +11,10 @@ cargo clippy --all-targets -- -D warnings
 # The tests record the refusals they check; the README's bad-input table is rendered from them.
 rm -rf "${CARGO_TARGET_DIR:-target}/tmp/bad-inputs"
 cargo test
-node tests/bad_inputs.mjs --check
 bash tests/build_web.sh
 # The browser build runs: the tract extractor on a sample picture in V8 (one repetition), then the web app
-# end to end in headless Chromium (WebGPU on SwiftShader, and without WebGPU).
+# end to end in headless Chromium (WebGPU on SwiftShader, and without WebGPU); it records the page's
+# refusals beside the native tests'.
 node tests/bench/wasm_features.mjs 224 1
 node tests/e2e/app.mjs all
+node tests/bad_inputs.mjs --check

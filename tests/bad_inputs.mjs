@@ -1,6 +1,7 @@
 // The bad-input table in README.md ("Bad input"), rendered from the cases the tests check: every native
 // test that checks a refusal records it (tests/common/mod.rs, `refused`) under the cargo target's tmp
-// folder, so the table says exactly what the tests saw and cannot drift from them.
+// folder, and so does the web app's end-to-end test (tests/e2e/app.mjs, `refused`, after `cargo test`),
+// so the table says exactly what the tests saw and cannot drift from them.
 // Usage: node tests/bad_inputs.mjs --check|--write [RECORDS_DIR]   (default: target/tmp/bad-inputs)
 import fs from 'node:fs';
 import path from 'node:path';

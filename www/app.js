@@ -457,7 +457,8 @@ function onMask(m) {
   const pixels = m.mask.reduce((n, v) => n + (v > 0), 0);
   let text = m.box
     ? `mask: ${pixels} pixels found from the box${m.box !== ed.box ? ` (grown to ${m.box} to hold the strokes)` : ''}` +
-      `${ed.strokes.length ? ` and ${ed.strokes.length} stroke${ed.strokes.length > 1 ? 's' : ''}` : ''} in ${m.seconds.toFixed(2)} s`
+      `${ed.strokes.length ? ` and ${ed.strokes.length} stroke${ed.strokes.length > 1 ? 's' : ''}` : ''}` +
+      `${m.withPrior ? ', helped by the reference\'s semantic features' : ''} in ${m.seconds.toFixed(2)} s`
     : `mask: ${state.isSample ? 'the sample\'s ground-truth mask' : 'the uploaded file'}, ${pixels} pixels (it wins over a box)`;
   const gt = state.isSample && state.sampleMasks ? state.sampleMasks[m.which] : null;
   if (gt && m.box && gt.width === m.width && gt.height === m.height) {

@@ -178,7 +178,7 @@ async function capture(which, c, id) {
     if (b && !c.mask && b.fromBox && b.files === c.files) {
       b.id = 0; // until the new mask is found
       b.capture.segment(c.box, c.include || undefined, c.exclude || undefined);
-      Object.assign(b, { id, seconds: seconds() });
+      Object.assign(b, { id, seconds: seconds(), withPrior: false });
       return b;
     }
     const { capture: made, kHow } = construct(which, c);
@@ -190,15 +190,30 @@ async function capture(which, c, id) {
   }
 }
 
+/** Shows the page the mask capture `b` now has. */
+function postMask(which, id, b) {
+  const mask = b.capture.mask();
+  postMessage({
+    type: 'mask', which, id, width: b.capture.width, height: b.capture.height, mask,
+    box: b.capture.segmentedBox, seconds: b.seconds, kHow: b.kHow, withPrior: b.withPrior,
+  }, [mask.buffer]);
+}
+
+/** With semantic maps on, a query found from its box is cut again helped by what the reference's object
+ * looks like to the feature model (BENCHMARKS.md, "A semantic prior for the query's mask"); the page is
+ * shown the new mask. */
+function addPrior(query, reference, c, ex, id) {
+  const t0 = performance.now();
+  if (query.capture.segmentWithPrior(c.box, c.include || undefined, c.exclude || undefined, ex, reference.capture)) {
+    Object.assign(query, { seconds: query.seconds + (performance.now() - t0) / 1000, withPrior: true });
+    postMask('query', id, query);
+  }
+}
+
 async function segment({ which, id, capture: c }) {
   if (id !== latest[which]) return; // the page has asked for a newer one since
   try {
-    const b = await capture(which, c, id);
-    const mask = b.capture.mask();
-    postMessage({
-      type: 'mask', which, id, width: b.capture.width, height: b.capture.height, mask,
-      box: b.capture.segmentedBox, seconds: b.seconds, kHow: b.kHow,
-    }, [mask.buffer]);
+    postMask(which, id, await capture(which, c, id));
   } catch (err) {
     postMessage({ type: 'mask-error', which, id, message: messageOf(err) });
   }
@@ -216,12 +231,19 @@ async function run({ pair, ids, config, semantic, device }) {
   // Decoding and checking the files, and finding the masks from the boxes (when the page asked for them
   // before, this is the time it took then).
   times[boxes ? 'masks' : 'decode'] = reference.seconds + query.seconds;
-  progress('cropping and building the 2.5D mesh', 0.06);
+  let ex = null;
+  if (semantic) {
+    progress('loading the feature model', 0.06);
+    ex = await timed(times, 'model', loadExtractor);
+    if (query.fromBox && !query.withPrior) {
+      progress('the query\'s mask again, helped by the reference\'s semantic features', 0.08);
+      await timed(times, 'prior', () => addPrior(query, reference, pair.query, ex, ids.query));
+    }
+  }
+  progress('cropping and building the 2.5D mesh', 0.1);
   const session = await timed(times, 'mesh', () => new Session(reference.capture, query.capture));
   const mesh = session.meshSize();
   if (semantic) {
-    progress('loading the feature model', 0.1);
-    const ex = await timed(times, 'model', loadExtractor);
     progress('semantic maps of both crops (tract, on the CPU)', 0.15);
     await timed(times, 'features', () => session.addSemantic(ex));
   }

@@ -28,6 +28,7 @@
 // Usage: node tests/e2e/app.mjs [load|auto|kernels|nogpu|upload|boxes|phone|all]   (screenshots in out/e2e/)
 import { chromium } from 'playwright-core';
 import { mkdir, readFile, stat, writeFile } from 'node:fs/promises';
+import { join } from 'node:path';
 import { serve } from '../serve.mjs';
 import { broken, longR3d, queryPhoto, sampleR3d, sampleStray } from './captures.mjs';
 
@@ -36,12 +37,14 @@ const FLAGS = ['--headless', '--no-sandbox', '--disable-quic', '--no-first-run',
   '--disable-background-networking', '--disable-component-update', '--disable-sync'];
 // The rotation error on the sample, bounded from what this test measured (2026-12-15, fast configuration,
 // CPU twins in the tab): 1.99 deg with its ground-truth masks, 1.70 deg (auto) and 1.74 deg (upload) with
-// boxes only (with the ground-truth masks the other hypotheses the page lists were 11-31 deg off).
+// boxes only (with the ground-truth masks the other hypotheses the page lists were 11-31 deg off); 1.42 deg
+// (auto, 2026-12-19) with the query's mask cut again with the reference's semantic prior.
 const MAX_ERROR_DEG = 5;
 const MAX_BOX_ERROR_DEG = 5;
 // The masks found from the sample's boxes against its ground-truth masks (IoU), measured 0.994 for the
-// reference (depth, refined on colour) and 0.853 for the query (GrabCut); the query's bound is the issue's
-// target for the median over the dev pairs.
+// reference (depth, refined on colour) and 0.853 for the query (GrabCut; 0.832 with the semantic prior,
+// which gains over the dev pairs but not on this one); the query's bound is the issue's target for the
+// median over the dev pairs.
 const MIN_IOU = { reference: 0.9, query: 0.8 };
 // Opening a 300-frame capture, from choosing the file to the strip's first thumbnails (the issue's bound).
 const OPEN_MS = 2000;
@@ -59,6 +62,15 @@ const mb = (n) => (n / 1e6).toFixed(1);
 function check(ok, what) {
   if (!ok) throw new Error(`e2e: ${what}`);
   console.log(`e2e: ok: ${what}`);
+}
+
+// Refusals the page showed, recorded beside the native tests' for README.md's bad-input table
+// (tests/bad_inputs.mjs): call it after the check that the message is right.
+const REFUSALS = join(process.env.CARGO_TARGET_DIR || 'target', 'tmp', 'bad-inputs');
+async function refused(input, message) {
+  await mkdir(REFUSALS, { recursive: true });
+  const slug = input.replace(/[^A-Za-z0-9]/g, '-');
+  await writeFile(join(REFUSALS, `web-${slug}.json`), JSON.stringify({ where: 'web app', input, message: message.trim() }));
 }
 
 const SAMPLE = new URL('../../www/sample/test/000002/', import.meta.url);
@@ -198,6 +210,7 @@ try {
       const m = r.masks[w];
       check(/found from the box/.test(m.text) && m.iou >= MIN_IOU[w], `[auto] the ${w} mask is found from its box: IoU ${m.iou.toFixed(3)} >= ${MIN_IOU[w]} ("${m.text}")`);
     }
+    check(/helped by the reference's semantic features/.test(r.masks.query.text), `[auto] with semantic maps on, the query's mask is cut again with the reference's semantic prior ("${r.masks.query.text}")`);
   }
   if (which === 'kernels' || which === 'all') {
     const small = encodeURIComponent(await readFile(new URL('small.json', import.meta.url), 'utf8'));
@@ -216,6 +229,7 @@ try {
   if (which === 'nogpu' || which === 'all') {
     const r = await runPage(base, 'no-webgpu', { webgpu: false, query: 'config=fast&masks=gt' });
     check(/no WebGPU|no adapter/.test(r.notice), '[no-webgpu] the page says that WebGPU is missing');
+    await refused('a browser without WebGPU', r.notice);
     check(['reference', 'query'].every((w) => /the sample's ground-truth mask, .* \(it wins over a box\)/.test(r.masks[w].text)), '[no-webgpu] masks=gt runs on the sample\'s ground-truth masks');
     check(/search on cpu/.test(r.details), '[no-webgpu] ran on the CPU');
     check(r.errorDeg < MAX_ERROR_DEG, `[no-webgpu] error ${r.errorDeg.toFixed(2)} deg < ${MAX_ERROR_DEG}`);
@@ -271,6 +285,7 @@ try {
         await set();
         const m = await maskDone(page, p);
         check(m.state === 'error' && pattern.test(m.text), `[upload] ${what} is refused: "${m.text}"`);
+        await refused(what, m.text);
       };
       await badBox('a 3x3 box', typeBox('ref', '100,100,3,3'), 'ref', /only 3x3 pixels: draw a box of at least/);
       await badBox('a box past the edge', typeBox('ref', '250,100,60,60'), 'ref', /past the 288x288 image's edge/);
@@ -282,6 +297,7 @@ try {
       await page.locator('#error').waitFor({ state: 'visible', timeout: 60_000 });
       const msg = await page.locator('#error').textContent();
       check(/^The reference: the box 0,0,288,288 covers 100%/.test(msg), `[upload] running with a bad box says which image and what to fix: "${msg}"`);
+      await refused('running with a bad box', msg);
       // Strokes find the mask again: an exclude stroke across the reference's object takes away what it
       // covers (and the part the cut leaves behind), an include stroke on the query re-runs GrabCut with it;
       // clearing the strokes gives the box's mask back.
@@ -430,6 +446,7 @@ async function phone(base) {
     const refusal = await page.locator('#phone-status').textContent();
     check(/cannot decode the capture's rgb\.mp4 .*HEVC.*Choose a picture of the frame below/.test(refusal) && await page.locator('#phone-stills').isVisible(),
       `[phone] an undecodable rgb.mp4 is named and stills are asked for: "${refusal}"`);
+    await refused('a Stray capture whose colour is only in an rgb.mp4 the browser cannot decode', refusal);
     await page.setInputFiles('#phone-ref-still', { name: '000000.png', mimeType: 'image/png', buffer: video.pictures[0] });
     await page.setInputFiles('#phone-q-still', { name: '000001.png', mimeType: 'image/png', buffer: video.pictures[1] });
     await usePhoneFrames(page, 'stray-video.zip', 'Stray with stills', video.boxes);
