@@ -65,9 +65,9 @@ function check(ok, what) {
 }
 
 // Refusals the page showed, recorded beside the native tests' for README.md's bad-input table
-// (tests/bad_inputs.mjs): call it after the check that the message is right.
+// (tests/bad_inputs.mjs): called after the check that the message is right.
 const REFUSALS = join(process.env.CARGO_TARGET_DIR || 'target', 'tmp', 'bad-inputs');
-async function refused(input, message) {
+async function recordRefusal(input, message) {
   await mkdir(REFUSALS, { recursive: true });
   const slug = input.replace(/[^A-Za-z0-9]/g, '-');
   await writeFile(join(REFUSALS, `web-${slug}.json`), JSON.stringify({ where: 'web app', input, message: message.trim() }));
@@ -229,7 +229,7 @@ try {
   if (which === 'nogpu' || which === 'all') {
     const r = await runPage(base, 'no-webgpu', { webgpu: false, query: 'config=fast&masks=gt' });
     check(/no WebGPU|no adapter/.test(r.notice), '[no-webgpu] the page says that WebGPU is missing');
-    await refused('a browser without WebGPU', r.notice);
+    await recordRefusal('a browser without a WebGPU adapter', r.notice);
     check(['reference', 'query'].every((w) => /the sample's ground-truth mask, .* \(it wins over a box\)/.test(r.masks[w].text)), '[no-webgpu] masks=gt runs on the sample\'s ground-truth masks');
     check(/search on cpu/.test(r.details), '[no-webgpu] ran on the CPU');
     check(r.errorDeg < MAX_ERROR_DEG, `[no-webgpu] error ${r.errorDeg.toFixed(2)} deg < ${MAX_ERROR_DEG}`);
@@ -285,7 +285,7 @@ try {
         await set();
         const m = await maskDone(page, p);
         check(m.state === 'error' && pattern.test(m.text), `[upload] ${what} is refused: "${m.text}"`);
-        await refused(what, m.text);
+        await recordRefusal(what, m.text);
       };
       await badBox('a 3x3 box', typeBox('ref', '100,100,3,3'), 'ref', /only 3x3 pixels: draw a box of at least/);
       await badBox('a box past the edge', typeBox('ref', '250,100,60,60'), 'ref', /past the 288x288 image's edge/);
@@ -297,7 +297,7 @@ try {
       await page.locator('#error').waitFor({ state: 'visible', timeout: 60_000 });
       const msg = await page.locator('#error').textContent();
       check(/^The reference: the box 0,0,288,288 covers 100%/.test(msg), `[upload] running with a bad box says which image and what to fix: "${msg}"`);
-      await refused('running with a bad box', msg);
+      await recordRefusal('running with a bad box', msg);
       // Strokes find the mask again: an exclude stroke across the reference's object takes away what it
       // covers (and the part the cut leaves behind), an include stroke on the query re-runs GrabCut with it;
       // clearing the strokes gives the box's mask back.
@@ -327,6 +327,7 @@ try {
         await page.locator('#error').waitFor({ state: 'visible', timeout: 60_000 });
         const text = await page.locator('#error').textContent();
         check(pattern.test(text), `[upload] ${what} is refused: "${text}"`);
+        await recordRefusal(what, text);
       };
       const masks = { refMask: sampleFile('mask_visib/001107_000000.png'), queryMask: sampleFile('mask_visib/000079_000000.png') };
       await page.reload();
@@ -425,6 +426,7 @@ async function phone(base) {
     for (const b of broken(long)) {
       const s = await openPhone(page, b.name, b.bytes);
       check(s.state === 'error' && b.pattern.test(s.text), `[phone] ${b.name} is refused: "${s.text}"`);
+      await recordRefusal(`a phone capture: ${b.what}`, s.text);
     }
 
     // The sample as a Stray Scanner zip with exported frames: the phone's rotation is the ground truth, and
@@ -446,7 +448,7 @@ async function phone(base) {
     const refusal = await page.locator('#phone-status').textContent();
     check(/cannot decode the capture's rgb\.mp4 .*HEVC.*Choose a picture of the frame below/.test(refusal) && await page.locator('#phone-stills').isVisible(),
       `[phone] an undecodable rgb.mp4 is named and stills are asked for: "${refusal}"`);
-    await refused('a Stray capture whose colour is only in an rgb.mp4 the browser cannot decode', refusal);
+    await recordRefusal('a Stray capture whose colour is only in an rgb.mp4 the browser cannot decode', refusal);
     await page.setInputFiles('#phone-ref-still', { name: '000000.png', mimeType: 'image/png', buffer: video.pictures[0] });
     await page.setInputFiles('#phone-q-still', { name: '000001.png', mimeType: 'image/png', buffer: video.pictures[1] });
     await usePhoneFrames(page, 'stray-video.zip', 'Stray with stills', video.boxes);

@@ -152,10 +152,10 @@ export function longR3d(count = 300) {
 export function broken(long) {
   const oneFrame = [{ name: 'rgbd/0.jpg', data: Buffer.from('x') }, { name: 'rgbd/0.depth', data: lzfse(new Uint8Array(4)) }];
   return [
-    { name: 'truncated.r3d', bytes: long.subarray(0, long.length >> 1), pattern: /is not a readable ZIP archive/ },
-    { name: 'no-metadata.r3d', bytes: zip(oneFrame), pattern: /is neither a Record3D export .* nor a Stray Scanner export/ },
-    { name: 'bomb.r3d', bytes: zip([{ name: 'metadata', data: Buffer.alloc(8 << 20, 32), deflate: true }, ...oneFrame]), pattern: /refused as a zip bomb/ },
-    { name: 'picture.r3d', bytes: readFileSync(new URL('rgb/000079.png', SAMPLE)), pattern: /is not a readable ZIP archive/ },
+    { name: 'truncated.r3d', what: 'a truncated .r3d', bytes: long.subarray(0, long.length >> 1), pattern: /is not a readable ZIP archive/ },
+    { name: 'no-metadata.r3d', what: 'a ZIP that is neither Record3D nor Stray', bytes: zip(oneFrame), pattern: /is neither a Record3D export .* nor a Stray Scanner export/ },
+    { name: 'bomb.r3d', what: 'a zip bomb', bytes: zip([{ name: 'metadata', data: Buffer.alloc(8 << 20, 32), deflate: true }, ...oneFrame]), pattern: /refused as a zip bomb/ },
+    { name: 'picture.r3d', what: 'a picture named .r3d', bytes: readFileSync(new URL('rgb/000079.png', SAMPLE)), pattern: /is not a readable ZIP archive/ },
   ];
 }
 
