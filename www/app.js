@@ -439,7 +439,7 @@ function requestMask(which) {
     return;
   }
   setSeg(ed, state.pair[which].mask ? 'reading the uploaded mask…' : 'finding the mask in the box…', 'busy');
-  state.worker.postMessage({ type: 'segment', which, id: ed.id, capture: captureOf(which) });
+  state.worker.postMessage({ type: 'segment', which, id: ed.id, capture: captureOf(which), semantic: $('semantic').checked });
 }
 
 function onMask(m) {

@@ -178,12 +178,12 @@ async function capture(which, c, id) {
     if (b && !c.mask && b.fromBox && b.files === c.files) {
       b.id = 0; // until the new mask is found
       b.capture.segment(c.box, c.include || undefined, c.exclude || undefined);
-      Object.assign(b, { id, seconds: seconds(), withPrior: false });
+      Object.assign(b, { id, seconds: seconds(), priorFrom: 0 });
       return b;
     }
     const { capture: made, kHow } = construct(which, c);
     if (b) b.capture.free();
-    built[which] = { id, capture: made, kHow, seconds: seconds(), fromBox: !c.mask, files: c.files };
+    built[which] = { id, capture: made, kHow, seconds: seconds(), fromBox: !c.mask, files: c.files, priorFrom: 0 };
     return built[which];
   } catch (err) {
     throw new Error(`${TITLE[which]}: ${messageOf(err)}`);
@@ -195,25 +195,33 @@ function postMask(which, id, b) {
   const mask = b.capture.mask();
   postMessage({
     type: 'mask', which, id, width: b.capture.width, height: b.capture.height, mask,
-    box: b.capture.segmentedBox, seconds: b.seconds, kHow: b.kHow, withPrior: b.withPrior,
+    box: b.capture.segmentedBox, seconds: b.seconds, kHow: b.kHow, withPrior: Boolean(b.priorFrom),
   }, [mask.buffer]);
 }
 
+/** Whether the query, found from its box, is still to be cut with the prior of the reference as it is now. */
+const wantsPrior = (query, reference) => query.fromBox && reference.id && query.priorFrom !== reference.id;
+
 /** With semantic maps on, a query found from its box is cut again helped by what the reference's object
- * looks like to the feature model (BENCHMARKS.md, "A semantic prior for the query's mask"); the page is
- * shown the new mask. */
-function addPrior(query, reference, c, ex, id) {
+ * looks like to the feature model (BENCHMARKS.md, "A semantic prior for the query's mask"), and remembers
+ * which of the reference's masks the prior came from. */
+function addPrior(query, reference, c, ex) {
   const t0 = performance.now();
   if (query.capture.segmentWithPrior(c.box, c.include || undefined, c.exclude || undefined, ex, reference.capture)) {
-    Object.assign(query, { seconds: query.seconds + (performance.now() - t0) / 1000, withPrior: true });
-    postMask('query', id, query);
+    Object.assign(query, { seconds: query.seconds + (performance.now() - t0) / 1000, priorFrom: reference.id });
   }
 }
 
-async function segment({ which, id, capture: c }) {
+async function segment({ which, id, capture: c, semantic }) {
   if (id !== latest[which]) return; // the page has asked for a newer one since
   try {
-    postMask(which, id, await capture(which, c, id));
+    const b = await capture(which, c, id);
+    // While the box is drawn, the prior only once the model is here (the run loads it otherwise).
+    const reference = built.reference;
+    if (which === 'query' && semantic && extractor && reference && wantsPrior(b, reference)) {
+      addPrior(b, reference, c, extractor);
+    }
+    postMask(which, id, b);
   } catch (err) {
     postMessage({ type: 'mask-error', which, id, message: messageOf(err) });
   }
@@ -235,9 +243,10 @@ async function run({ pair, ids, config, semantic, device }) {
   if (semantic) {
     progress('loading the feature model', 0.06);
     ex = await timed(times, 'model', loadExtractor);
-    if (query.fromBox && !query.withPrior) {
+    if (wantsPrior(query, reference)) {
       progress('the query\'s mask again, helped by the reference\'s semantic features', 0.08);
-      await timed(times, 'prior', () => addPrior(query, reference, pair.query, ex, ids.query));
+      await timed(times, 'prior', () => addPrior(query, reference, pair.query, ex));
+      postMask('query', ids.query, query);
     }
   }
   progress('cropping and building the 2.5D mesh', 0.1);

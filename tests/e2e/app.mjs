@@ -142,7 +142,7 @@ async function presetBoxes(page) {
 }
 
 /** Opens the app with `query`, waits for its result and returns what it shows. */
-async function runPage(base, name, { webgpu, query, before, touch = false }) {
+async function runPage(base, name, { webgpu, query, before, after, touch = false }) {
   const browser = await chromium.launch({
     executablePath: CHROMIUM,
     args: webgpu ? [...FLAGS, '--enable-unsafe-webgpu'] : FLAGS,
@@ -175,6 +175,7 @@ async function runPage(base, name, { webgpu, query, before, touch = false }) {
     await page.screenshot({ path: `out/e2e/${name}.png`, fullPage: true });
     check(problems.length === 0, `[${name}] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
     const matrix = await page.locator('#matrix td').allTextContents();
+    if (after) await after(page);
     return {
       masks: { reference: await maskState(page, 'ref'), query: await maskState(page, 'q') },
       notice,
@@ -256,6 +257,13 @@ try {
           check(m.state === 'ok' && /found from the box/.test(m.text), `[upload] ${w}: ${m.text}`);
         }
         await page.locator('#run').click();
+      },
+      after: async (page) => {
+        // The run loaded the feature model: a box drawn again on the query is cut with the prior at once.
+        const [x, y, bw, bh] = (await page.inputValue('#q-box')).split(',').map(Number);
+        await dragOn(page, 'query', [x, y], [x + bw - 1, y + bh - 1]);
+        const m = await maskDone(page, 'q');
+        check(m.state === 'ok' && /helped by the reference's semantic features/.test(m.text), `[upload] after a run, the query's box drawn again is cut with the semantic prior: "${m.text}"`);
       },
     });
     // The files are the sample's, so its ground truth scores the result: R_q R_r^T, row-major.
