@@ -76,10 +76,12 @@ ready.then(
   (err) => postMessage({ type: 'load-error', what: 'wasm', message: messageOf(err) }),
 );
 let extractor = null;
+let extractorLoad = null;
 /** The feature model's bytes, downloaded once (after the wasm, so that the two do not share the line). */
 let modelBytes = null;
-/** The latest capture built for each image: {id, capture, kHow, seconds, fromBox, files} (capture is a
- * wasm object; id 0 while its mask is not the one of a request; kHow says how an approximate K was found). */
+/** The latest capture built for each image: {id, capture, kHow, seconds, fromBox, files, priorFrom} (capture
+ * is a wasm object; id 0 while its mask is not the one of a request; kHow says how an approximate K was
+ * found; priorFrom, the reference's request whose mask gave a query its semantic prior, 0 for none). */
 const built = { reference: null, query: null };
 /** The latest mask request received for each image: earlier ones still queued are skipped. */
 const latest = { reference: 0, query: 0 };
@@ -109,18 +111,22 @@ function fetchModel() {
   return modelBytes;
 }
 
-async function loadExtractor() {
-  if (!extractor) {
-    let bytes;
-    try {
-      bytes = await fetchModel();
-    } catch (err) {
-      throw new Error(`the feature model: ${messageOf(err)} (or turn the semantic maps off)`);
-    }
-    extractor = new Extractor(bytes, 0);
-    modelBytes = null; // its bytes are in the extractor now
+/** The feature extractor, built once its model is here (one build, however many ask at once). */
+function loadExtractor() {
+  if (!extractorLoad) {
+    extractorLoad = fetchModel().then(
+      (bytes) => {
+        extractor = new Extractor(bytes, 0);
+        modelBytes = null; // its bytes are in the extractor now
+        return extractor;
+      },
+      (err) => {
+        throw new Error(`the feature model: ${messageOf(err)} (or turn the semantic maps off)`);
+      },
+    );
+    extractorLoad.catch(() => { extractorLoad = null; });
   }
-  return extractor;
+  return extractorLoad;
 }
 
 const strokes = (s) => s || undefined; // null is no strokes
@@ -294,7 +300,9 @@ async function handle(m) {
 let queue = Promise.resolve();
 onmessage = (e) => {
   if (e.data.type === 'model') {
-    queue = queue.then(() => { if (!extractor) fetchModel().catch(() => {}); }); // reported by fetchModel
+    // Built as soon as the model is here, so that a query box is cut with the semantic prior while it is
+    // drawn; a failed download is reported by fetchModel.
+    queue = queue.then(() => { if (!extractor) loadExtractor().catch(() => {}); });
     return;
   }
   if (e.data.type === 'segment') latest[e.data.which] = e.data.id;
