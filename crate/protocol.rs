@@ -301,11 +301,8 @@ fn query_hints(
     let Some(sp) = prior.filter(|_| !reference_fell_back) else {
         return Ok(Hints::none());
     };
-    let Some(protos) = sp.prototypes(&reference.rgb, &reference.mask)? else {
-        return Ok(Hints::none());
-    };
     Ok(Hints {
-        prior: Some(sp.query(&protos, &query.rgb, &bbox)?),
+        prior: sp.for_query(&reference.rgb, &reference.mask, &query.rgb, &bbox)?,
         ..Hints::none()
     })
 }

@@ -287,13 +287,11 @@ impl Query {
             extractor: &extractor.0,
             options: PriorOptions::default(),
         };
-        let Some(prototypes) = sp.prototypes(&r.rgb, &r.mask).map_err(js_error)? else {
+        let b: BoxPx = bbox.parse().map_err(js_error)?;
+        let prior = sp.for_query(&r.rgb, &r.mask, &self.0.frame.rgb, &b);
+        let Some(prior) = prior.map_err(js_error)? else {
             return Ok(false);
         };
-        let b: BoxPx = bbox.parse().map_err(js_error)?;
-        let prior = sp
-            .query(&prototypes, &self.0.frame.rgb, &b)
-            .map_err(js_error)?;
         self.0.segment(bbox, include, exclude, Some(prior))?;
         Ok(true)
     }

@@ -119,13 +119,13 @@ fn set_mask(
             };
             let mut hints = Hints::none();
             if let Some((sp, reference)) = prior {
-                if let Some(protos) = sp.prototypes(&reference.rgb, &reference.mask)? {
-                    hints.prior = Some(sp.query(&protos, &frame.rgb, &b).map_err(|e| {
+                hints.prior = sp
+                    .for_query(&reference.rgb, &reference.mask, &frame.rgb, &b)
+                    .map_err(|e| {
                         refpose::Error::Config(format!(
                             "the {which}'s prior inside the box {b}: {e}"
                         ))
-                    })?);
-                }
+                    })?;
             }
             let seg = segment_frame(frame, b, &hints, &opts).map_err(|e| {
                 refpose::Error::Config(format!("the {which} inside the box {b}: {e}"))

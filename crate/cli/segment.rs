@@ -106,9 +106,9 @@ pub(crate) fn run(a: SegmentArgs) -> CliResult {
             options: PriorOptions::default(),
         };
         let t = now_s();
-        match sp.prototypes(&reference, &mask)? {
-            Some(protos) => {
-                hints.prior = Some(sp.query(&protos, &rgb, &a.bbox)?);
+        match sp.for_query(&reference, &mask, &rgb, &a.bbox)? {
+            Some(prior) => {
+                hints.prior = Some(prior);
                 prior_note = format!("{{\"ms\": {:.1}}}", (now_s() - t) * 1e3);
             }
             None => {

@@ -230,12 +230,7 @@ impl SquareFeatures {
                 grid.w, grid.h
             )));
         }
-        for cell in grid.data.chunks_exact_mut(grid.c) {
-            let norm = cell.iter().map(|v| v * v).sum::<f32>().sqrt();
-            if norm > 0.0 {
-                cell.iter_mut().for_each(|v| *v /= norm);
-            }
-        }
+        grid.l2_normalise_cells();
         let (w, h) = img.dimensions();
         let in_image = square.cover(grid.w, |x, y| {
             x >= 0.0 && y >= 0.0 && x < f64::from(w) && y < f64::from(h)
@@ -442,29 +437,6 @@ pub fn to_pixels(query: &SquareFeatures, cells: &[f64]) -> Plane<f32> {
     out
 }
 
-/// The query's foreground prior at its pixels, for [`super::Hints::prior`]: the crop around its box
-/// through the extractor, scored against the reference's prototypes.
-pub fn query_prior(
-    extractor: &FeatureExtractor,
-    reference: &Prototypes,
-    img: &image::RgbImage,
-    b: &BoxPx,
-    o: &PriorOptions,
-) -> Result<Plane<f32>, crate::Error> {
-    o.check()?;
-    let (w, h) = img.dimensions();
-    let b = b.checked(w, h)?;
-    let crop = SquareFeatures::extract(extractor, img, &b, o.margin)?;
-    if crop.grid.c != reference.c {
-        return Err(FeaturesError::OutputShape(format!(
-            "the query's cells have {} values but the reference's {}: use one extractor for both",
-            crop.grid.c, reference.c
-        ))
-        .into());
-    }
-    Ok(to_pixels(&crop, &cell_prior(reference, &crop, &b, o)))
-}
-
 /// The semantic prior ready to use: an extractor and the settings.
 #[derive(Debug, Clone, Copy)]
 pub struct SemanticPrior<'a> {
@@ -475,9 +447,25 @@ pub struct SemanticPrior<'a> {
 }
 
 impl SemanticPrior<'_> {
+    /// The query's foreground prior inside box `b` of `query`, for [`super::Hints::prior`], learnt from
+    /// the reference's picture and mask; `None` where the reference's object covers too few feature cells
+    /// to learn from (the query is then segmented on colour alone).
+    pub fn for_query(
+        &self,
+        reference: &image::RgbImage,
+        reference_mask: &Mask,
+        query: &image::RgbImage,
+        b: &BoxPx,
+    ) -> Result<Option<Plane<f32>>, crate::Error> {
+        match self.prototypes(reference, reference_mask)? {
+            Some(p) => Ok(Some(self.query(&p, query, b)?)),
+            None => Ok(None),
+        }
+    }
+
     /// The reference's prototypes from its picture and its mask; `None` where its object covers too
-    /// few feature cells to learn from (the query is then segmented on colour alone).
-    pub fn prototypes(
+    /// few feature cells to learn from.
+    fn prototypes(
         &self,
         img: &image::RgbImage,
         mask: &Mask,
@@ -491,14 +479,28 @@ impl SemanticPrior<'_> {
         Ok(Prototypes::of_reference(&crop, mask, &self.options).ok())
     }
 
-    /// The query's foreground prior inside box `b`, for [`super::Hints::prior`].
-    pub fn query(
+    /// The query's prior inside box `b`: the crop around it through the extractor, scored against the
+    /// reference's prototypes.
+    fn query(
         &self,
         reference: &Prototypes,
         img: &image::RgbImage,
         b: &BoxPx,
     ) -> Result<Plane<f32>, crate::Error> {
-        query_prior(self.extractor, reference, img, b, &self.options)
+        let (w, h) = img.dimensions();
+        let b = b.checked(w, h)?;
+        let crop = SquareFeatures::extract(self.extractor, img, &b, self.options.margin)?;
+        if crop.grid.c != reference.c {
+            return Err(FeaturesError::OutputShape(format!(
+                "the query's cells have {} values but the reference's {}: use one extractor for both",
+                crop.grid.c, reference.c
+            ))
+            .into());
+        }
+        Ok(to_pixels(
+            &crop,
+            &cell_prior(reference, &crop, &b, &self.options),
+        ))
     }
 }
 
