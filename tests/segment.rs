@@ -189,6 +189,39 @@ fn the_query_object_is_cut_out_by_colour() {
 }
 
 #[test]
+fn a_reference_mask_of_another_size_is_refused_by_the_cli() {
+    // `refpose segment --reference` learns the query's prior from the reference's mask: a mask of
+    // another picture is refused before the model is loaded, with both sizes.
+    let scene = common::sample().join("test/000002");
+    let mask = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("mask-100x80.png");
+    image::GrayImage::new(100, 80).save(&mask).expect("mask");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_refpose"))
+        .arg("segment")
+        .arg(scene.join("rgb/000079.png"))
+        .args(["--box", "109,90,71,109", "--reference"])
+        .arg(scene.join("rgb/001107.png"))
+        .arg("--reference-mask")
+        .arg(&mask)
+        .arg("--out")
+        .arg(std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("unused.png"))
+        .output()
+        .expect("refpose runs");
+    assert!(!out.status.success(), "a mask of another size is accepted");
+    let err = String::from_utf8_lossy(&out.stderr);
+    // The table shows the message as the user reads it, the test's own paths as placeholders.
+    let message = err
+        .trim()
+        .trim_start_matches("error: ")
+        .replace(&mask.display().to_string(), "MASK")
+        .replace(&scene.join("rgb/001107.png").display().to_string(), "REF");
+    common::refused(
+        "a reference mask of another size than its picture (refpose segment --reference)",
+        &message,
+        "is 100x80 but the reference REF is 288x288",
+    );
+}
+
+#[test]
 fn bad_boxes_and_missing_depth_get_messages_that_say_what_to_do() {
     let (rgb, depth, k, _) = table_scene(false, 1);
     let o = options();
