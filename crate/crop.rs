@@ -140,8 +140,13 @@ pub fn product_crops(frame: &Frame) -> Result<Crops, CropError> {
 
 /// Product mode: a square of side 1.5 * max(w, h) around the mask box centre, warped to `side` x `side`.
 pub fn product_crop(frame: &Frame, side: u32) -> Result<Crop, CropError> {
-    let bbox = checked_bbox(frame)?;
-    Ok(square_crop(frame, &rgb_of(&frame.rgb), bbox, side))
+    product_crop_with(frame, &rgb_of(&frame.rgb), side)
+}
+
+/// [`product_crop`] of a frame whose RGB is already at hand in floats (`rgb`), as a tracker cuts many
+/// crops from one frame.
+pub fn product_crop_with(frame: &Frame, rgb: &Rgb, side: u32) -> Result<Crop, CropError> {
+    Ok(square_crop(frame, rgb, checked_bbox(frame)?, side))
 }
 
 /// The product crop of a frame whose RGB (`rgb`, in [0, 1]) and mask box are already at hand.

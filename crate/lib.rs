@@ -21,6 +21,7 @@ pub mod render;
 pub mod segment;
 pub mod solve;
 pub mod surface_filter;
+pub mod track;
 pub mod translation;
 
 pub use error::Error;

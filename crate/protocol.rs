@@ -255,11 +255,11 @@ fn mask_box(scene: &BopScene, imid: u32, obj: u32, from: MaskFrom) -> Result<Opt
     })
 }
 
-/// Replaces a frame's GT mask by the segmentation inside `bbox` (from depth where the frame has
-/// depth) with `hints`, and returns the segmentation's IoU against the GT mask and whether it fell back
+/// Replaces a frame's mask (GT, or empty) by the segmentation inside `bbox` (from depth where the frame has
+/// depth) with `hints`, and returns the segmentation's IoU against the mask it replaced and whether it fell back
 /// to the whole box. An evaluation must score every pair: where the segmentation finds nothing, or less
 /// than its own floor of the box (a user would be asked to mark the object), the box itself is the mask.
-fn segmented(bbox: BoxPx, hints: &Hints, frame: &mut Frame) -> Result<(f64, bool), Error> {
+pub fn segmented(bbox: BoxPx, hints: &Hints, frame: &mut Frame) -> Result<(f64, bool), Error> {
     let opts = SegmentOptions::default();
     let seg = segment_frame(frame, bbox, hints, &opts);
     let box_area = f64::from(bbox.w) * f64::from(bbox.h);
@@ -291,7 +291,7 @@ fn segmented(bbox: BoxPx, hints: &Hints, frame: &mut Frame) -> Result<(f64, bool
 /// The query's hints for its box: the semantic prior learnt from the reference's mask as it now is
 /// (segmented or GT), unless the reference fell back to its whole box or its object is too small to
 /// learn from.
-fn query_hints(
+pub fn query_hints(
     prior: Option<&SemanticPrior<'_>>,
     reference: &Frame,
     reference_fell_back: bool,

@@ -6,9 +6,11 @@ pub mod depth;
 pub mod exif;
 pub mod files;
 pub mod phone;
+pub mod ply;
 mod record3d;
 mod stray;
 pub mod upload;
+pub mod y4m;
 
 use crate::geometry::Intrinsics;
 use thiserror::Error;

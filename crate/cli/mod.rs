@@ -16,6 +16,8 @@ mod render;
 mod reproduce;
 mod sample;
 mod segment;
+mod sequence;
+mod track;
 
 use clap::{Parser, Subcommand};
 
@@ -54,6 +56,11 @@ enum Command {
     Features(features::FeaturesArgs),
     /// An object mask from a box around it (RGB alone, or RGB-D with --depth and --k).
     Segment(segment::SegmentArgs),
+    /// Track an object through a video (YUV4MPEG2) from one reference: a full estimate on the first
+    /// frame, then a few refinement steps per frame; scored against a `sequence` truth when given.
+    Track(track::TrackArgs),
+    /// Render a tracking test video with known poses from a BOP object model (see `track`).
+    Sequence(sequence::SequenceArgs),
     /// Benchmarks (renders or loss evaluations per second, feature extraction time).
     Bench {
         #[command(subcommand)]
@@ -90,6 +97,8 @@ pub(crate) fn run(cli: Cli) -> CliResult {
         Command::Features(a) => features::run(a),
         Command::Msssim { args } => msssim::run(args),
         Command::Segment(a) => segment::run(a),
+        Command::Track(a) => track::run(a),
+        Command::Sequence(a) => sequence::run(a),
         Command::Bench { target } => match target {
             BenchTarget::Render(a) => bench_render::run(a),
             BenchTarget::Msssim(args) => bench_msssim::run(args),

@@ -57,9 +57,12 @@ struct CoarseInputs {
 
 /// The scorer of a backend.
 #[allow(clippy::large_enum_variant)] // one per search stage, never moved in a loop
-enum AnyScorer<'a> {
+pub enum AnyScorer<'a> {
+    /// The GPU kernels.
     Gpu(GpuScorer<'a>),
+    /// GPU renders, CPU losses.
     Hybrid(HybridScorer<'a>),
+    /// The CPU twins.
     Cpu(CpuScorer<'a>),
 }
 
@@ -73,7 +76,8 @@ impl Scorer for AnyScorer<'_> {
     }
 }
 
-fn scorer<'a>(backend: Backend<'a>, setup: ScoreSetup<'a>) -> Result<AnyScorer<'a>, Error> {
+/// The scorer `backend` scores a setup's losses with.
+pub fn scorer<'a>(backend: Backend<'a>, setup: ScoreSetup<'a>) -> Result<AnyScorer<'a>, Error> {
     Ok(match backend {
         Backend::Gpu(ctx) => AnyScorer::Gpu(GpuScorer::new(ctx, setup)?),
         Backend::Hybrid(ctx) => AnyScorer::Hybrid(HybridScorer::new(ctx, setup)?),
@@ -136,6 +140,16 @@ pub async fn refine_rotation(
         target: &target,
         config: cfg,
     };
+    refine_in(backend, setup, start, refine_cfg).await
+}
+
+/// Refines `start` on `backend` against the setup's target.
+pub async fn refine_in(
+    backend: Backend<'_>,
+    setup: ScoreSetup<'_>,
+    start: &Pose,
+    refine_cfg: &RefineConfig,
+) -> Result<Refined, Error> {
     match backend {
         Backend::Gpu(ctx) => {
             refine(&mut GpuGradientScorer::new(ctx, setup)?, start, refine_cfg).await
@@ -145,6 +159,7 @@ pub async fn refine_rotation(
         }
     }
 }
+
 
 /// Search, then refinement if configured, at the pair's translation.
 pub async fn estimate(

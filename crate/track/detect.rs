@@ -1,0 +1,219 @@
+//! Finding a lost object again: its appearance in the last frame that tracked it, matched over a new
+//! frame by normalised cross-correlation at a few scales. The render-and-compare loss is sharp (a
+//! fifth of the object off and it no longer tells the object from the things around it), so a lost
+//! track first asks where the object's colours are, and only then scores poses there.
+
+use crate::crop::Rgb;
+use crate::geometry::Affine2;
+use glam::DVec2;
+
+/// The template's longer side, in its own pixels.
+const TEMPLATE_SIDE: u32 = 24;
+
+/// A small RGB template of the object, zero-mean, with the frame pixels per template pixel.
+#[derive(Debug, Clone)]
+pub struct Appearance {
+    width: u32,
+    height: u32,
+    pixels: Vec<[f32; 3]>,
+    norm: f32,
+    factor: u32,
+}
+
+/// Where a template matches.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Match {
+    /// The matched window's centre in frame pixels.
+    pub centre: DVec2,
+    /// How much larger the object looks than in the template's frame.
+    pub scale: f64,
+    /// Normalised cross-correlation, -1 to 1.
+    pub score: f32,
+}
+
+/// `rgb` box-filtered by `factor` (each output pixel the mean of factor x factor inputs).
+fn shrink(rgb: &Rgb, factor: u32) -> Rgb {
+    let (w, h) = (rgb.width / factor, rgb.height / factor);
+    let mut out = Rgb::new(w.max(1), h.max(1));
+    let n = (factor * factor) as f32;
+    for y in 0..h {
+        for x in 0..w {
+            let mut s = [0.0f32; 3];
+            for dy in 0..factor {
+                for dx in 0..factor {
+                    let p = rgb.get(x * factor + dx, y * factor + dy);
+                    for c in 0..3 {
+                        s[c] += p[c];
+                    }
+                }
+            }
+            out.set(x, y, s.map(|v| v / n));
+        }
+    }
+    out
+}
+
+impl Appearance {
+    /// The template of the box (x, y, w, h in frame pixels) of `rgb`; None for a box under two
+    /// template pixels a side or a flat one.
+    pub fn of(rgb: &Rgb, (x, y, w, h): (u32, u32, u32, u32)) -> Option<Self> {
+        let factor = w.max(h).div_ceil(TEMPLATE_SIDE).max(1);
+        let small = shrink(rgb, factor);
+        let (x0, y0) = (x / factor, y / factor);
+        let (tw, th) = (w / factor, h / factor);
+        if tw < 2 || th < 2 || x0 + tw > small.width || y0 + th > small.height {
+            return None;
+        }
+        let mut pixels = Vec::with_capacity((tw * th) as usize);
+        for j in 0..th {
+            for i in 0..tw {
+                pixels.push(small.get(x0 + i, y0 + j));
+            }
+        }
+        let n = pixels.len() as f32;
+        let mean = [0, 1, 2].map(|c| pixels.iter().map(|p| p[c]).sum::<f32>() / n);
+        for p in &mut pixels {
+            for c in 0..3 {
+                p[c] -= mean[c];
+            }
+        }
+        let norm = pixels.iter().flatten().map(|v| v * v).sum::<f32>().sqrt();
+        (norm > 1e-3).then_some(Self {
+            width: tw,
+            height: th,
+            pixels,
+            norm,
+            factor,
+        })
+    }
+
+    /// The best `top` matches in `rgb` over `scales`, each at least half a template apart from the
+    /// better ones, best first.
+    pub fn find(&self, rgb: &Rgb, scales: &[f64], top: usize) -> Vec<Match> {
+        let base = shrink(rgb, self.factor);
+        let mut found: Vec<Match> = Vec::new();
+        for &scale in scales {
+            // The frame shrunk by 1 / scale more, so an object `scale` times larger fits the template.
+            let a = Affine2 {
+                scale: DVec2::splat(1.0 / scale),
+                offset: DVec2::splat(0.5 / scale - 0.5),
+            };
+            let (w, h) = (
+                (base.width as f64 / scale) as u32,
+                (base.height as f64 / scale) as u32,
+            );
+            if w < self.width || h < self.height {
+                continue;
+            }
+            let img = crate::crop::warp_rgb(&base, &a, w, h);
+            for m in self.correlate(&img) {
+                let centre_small = DVec2::new(
+                    m.0 as f64 + self.width as f64 / 2.0,
+                    m.1 as f64 + self.height as f64 / 2.0,
+                );
+                found.push(Match {
+                    centre: centre_small * scale * self.factor as f64,
+                    scale,
+                    score: m.2,
+                });
+            }
+        }
+        found.sort_by(|a, b| b.score.total_cmp(&a.score));
+        let apart = 0.5 * (self.width.max(self.height) * self.factor) as f64;
+        let mut kept: Vec<Match> = Vec::new();
+        for m in found {
+            if kept.len() == top {
+                break;
+            }
+            if kept.iter().all(|k| k.centre.distance(m.centre) >= apart) {
+                kept.push(m);
+            }
+        }
+        kept
+    }
+
+    /// The normalised cross-correlation of the template at every position of `img`: the local maxima
+    /// (x, y, score) over 3 x 3 neighbourhoods.
+    fn correlate(&self, img: &Rgb) -> Vec<(u32, u32, f32)> {
+        let (nx, ny) = (img.width - self.width + 1, img.height - self.height + 1);
+        let n = (self.width * self.height) as f32;
+        let mut scores = vec![f32::NEG_INFINITY; (nx * ny) as usize];
+        for y in 0..ny {
+            for x in 0..nx {
+                let (mut dot, mut sum, mut sq) = (0.0f32, [0.0f32; 3], 0.0f32);
+                for j in 0..self.height {
+                    let row = ((y + j) * img.width + x) as usize;
+                    let t_row = (j * self.width) as usize;
+                    for i in 0..self.width as usize {
+                        let p = img.data[row + i];
+                        let t = self.pixels[t_row + i];
+                        for c in 0..3 {
+                            dot += p[c] * t[c];
+                            sum[c] += p[c];
+                            sq += p[c] * p[c];
+                        }
+                    }
+                }
+                // The template is zero-mean, so the window's mean drops out of the dot product.
+                let var = sq - sum.iter().map(|s| s * s).sum::<f32>() / n;
+                if var > 1e-6 {
+                    scores[(y * nx + x) as usize] = dot / (self.norm * var.sqrt());
+                }
+            }
+        }
+        let mut peaks = Vec::new();
+        for y in 0..ny {
+            for x in 0..nx {
+                let s = scores[(y * nx + x) as usize];
+                if !s.is_finite() {
+                    continue;
+                }
+                let peak = (y.saturating_sub(1)..(y + 2).min(ny)).all(|yy| {
+                    (x.saturating_sub(1)..(x + 2).min(nx))
+                        .all(|xx| scores[(yy * nx + xx) as usize] <= s)
+                });
+                if peak {
+                    peaks.push((x, y, s));
+                }
+            }
+        }
+        peaks
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A textured square on a grey field, at a position and size.
+    fn scene(w: u32, h: u32, at: (u32, u32), side: u32) -> Rgb {
+        let mut img = Rgb::new(w, h);
+        for y in 0..h {
+            for x in 0..w {
+                img.set(x, y, [0.5, 0.5, 0.5]);
+            }
+        }
+        for j in 0..side {
+            for i in 0..side {
+                let u = i as f32 / side as f32;
+                let v = j as f32 / side as f32;
+                img.set(at.0 + i, at.1 + j, [u, v, if u + v > 1.0 { 0.9 } else { 0.1 }]);
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn the_object_is_found_where_it_moved_and_at_its_new_size() {
+        let before = scene(320, 240, (40, 50), 60);
+        let t = Appearance::of(&before, (40, 50, 60, 60)).expect("template");
+        let moved = scene(320, 240, (200, 120), 60);
+        let m = t.find(&moved, &[1.0], 1)[0];
+        assert!(m.centre.distance(DVec2::new(230.0, 150.0)) < 4.0, "{m:?}");
+        assert!(m.score > 0.9, "{m:?}");
+        let larger = scene(320, 240, (150, 100), 72);
+        let m = t.find(&larger, &[0.85, 1.0, 1.2], 1)[0];
+        assert_eq!(m.scale, 1.2, "{m:?}");
+        assert!(m.centre.distance(DVec2::new(186.0, 136.0)) < 6.0, "{m:?}");
+    }
+}

@@ -1,0 +1,684 @@
+//! Tracking for live AR: after a full estimate on one frame, each new frame is refined from the previous
+//! pose at a reduced resolution, translation included. The crop follows the previous pose's projection and
+//! the mask is its rendered silhouette grown by a margin (room for the object to have moved).
+//!
+//! A frame whose loss jumps above the level the first tracked frames scored at, or whose mesh leaves the
+//! picture, is *lost*. The frames after it are searched for the object around the last pose: its rotation and
+//! distance at a grid of image positions over the whole picture, the best refined, until one scores like
+//! a tracked frame again.
+
+pub mod detect;
+pub mod sequence;
+
+use crate::capture::{Frame, Mask};
+use crate::clock::now_s;
+use crate::crop::{product_crop_with, rgb_of, Crop, Rgb};
+use crate::geometry::rotation::nearest_rotation;
+use crate::geometry::{Intrinsics, Pose};
+use detect::Appearance;
+use crate::mesh::Mesh;
+use crate::protocol::Pair;
+use crate::solve::estimate::{refine_in, scorer, Backend};
+use crate::solve::Scorer;
+use crate::solve::refine::{RefineConfig, Refined};
+use crate::solve::score::ScoreSetup;
+use crate::solve::target::LossTarget;
+use crate::solve::SearchConfig;
+use crate::Error;
+use glam::{DVec2, DVec3};
+use serde::{Deserialize, Serialize};
+
+/// Most image positions a recovery scores at each of its distances.
+const MAX_RECOVERY_POSITIONS: usize = 48;
+
+/// The distances a recovery searches at, as factors of the last good pose's.
+const RECOVERY_DEPTHS: [f64; 3] = [0.85, 1.0, 1.18];
+
+/// A recovery's first probe round is this many times a tracked frame's (its start is coarse); each
+/// halving adds a round.
+const RECOVERY_SCALE: f64 = 2.0;
+
+/// How many appearance matches a recovery scores.
+const RECOVERY_MATCHES: usize = 3;
+
+/// Longest side of the picture a silhouette is rendered at: it only shapes the crop's mask.
+const SILHOUETTE_SIDE: f64 = 160.0;
+
+/// The shape of the mask a crop keeps of the frame (the rest is black, as the render's background).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Shape {
+    /// The box of the mesh's projection grown by the margin.
+    Box,
+    /// The mesh's rendered silhouette grown by the margin.
+    Silhouette,
+}
+
+/// How frames are tracked.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrackOptions {
+    /// Side of the square crop the loss is computed in (a full estimate uses 416).
+    pub side: u32,
+    /// Loss evaluations per frame (each but the last followed by a step).
+    pub evaluations: usize,
+    /// Adam learning rate of the rotation (quaternion units).
+    pub lr: f64,
+    /// Adam learning rate of the translation (metres).
+    pub translation_lr: f64,
+    /// Mesh pixel stride (1 = one vertex per reference pixel).
+    pub stride: u32,
+    /// The silhouette's growth into the mask, as a fraction of its box's longer side.
+    pub margin: f64,
+    /// Lost when a frame's loss exceeds the level of the first tracked frames (their median) by this factor.
+    pub lost_ratio: f32,
+    /// A lost track is found again when the search's best, refined, is within this factor of that level
+    /// (stricter than `lost_ratio`: other things in the picture score nearly as well).
+    pub found_ratio: f32,
+    /// Lost when less than this fraction of the mesh's vertices projects inside the picture.
+    pub min_inside: f64,
+    /// How many of the first tracked frames set the level (a slowly drifting track must not move it).
+    pub anchor_frames: usize,
+    /// Start each frame from the last frame-to-frame change applied once more (constant motion) as well
+    /// as from the last pose, whichever scores lower.
+    pub predict: bool,
+    /// The mask of a tracked frame's crop (a lost track's search always scores in boxes, where the
+    /// target cannot take the shape of the pose being scored).
+    pub shape: Shape,
+    /// Rounds of probing before the gradient steps: each pose coordinate moved both ways, a parabola
+    /// through the three losses (the loss values see the silhouette, which the gradient does not).
+    pub probes: usize,
+    /// The first round's image-plane probe, as a fraction of the distance (later rounds halve it).
+    pub probe_shift: f64,
+    /// The first round's depth probe, as a fraction of the distance.
+    pub probe_depth: f64,
+    /// The first round's rotation probe, degrees about each camera axis through the object's centre.
+    pub probe_deg: f64,
+}
+
+impl Default for TrackOptions {
+    fn default() -> Self {
+        Self {
+            side: 208,
+            evaluations: 0,
+            lr: 0.01,
+            translation_lr: 0.004,
+            stride: 2,
+            margin: 0.15,
+            lost_ratio: 1.4,
+            found_ratio: 1.25,
+            min_inside: 0.6,
+            anchor_frames: 8,
+            predict: true,
+            shape: Shape::Box,
+            probes: 4,
+            probe_shift: 0.01,
+            probe_depth: 0.03,
+            probe_deg: 2.0,
+        }
+    }
+}
+
+/// Why a frame is lost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Lost {
+    /// The loss jumped above the first tracked frames' level.
+    LossJump,
+    /// The object's silhouette left the picture.
+    LeftPicture,
+    /// A lost track's search found nothing that scores like a tracked frame.
+    NotFound,
+}
+
+/// A frame's outcome.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "state", content = "why", rename_all = "snake_case")]
+pub enum TrackState {
+    /// The pose follows the object.
+    Tracking,
+    /// The pose is the last good one; the next frames search for the object.
+    Lost(Lost),
+}
+
+/// One tracked frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TrackStep {
+    /// The mesh pose after this frame (the last good one when lost).
+    pub pose: Pose,
+    /// The frame's loss at its best pose (None when nothing could be scored).
+    pub loss: Option<f32>,
+    /// Tracking or lost, and why.
+    pub state: TrackState,
+    /// The fraction of the mesh's vertices that project inside the picture at `pose`.
+    pub inside: f64,
+    /// The first tracked frames' median loss (None before the first).
+    pub reference_loss: Option<f32>,
+    /// Loss evaluations this frame took.
+    pub evaluations: usize,
+    /// Seconds this frame took.
+    pub seconds: f64,
+}
+
+/// Follows one object from frame to frame.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    mesh: Mesh,
+    config: SearchConfig,
+    options: TrackOptions,
+    pose: Pose,
+    anchor: Vec<f32>,
+    appearance: Option<Seen>,
+    /// The last frame-to-frame change (rotation applied on the left, translation added), while tracking.
+    motion: Option<Pose>,
+    /// The pose the last tracked frame's crop was cut around.
+    crop_pose: Option<Pose>,
+    lost: bool,
+    radius: f64,
+    mesh_frame: Pose,
+}
+
+/// Where the mesh projects at a pose: the crop's mask at the frame's size and the fraction of vertices
+/// inside the picture.
+struct Window {
+    mask: Mask,
+    inside: f64,
+    /// The vertices' box (x, y, w, h) before the margin, when it lies whole in the picture.
+    tight: Option<(u32, u32, u32, u32)>,
+}
+
+/// The object as the last frame that tracked it whole saw it.
+#[derive(Debug, Clone)]
+struct Seen {
+    appearance: Appearance,
+    /// The mesh origin's projection from the template box's centre (frame pixels).
+    offset: DVec2,
+}
+
+/// A frame being tracked: as a capture frame (its mask replaced for each crop) and its RGB in floats.
+struct TrackFrame {
+    frame: Frame,
+    rgb_f: Rgb,
+}
+
+/// The median of a short list.
+fn median(values: &[f32]) -> Option<f32> {
+    let mut v = values.to_vec();
+    v.sort_unstable_by(f32::total_cmp);
+    v.get(v.len() / 2).copied()
+}
+
+impl Tracker {
+    /// Starts at `start` (a full estimate's pose) with the pair's mesh and loss settings.
+    pub fn new(
+        pair: &Pair,
+        config: &SearchConfig,
+        start: Pose,
+        options: TrackOptions,
+    ) -> Result<Self, Error> {
+        if options.evaluations + options.probes == 0 || options.side < 64 || options.stride == 0 {
+            return Err(Error::Config(
+                "tracking needs a probe round or an evaluation, a crop of 64 pixels or more and a mesh stride of 1 or more"
+                    .into(),
+            ));
+        }
+        let mesh = pair.mesh_at_stride(options.stride)?;
+        let radius = mesh
+            .positions
+            .iter()
+            .map(|p| DVec3::from(p.map(f64::from)).length())
+            .fold(0.0, f64::max);
+        Ok(Self {
+            mesh,
+            config: config.clone(),
+            options,
+            pose: start,
+            anchor: Vec::new(),
+            appearance: None,
+            motion: None,
+            crop_pose: None,
+            lost: false,
+            radius,
+            mesh_frame: pair.mesh_frame,
+        })
+    }
+
+    /// The current pose.
+    pub fn pose(&self) -> Pose {
+        self.pose
+    }
+
+    /// The relative rotation (reference camera -> query camera) of the current pose.
+    pub fn relative_rotation(&self) -> glam::DMat3 {
+        self.pose.r * self.mesh_frame.r
+    }
+
+    /// The tracked mesh.
+    pub fn mesh(&self) -> &Mesh {
+        &self.mesh
+    }
+
+    /// The largest distance of a vertex from the mesh frame's origin (metres).
+    pub fn radius(&self) -> f64 {
+        self.radius
+    }
+
+    /// Tracks one frame (`rgb` with intrinsics `k`).
+    pub async fn step(
+        &mut self,
+        backend: Backend<'_>,
+        rgb: image::RgbImage,
+        k: &Intrinsics,
+    ) -> Result<TrackStep, Error> {
+        let t0 = now_s();
+        if rgb.dimensions() != (k.width, k.height) {
+            return Err(Error::Config(format!(
+                "the frame is {}x{} but its intrinsics are for {}x{}",
+                rgb.width(),
+                rgb.height(),
+                k.width,
+                k.height
+            )));
+        }
+        let mut frame = TrackFrame {
+            rgb_f: rgb_of(&rgb),
+            frame: Frame {
+                rgb,
+                depth: None,
+                k: *k,
+                mask: Mask::new(k.width, k.height),
+                provenance: "the tracked frame".into(),
+            },
+        };
+        let reference_loss = median(&self.anchor);
+        let was_lost = self.lost;
+        let (found, evaluations) = if was_lost {
+            self.search(backend, &mut frame).await?
+        } else {
+            // Constant motion: the last frame-to-frame change applied once more, scored against
+            // staying put.
+            let mut starts = vec![self.pose];
+            if let Some(m) = self.motion.as_ref().filter(|_| self.options.predict) {
+                starts.insert(
+                    0,
+                    Pose {
+                        r: m.r * self.pose.r,
+                        t: self.pose.t + m.t,
+                    },
+                );
+            }
+            // The crop stays where it was while the object stays near it: a crop that followed every
+            // small change of the pose would move the target with it and let a still object's pose
+            // wander.
+            let crop_at = self
+                .crop_pose
+                .filter(|c| self.near(&frame.frame.k, c, &starts[0]))
+                .unwrap_or(starts[0]);
+            let found = self.fit(backend, &mut frame, &starts, &crop_at, 1.0).await?;
+            self.crop_pose = Some(crop_at);
+            (found, self.options.evaluations)
+        };
+        // A lost track stays lost, whatever the search saw, until a frame passes both checks.
+        let ratio = if was_lost {
+            self.options.found_ratio
+        } else {
+            self.options.lost_ratio
+        };
+        let lost = |why: Lost| TrackState::Lost(if was_lost { Lost::NotFound } else { why });
+        let (loss, state, inside) = match found {
+            None => (None, lost(Lost::LeftPicture), self.window(k, &self.pose).inside),
+            Some((refined, inside)) => {
+                let state = if inside < self.options.min_inside {
+                    lost(Lost::LeftPicture)
+                } else if reference_loss.is_some_and(|r| refined.loss > r * ratio) {
+                    lost(Lost::LossJump)
+                } else {
+                    TrackState::Tracking
+                };
+                // Products of rotations drift off orthonormal, and the motion compounds it from
+                // frame to frame: both are kept exact rotations.
+                self.motion = (state == TrackState::Tracking && !was_lost).then(|| Pose {
+                    r: nearest_rotation(&(refined.pose.r * self.pose.r.transpose())),
+                    t: refined.pose.t - self.pose.t,
+                });
+                if state == TrackState::Tracking {
+                    self.pose = Pose {
+                        r: nearest_rotation(&refined.pose.r),
+                        t: refined.pose.t,
+                    };
+                    if self.anchor.len() < self.options.anchor_frames {
+                        self.anchor.push(refined.loss);
+                    }
+                    // Only a confident frame teaches the search what the object looks like.
+                    if reference_loss.is_none_or(|r| refined.loss <= r * self.options.found_ratio) {
+                        self.remember(&frame, &refined.pose);
+                    }
+                }
+                (Some(refined.loss), state, inside)
+            }
+        };
+        self.lost = state != TrackState::Tracking;
+        if self.lost {
+            self.crop_pose = None;
+        }
+        Ok(TrackStep {
+            pose: self.pose,
+            loss,
+            state,
+            inside,
+            reference_loss,
+            evaluations,
+            seconds: now_s() - t0,
+        })
+    }
+
+    /// Keeps the object's appearance in a frame it tracked whole in.
+    fn remember(&mut self, frame: &TrackFrame, pose: &Pose) {
+        let k = &frame.frame.k;
+        let Some(b) = self.window(k, pose).tight else {
+            return;
+        };
+        if let Some(appearance) = Appearance::of(&frame.rgb_f, b) {
+            let centre = DVec2::new(b.0 as f64 + b.2 as f64 / 2.0, b.1 as f64 + b.3 as f64 / 2.0);
+            self.appearance = Some(Seen {
+                appearance,
+                offset: k.project(pose.t) - centre,
+            });
+        }
+    }
+
+    /// Where the mesh at `pose` projects in a picture with intrinsics `k`: the box of its vertices grown
+    /// by the margin and cut to the picture (the crop's mask: a box, not the silhouette, so that the target
+    /// never takes the shape of the pose being scored), and the fraction of vertices inside the picture.
+    fn window(&self, k: &Intrinsics, pose: &Pose) -> Window {
+        let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+        let mut inside = 0usize;
+        for p in &self.mesh.positions {
+            let c = pose.apply(DVec3::from(p.map(f64::from)));
+            if c.z <= 0.0 {
+                continue;
+            }
+            let uv = k.project(c);
+            lo = lo.min(uv);
+            hi = hi.max(uv);
+            inside += usize::from(
+                (0.0..k.width as f64).contains(&uv.x) && (0.0..k.height as f64).contains(&uv.y),
+            );
+        }
+        let inside = inside as f64 / self.mesh.positions.len().max(1) as f64;
+        let in_picture = lo.x >= 0.0 && lo.y >= 0.0 && hi.x < k.width as f64 && hi.y < k.height as f64;
+        let tight = (in_picture && hi.x > lo.x && hi.y > lo.y).then(|| {
+            let size = (hi - lo).ceil();
+            (lo.x as u32, lo.y as u32, size.x as u32, size.y as u32)
+        });
+        let grow = DVec2::splat(self.options.margin * (hi - lo).max_element());
+        let (lo, hi) = (
+            (lo - grow).max(DVec2::ZERO),
+            (hi + grow).min(DVec2::new(k.width as f64, k.height as f64)),
+        );
+        let mut mask = Mask::new(k.width, k.height);
+        if lo.x < hi.x && lo.y < hi.y {
+            for y in lo.y as u32..(hi.y.ceil() as u32).min(k.height) {
+                for x in lo.x as u32..(hi.x.ceil() as u32).min(k.width) {
+                    mask.set(x, y, true);
+                }
+            }
+        }
+        Window {
+            mask,
+            inside,
+            tight,
+        }
+    }
+
+    /// The loss crop of `frame` around the mesh's silhouette at `pose`, with the silhouette's inside
+    /// fraction; None when the silhouette misses the picture.
+    fn crop(&self, frame: &mut TrackFrame, pose: &Pose, shape: Shape) -> Option<(Crop, f64)> {
+        let mut s = self.window(&frame.frame.k, pose);
+        if s.mask.count() == 0 {
+            return None;
+        }
+        if shape == Shape::Silhouette {
+            s.mask = self.silhouette(&frame.frame.k, pose);
+        }
+        frame.frame.mask = s.mask;
+        product_crop_with(&frame.frame, &frame.rgb_f, self.options.side)
+            .ok()
+            .map(|c| (c, s.inside))
+    }
+
+    /// The mesh's silhouette at `pose` (rendered at most [`SILHOUETTE_SIDE`] pixels a side), grown by
+    /// the margin, at the picture's size.
+    fn silhouette(&self, k: &Intrinsics, pose: &Pose) -> Mask {
+        let factor = (SILHOUETTE_SIDE / k.width.max(k.height) as f64).min(1.0);
+        let small = crate::cpu::raster::render_at(&self.mesh, &k.scaled(factor), pose, self.config.culling);
+        let (sw, sh) = (small.width as usize, small.height as usize);
+        let covered = Mask {
+            width: small.width,
+            height: small.height,
+            data: small.rgb.iter().map(|p| p[3] > 0.5).collect(),
+        };
+        let mut mask = Mask::new(k.width, k.height);
+        let Some((_, _, bw, bh)) = covered.bbox() else {
+            return mask;
+        };
+        let grow = (self.options.margin * bw.max(bh) as f64).ceil() as u32;
+        let grown = crate::segment::morph::dilate(sw, sh, &covered.data, grow);
+        for y in 0..k.height {
+            let sy = (((y as f64 + 0.5) * factor) as usize).min(sh - 1);
+            for x in 0..k.width {
+                let sx = (((x as f64 + 0.5) * factor) as usize).min(sw - 1);
+                mask.set(x, y, grown[sy * sw + sx]);
+            }
+        }
+        mask
+    }
+
+    /// How refinement runs for a frame.
+    fn refine_config(&self) -> RefineConfig {
+        RefineConfig {
+            evaluations: self.options.evaluations,
+            lr: self.options.lr,
+            translation: true,
+            translation_lr: self.options.translation_lr,
+            ..self.config.refine.unwrap_or_default()
+        }
+    }
+
+    /// Refines `start` on `frame` in the crop around its silhouette.
+    async fn fit(
+        &self,
+        backend: Backend<'_>,
+        frame: &mut TrackFrame,
+        starts: &[Pose],
+        crop_at: &Pose,
+        first_scale: f64,
+    ) -> Result<Option<(Refined, f64)>, Error> {
+        let Some((crop, inside)) = self.crop(frame, crop_at, self.options.shape) else {
+            return Ok(None);
+        };
+        let target = LossTarget::new(&crop.rgb, None);
+        let setup = ScoreSetup {
+            mesh: &self.mesh,
+            k: crop.k,
+            target: &target,
+            config: &self.config,
+        };
+        let mut probing = scorer(backend, setup.clone())?;
+        let losses = probing.losses(starts).await?;
+        let Some((mut pose, mut loss)) = starts
+            .iter()
+            .zip(losses)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(p, l)| (*p, l))
+        else {
+            return Ok(None);
+        };
+        let rounds = self.options.probes + (first_scale.log2().round().max(0.0) as usize);
+        for round in 0..rounds {
+            let scale = first_scale * 0.5f64.powi(round as i32);
+            (pose, loss) = self.probe(&mut probing, &pose, loss, scale).await?;
+        }
+        let refined = if self.options.evaluations > 0 {
+            refine_in(backend, setup, &pose, &self.refine_config()).await?
+        } else {
+            Refined {
+                pose,
+                loss,
+                history: Vec::new(),
+            }
+        };
+        Ok(Some((refined, inside)))
+    }
+
+    /// `pose` moved by `d` probe steps (of `scale` times the first round's) along image x, y, depth and
+    /// rotations about the camera's x, y, z axes through the object's centre.
+    fn moved(&self, pose: &Pose, d: [f64; 6], scale: f64) -> Pose {
+        let o = &self.options;
+        let z = pose.t.z;
+        let shift = DVec3::new(d[0] * o.probe_shift, d[1] * o.probe_shift, d[2] * o.probe_depth);
+        let turn = glam::DMat3::from_rotation_z((d[5] * o.probe_deg * scale).to_radians())
+            * glam::DMat3::from_rotation_y((d[4] * o.probe_deg * scale).to_radians())
+            * glam::DMat3::from_rotation_x((d[3] * o.probe_deg * scale).to_radians());
+        Pose {
+            r: turn * pose.r,
+            t: pose.t + shift * z * scale,
+        }
+    }
+
+    /// One round of probing: the twelve moves' losses, a parabola per coordinate, the combined move
+    /// scored too; the lowest-loss pose of all (never worse than `pose`) and its loss.
+    async fn probe(
+        &self,
+        scorer: &mut impl Scorer,
+        pose: &Pose,
+        centre: f32,
+        scale: f64,
+    ) -> Result<(Pose, f32), Error> {
+        let mut poses = Vec::with_capacity(13);
+        for axis in 0..6 {
+            for sign in [-1.0, 1.0] {
+                let mut d = [0.0; 6];
+                d[axis] = sign;
+                poses.push(self.moved(pose, d, scale));
+            }
+        }
+        let losses = scorer.losses(&poses).await?;
+        let mut d = [0.0; 6];
+        for (axis, step) in d.iter_mut().enumerate() {
+            let (minus, plus) = (losses[2 * axis] as f64, losses[2 * axis + 1] as f64);
+            let curvature = minus - 2.0 * centre as f64 + plus;
+            *step = if curvature > 1e-9 {
+                (0.5 * (minus - plus) / curvature).clamp(-1.5, 1.5)
+            } else if minus.min(plus) < centre as f64 {
+                if minus < plus { -1.0 } else { 1.0 }
+            } else {
+                0.0
+            };
+        }
+        let combined = self.moved(pose, d, scale);
+        let combined_loss = scorer.losses(std::slice::from_ref(&combined)).await?[0];
+        let mut best = (*pose, centre);
+        for (p, l) in poses.iter().zip(&losses).chain([(&combined, &combined_loss)]) {
+            if *l < best.1 {
+                best = (*p, *l);
+            }
+        }
+        Ok(best)
+    }
+
+    /// Whether a crop cut around `a` still serves `b`: the projected centre within a tenth of the
+    /// object's projected size, the distance within 5% and the rotation within 10 degrees.
+    fn near(&self, k: &Intrinsics, a: &Pose, b: &Pose) -> bool {
+        let size = 2.0 * k.fx * self.radius / a.t.z.max(1e-6);
+        k.project(a.t).distance(k.project(b.t)) < 0.1 * size
+            && (a.t.z - b.t.z).abs() < 0.05 * a.t.z
+            && crate::geometry::geodesic_deg(&a.r, &b.r) < 10.0
+    }
+
+    /// The poses where the object's last tracked appearance matches `frame` best: the last good rotation,
+    /// the distance scaled by the match's size.
+    fn matched_poses(&self, seen: &Seen, frame: &TrackFrame) -> Vec<Pose> {
+        let k = &frame.frame.k;
+        seen.appearance
+            .find(&frame.rgb_f, &RECOVERY_DEPTHS.map(|d| 1.0 / d), RECOVERY_MATCHES)
+            .iter()
+            .map(|m| {
+                let uv = m.centre + seen.offset * m.scale;
+                Pose {
+                    r: self.pose.r,
+                    t: k.back_project(uv.x, uv.y, self.pose.t.z / m.scale),
+                }
+            })
+            .collect()
+    }
+
+    /// The poses a lost track is searched at before any frame has tracked (no appearance to match): the last good rotation at each of [`RECOVERY_DEPTHS`] times
+    /// its distance, on a grid over the picture half the object's projected size apart (wider where that
+    /// would be more than [`MAX_RECOVERY_POSITIONS`]).
+    fn search_poses(&self, k: &Intrinsics) -> Vec<Pose> {
+        let (w, h) = (k.width as f64, k.height as f64);
+        let mut poses = Vec::new();
+        for factor in RECOVERY_DEPTHS {
+            let z = factor * self.pose.t.z.max(1e-3);
+            let diameter = 2.0 * k.fx.max(k.fy) * self.radius / z;
+            let mut step = (0.5 * diameter).max(8.0);
+            while ((w / step).ceil() * (h / step).ceil()) as usize > MAX_RECOVERY_POSITIONS {
+                step *= 1.25;
+            }
+            let (nx, ny) = ((w / step).ceil() as usize, (h / step).ceil() as usize);
+            for j in 0..ny {
+                for i in 0..nx {
+                    let uv = DVec2::new(
+                        (i as f64 + 0.5) * w / nx as f64,
+                        (j as f64 + 0.5) * h / ny as f64,
+                    );
+                    poses.push(Pose {
+                        r: self.pose.r,
+                        t: k.back_project(uv.x, uv.y, z),
+                    });
+                }
+            }
+        }
+        poses
+    }
+
+    /// A lost track's search: every grid position scored once in its own crop, the best refined.
+    async fn search(
+        &self,
+        backend: Backend<'_>,
+        frame: &mut TrackFrame,
+    ) -> Result<(Option<(Refined, f64)>, usize), Error> {
+        let mut best: Option<(f32, Pose)> = None;
+        let candidates = match &self.appearance {
+            Some(seen) => self.matched_poses(seen, frame),
+            None => self.search_poses(&frame.frame.k),
+        };
+        let mut evaluations = 0;
+        for pose in &candidates {
+            let Some((crop, inside)) = self.crop(frame, pose, Shape::Box) else {
+                continue;
+            };
+            if inside < self.options.min_inside {
+                continue;
+            }
+            let target = LossTarget::new(&crop.rgb, None);
+            let setup = ScoreSetup {
+                mesh: &self.mesh,
+                k: crop.k,
+                target: &target,
+                config: &self.config,
+            };
+            let loss = scorer(backend, setup)?.losses(std::slice::from_ref(pose)).await?[0];
+            evaluations += 1;
+            if best.is_none_or(|(b, _)| loss < b) {
+                best = Some((loss, *pose));
+            }
+        }
+        let Some((_, start)) = best else {
+            return Ok((None, evaluations));
+        };
+        let found = self.fit(backend, frame, &[start], &start, RECOVERY_SCALE).await?;
+        Ok((found, evaluations + self.options.evaluations))
+    }
+}
+
