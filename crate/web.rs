@@ -6,7 +6,7 @@
 use crate::capture::{decode, upload, Frame, Mask, Plane};
 use crate::crop::{rgb_of, Rgb};
 use crate::features::{ExtractorOptions, FeatureExtractor};
-use crate::geometry::Pose;
+use crate::geometry::{Intrinsics, Pose};
 use crate::gpu::GpuContext;
 use crate::mesh::MeshOptions;
 use crate::picture::byte;
@@ -374,6 +374,8 @@ fn rgba_of(img: &Rgb) -> Vec<u8> {
 #[wasm_bindgen]
 pub struct Session {
     pair: Rc<Pair>,
+    /// The query as given (its whole picture): a tracker's first frame.
+    query: Frame,
 }
 
 #[wasm_bindgen]
@@ -390,6 +392,7 @@ impl Session {
         .map_err(js_error)?;
         Ok(Session {
             pair: Rc::new(pair),
+            query: query.0.frame.clone(),
         })
     }
 
@@ -488,22 +491,133 @@ impl Session {
     /// RGBA (alpha = coverage) of the mesh rendered at a mesh pose (`rotation`: 9 numbers, row-major;
     /// `translation`: 3, metres), at the loss size, by the CPU rasterizer.
     pub fn render(&self, rotation: &[f64], translation: &[f64]) -> Result<Vec<u8>, JsValue> {
-        let (Ok(r), Ok(t)) = (
-            <[f64; 9]>::try_from(rotation),
-            <[f64; 3]>::try_from(translation),
-        ) else {
-            return Err(js_error(
-                "a pose is 9 rotation numbers (row-major) and 3 translation numbers",
-            ));
-        };
-        let pose = Pose {
-            r: DMat3::from_cols_array(&r).transpose(),
-            t: DVec3::from(t),
-        };
+        let pose = pose_of(rotation, translation)?;
         let img = crate::cpu::raster::render_at(
             &self.pair.mesh,
             &self.pair.loss_k(),
             &pose,
+            crate::render::Culling::Paper,
+        );
+        Ok(img.rgb.iter().flat_map(|p| p.map(byte)).collect())
+    }
+}
+
+/// A mesh pose from the page: 9 rotation numbers (row-major) and 3 translation numbers (metres).
+fn pose_of(rotation: &[f64], translation: &[f64]) -> Result<Pose, JsValue> {
+    let (Ok(r), Ok(t)) = (
+        <[f64; 9]>::try_from(rotation),
+        <[f64; 3]>::try_from(translation),
+    ) else {
+        return Err(js_error(
+            "a pose is 9 rotation numbers (row-major) and 3 translation numbers",
+        ));
+    };
+    Ok(Pose {
+        r: DMat3::from_cols_array(&r).transpose(),
+        t: DVec3::from(t),
+    })
+}
+
+/// Runs a future that never waits (the CPU twins' scoring) to its end.
+fn finished<T>(f: impl std::future::Future<Output = T>) -> Result<T, JsValue> {
+    let mut f = std::pin::pin!(f);
+    let mut cx = std::task::Context::from_waker(std::task::Waker::noop());
+    match f.as_mut().poll(&mut cx) {
+        std::task::Poll::Ready(v) => Ok(v),
+        std::task::Poll::Pending => Err(js_error(
+            "the tracker's CPU scoring waited on something: please report this",
+        )),
+    }
+}
+
+/// A video frame as the page grabs it (RGBA rows) with its K.
+fn video_frame(
+    rgba: &[u8],
+    width: u32,
+    height: u32,
+    k: &[f64],
+) -> Result<(image::RgbImage, Intrinsics), JsValue> {
+    if width == 0 || height == 0 || rgba.len() != 4 * width as usize * height as usize {
+        return Err(js_error(format!(
+            "a {width}x{height} frame needs {} RGBA bytes, not {}",
+            4 * width as usize * height as usize,
+            rgba.len()
+        )));
+    }
+    let k = crate::capture::upload::intrinsics(k4(k)?, width, height).map_err(js_error)?;
+    let rgb = image::RgbImage::from_fn(width, height, |x, y| {
+        let i = 4 * (y * width + x) as usize;
+        image::Rgb([rgba[i], rgba[i + 1], rgba[i + 2]])
+    });
+    Ok((rgb, k))
+}
+
+/// Follows the object of a session from frame to frame after an estimate (live AR), on the CPU twins.
+#[wasm_bindgen]
+pub struct Tracker(crate::track::Tracker);
+
+#[wasm_bindgen]
+impl Session {
+    /// A tracker starting at a mesh pose (`rotation`: 9 numbers, row-major; `translation`: 3, metres; an
+    /// estimate's `mesh_pose`), scoring with a named configuration's or a configuration JSON's loss; the
+    /// session's query is its first frame.
+    pub fn tracker(
+        &self,
+        config: String,
+        rotation: &[f64],
+        translation: &[f64],
+    ) -> Result<Tracker, JsValue> {
+        let cfg = SearchConfig::from_name_or_json(&config)
+            .map_err(js_error)?
+            .for_protocol(self.pair.protocol);
+        let start = pose_of(rotation, translation)?;
+        let mut t = crate::track::Tracker::new(&self.pair, &cfg, start, Default::default())
+            .map_err(js_error)?;
+        // The estimated frame is tracked first: it sets the loss level a good pose scores at and the
+        // object's appearance, whatever the camera shows by the time tracking starts.
+        let q = &self.query;
+        finished(t.step(Backend::Cpu, q.rgb.clone(), &q.k))?.map_err(js_error)?;
+        Ok(Tracker(t))
+    }
+}
+
+#[wasm_bindgen]
+impl Tracker {
+    /// Tracks one frame (RGBA, `width` x `height`; `k`: fx, fy, cx, cy). Returns the JSON of the step:
+    /// state and why lost, loss, inside, seconds, the relative rotation (rows), the mesh translation and
+    /// the object's axes projected into the frame (origin, x, y, z ends, pixels).
+    pub fn step(
+        &mut self,
+        rgba: &[u8],
+        width: u32,
+        height: u32,
+        k: &[f64],
+    ) -> Result<String, JsValue> {
+        let (rgb, k) = video_frame(rgba, width, height, k)?;
+        let step = finished(self.0.step(Backend::Cpu, rgb, &k))?.map_err(js_error)?;
+        let pose = self.0.pose();
+        let length = 0.8 * self.0.radius();
+        let axes: Vec<[f64; 2]> = [DVec3::ZERO, DVec3::X, DVec3::Y, DVec3::Z]
+            .iter()
+            .map(|a| k.project(pose.apply(*a * length)).to_array())
+            .collect();
+        let out = serde_json::json!({
+            "state": step.state, "loss": step.loss, "reference_loss": step.reference_loss,
+            "inside": step.inside, "seconds": step.seconds, "evaluations": step.evaluations,
+            "relative_rotation": crate::geometry::rotation::rows(&self.0.relative_rotation()),
+            "translation": pose.t.to_array(), "axes": axes,
+        });
+        Ok(out.to_string())
+    }
+
+    /// RGBA (alpha = coverage) of the mesh at the current pose in a `width` x `height` picture with K
+    /// `k` (fx, fy, cx, cy), by the CPU rasterizer.
+    pub fn overlay(&self, width: u32, height: u32, k: &[f64]) -> Result<Vec<u8>, JsValue> {
+        let k = crate::capture::upload::intrinsics(k4(k)?, width, height).map_err(js_error)?;
+        let img = crate::cpu::raster::render_at(
+            self.0.mesh(),
+            &k,
+            &self.0.pose(),
             crate::render::Culling::Paper,
         );
         Ok(img.rgb.iter().flat_map(|p| p.map(byte)).collect())

@@ -3,6 +3,7 @@
 // masks, the worker's progress and the result. All computing happens in worker.js. Phone captures have their
 // own module (phone/page.js), which hands its pairs to choosePair like the other inputs.
 import { onPhoneMessage, setupPhone } from './phone/page.js';
+import { onEstimate, onTracked, setupLive } from './live/page.js';
 
 const $ = (id) => document.getElementById(id);
 const SAMPLE = { dir: 'sample/test/000002', obj: 5, reference: 1107, query: 79 };
@@ -12,6 +13,7 @@ const state = {
   wasmReady: false, // the worker has its wasm running
   sampleMasks: null, // the sample's ground-truth mask PNGs, used when the checkbox asks for them
   params: new URLSearchParams(location.search),
+  liveQuery: false, // the query is a frame frozen in the live section
   seq: 0, // ids of mask requests: the worker answers each, the page keeps the latest per image
   editors: {},
 };
@@ -193,6 +195,7 @@ async function loadOwn() {
 
 async function choosePair(loader) {
   showError(null);
+  state.liveQuery = false;
   try {
     const { pair, gt, gtName, label, boxes } = await loader();
     // Names this loading of the files: the worker decodes them once and segments them for each box.
@@ -209,6 +212,23 @@ async function choosePair(loader) {
   } catch (e) {
     showError(e.message);
   }
+}
+
+/** The pair of the current reference and a frame frozen in the live section (PNG bytes, its K). */
+async function freezeQuery(png, k, kNote) {
+  if (!state.pair || state.busy) {
+    showError('Load a reference first (the sample or your own), then freeze a frame.');
+    return;
+  }
+  const reference = state.pair.reference;
+  const box = state.editors.reference.box || '';
+  await choosePair(async () => ({
+    pair: { reference: { ...reference }, query: { rgb: png, mask: null, k } },
+    gt: null,
+    label: `the reference and a frozen frame (K ${kNote})`,
+    boxes: { reference: { box, note: '' }, query: { box: '', note: '' } },
+  }));
+  state.liveQuery = true;
 }
 
 // ---- Boxes, strokes and masks --------------------------------------------------------------------------
@@ -533,6 +553,7 @@ function run() {
     config: $('config').value,
     semantic: $('semantic').checked,
     device: state.useGpu ? $('device').value : 'cpu',
+    live: state.liveQuery,
   });
 }
 
@@ -542,6 +563,8 @@ function onMessage(e) {
     onPhoneMessage(m);
   } else if (m.type === 'mask' || m.type === 'mask-error') {
     onMask(m);
+  } else if (m.type === 'tracked') {
+    onTracked(m);
   } else if (m.type === 'download') {
     onDownload(m);
   } else if (m.type === 'ready') {
@@ -557,6 +580,7 @@ function onMessage(e) {
   } else if (m.type === 'result') {
     setBusy(false);
     showResult(m);
+    onEstimate(m.tracker);
   }
 }
 
@@ -718,6 +742,7 @@ async function main() {
   $('run').onclick = run;
   state.editors = { reference: makeEditor('reference', 'ref'), query: makeEditor('query', 'q') };
   setupPhone({ worker: state.worker, choose: choosePair, busy: () => state.busy });
+  setupLive({ worker: state.worker, freeze: freezeQuery, busy: () => state.busy });
   $('sample-gt-masks').onchange = () => {
     if (!state.isSample || !state.sampleMasks || state.busy) return;
     const gtMasks = $('sample-gt-masks').checked;

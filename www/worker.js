@@ -4,8 +4,11 @@
 //   {type: 'segment', which, id, capture}: builds one capture (its mask uploaded, or found from its box and
 //     strokes) and keeps it for a run with the same id; out: {type: 'mask', ..., kHow} or
 //     {type: 'mask-error', ...} (kHow: how an approximate K was found, or undefined);
-//   {type: 'run', pair, ids, config, semantic, device}: out: progress, then result ({summary, pictures,
-//     mesh, times, kHow}) or error;
+//   {type: 'run', pair, ids, config, semantic, device, live}: out: progress, then result ({summary, pictures,
+//     mesh, times, kHow, tracker}) or error; with `live`, a tracker starts at the estimate (tracker: true);
+//   {type: 'track', rgba, width, height, k}: one frame for the tracker made by the last run whose `live` was
+//     set (from its estimate); out: {type: 'tracked', step, overlay: {width, height, rgba}} (the mesh at the
+//     new pose at half the frame's size) or {type: 'tracked', error};
 //   {type: 'model'}: starts downloading the feature model (after the wasm), for a run with semantic maps;
 //     answered by downloads only; queued like the others, so that the masks asked for before it are found
 //     first, but a run after it does not wait for the download to start it.
@@ -76,6 +79,8 @@ ready.then(
   (err) => postMessage({ type: 'load-error', what: 'wasm', message: messageOf(err) }),
 );
 let extractor = null;
+/** The live mode's tracker, made from the last run whose query was a frozen frame. */
+let tracker = null;
 let extractorLoad = null;
 /** The feature model's bytes, downloaded once (after the wasm, so that the two do not share the line). */
 let modelBytes = null;
@@ -235,7 +240,7 @@ async function segment({ which, id, capture: c, semantic }) {
 
 const picture = (session, which, size) => ({ width: size[0], height: size[1], rgba: session.picture(which) });
 
-async function run({ pair, ids, config, semantic, device }) {
+async function run({ pair, ids, config, semantic, device, live }) {
   await ready;
   const times = {};
   const boxes = ['reference', 'query'].filter((w) => !pair[w].mask).length;
@@ -278,13 +283,31 @@ async function run({ pair, ids, config, semantic, device }) {
     pictures.refSem = picture(session, 'reference-semantic', refSize);
     pictures.qSem = picture(session, 'query-semantic', loss);
   }
+  if (tracker) tracker.free();
+  tracker = live ? session.tracker(config, Float64Array.from(pose.rows.flat()), Float64Array.from(pose.translation)) : null;
   session.free();
-  return { summary, pictures, mesh, times, kHow: query.kHow };
+  return { summary, pictures, mesh, times, kHow: query.kHow, tracker: Boolean(tracker) };
+}
+
+/** One frame tracked, and the mesh drawn at its pose at half the frame's size. */
+function track({ rgba, width, height, k }) {
+  if (!tracker) throw new Error('there is no estimate to track from: freeze a frame and estimate it first');
+  const step = JSON.parse(tracker.step(rgba, width, height, Float64Array.from(k)));
+  const [w, h] = [Math.floor(width / 2), Math.floor(height / 2)];
+  const half = [k[0] / 2, k[1] / 2, (k[2] + 0.5) / 2 - 0.5, (k[3] + 0.5) / 2 - 0.5];
+  return { step, overlay: { width: w, height: h, rgba: tracker.overlay(w, h, Float64Array.from(half)) } };
 }
 
 async function handle(m) {
   if (m.type === 'segment') {
     await segment(m);
+  } else if (m.type === 'track') {
+    try {
+      const out = track(m);
+      postMessage({ type: 'tracked', ...out }, [out.overlay.rgba.buffer]);
+    } catch (err) {
+      postMessage({ type: 'tracked', error: messageOf(err) });
+    }
   } else if (m.type === 'phone') {
     await answer(m, { ready, messageOf });
   } else if (m.type === 'run') {

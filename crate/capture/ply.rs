@@ -109,7 +109,8 @@ pub fn read_model(bytes: &[u8]) -> Result<Mesh, CaptureError> {
         .take(64 * 1024)
         .position(|w| w == b"end_header\n")
         .ok_or_else(|| bad("no end_header line in the first 64 kB"))?;
-    let header = std::str::from_utf8(&bytes[..end]).map_err(|_| bad("a header that is not text"))?;
+    let header =
+        std::str::from_utf8(&bytes[..end]).map_err(|_| bad("a header that is not text"))?;
     let mut lines = header.lines();
     if lines.next().map(str::trim) != Some("ply") {
         return Err(bad("no ply signature"));
@@ -125,7 +126,9 @@ pub fn read_model(bytes: &[u8]) -> Result<Mesh, CaptureError> {
                     .parse::<usize>()
                     .ok()
                     .filter(|&c| c <= MAX_ELEMENTS)
-                    .ok_or_else(|| bad(format!("element count {count:?} (at most {MAX_ELEMENTS})")))?;
+                    .ok_or_else(|| {
+                        bad(format!("element count {count:?} (at most {MAX_ELEMENTS})"))
+                    })?;
                 elements.push(Element {
                     name: name.to_string(),
                     count,
@@ -247,7 +250,12 @@ property uchar red\nproperty uchar green\nproperty uchar blue\nelement face 1\np
         let header = "ply\nformat binary_little_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n\
 property uchar red\nproperty uchar green\nproperty uchar blue\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n";
         let mut b = header.as_bytes().to_vec();
-        for (p, c) in [([0.0f32, 0.0, 0.0], [255u8, 0, 0]), ([1000.0, 0.0, 0.0], [0, 255, 0]), ([1000.0, 1000.0, 0.0], [0, 0, 255]), ([0.0, 1000.0, 0.0], [10, 20, 30])] {
+        for (p, c) in [
+            ([0.0f32, 0.0, 0.0], [255u8, 0, 0]),
+            ([1000.0, 0.0, 0.0], [0, 255, 0]),
+            ([1000.0, 1000.0, 0.0], [0, 0, 255]),
+            ([0.0, 1000.0, 0.0], [10, 20, 30]),
+        ] {
             for v in p {
                 b.extend(v.to_le_bytes());
             }
@@ -260,7 +268,10 @@ property uchar red\nproperty uchar green\nproperty uchar blue\nelement face 1\np
         let m = read_model(&b).expect("reads");
         let a = read_model(ASCII.as_bytes()).expect("reads");
         assert_eq!((m.positions, m.triangles), (a.positions, a.triangles));
-        assert!(read_model(&b[..b.len() - 2]).expect_err("truncated").to_string().contains("ends early"));
+        assert!(read_model(&b[..b.len() - 2])
+            .expect_err("truncated")
+            .to_string()
+            .contains("ends early"));
     }
 
     #[test]
@@ -268,10 +279,15 @@ property uchar red\nproperty uchar green\nproperty uchar blue\nelement face 1\np
         let bad_index = ASCII.replace("4 0 1 2 3", "3 0 1 9");
         for (text, want) in [
             (bad_index.as_str(), "past the last"),
-            ("ply\nformat ascii 1.0\nelement vertex 99999999999\nend_header\n", "element count"),
+            (
+                "ply\nformat ascii 1.0\nelement vertex 99999999999\nend_header\n",
+                "element count",
+            ),
             ("solid x\n", "end_header"),
         ] {
-            let err = read_model(text.as_bytes()).expect_err("refused").to_string();
+            let err = read_model(text.as_bytes())
+                .expect_err("refused")
+                .to_string();
             assert!(err.contains(want), "{err} should say {want}");
         }
     }

@@ -92,7 +92,8 @@ impl<'a> Y4m<'a> {
                 .map(|i| from + i)
         };
         let end = line_end(0).ok_or_else(|| invalid("no header line"))?;
-        let header = std::str::from_utf8(&bytes[..end]).map_err(|_| invalid("a header that is not text"))?;
+        let header =
+            std::str::from_utf8(&bytes[..end]).map_err(|_| invalid("a header that is not text"))?;
         let mut tags = header.split(' ');
         if tags.next() != Some("YUV4MPEG2") {
             return Err(invalid("no YUV4MPEG2 signature"));
@@ -104,7 +105,9 @@ impl<'a> Y4m<'a> {
                 "W" => width = value.parse::<u32>().ok(),
                 "H" => height = value.parse::<u32>().ok(),
                 "F" => {
-                    let (n, d) = value.split_once(':').ok_or_else(|| invalid("a frame rate without ':'"))?;
+                    let (n, d) = value
+                        .split_once(':')
+                        .ok_or_else(|| invalid("a frame rate without ':'"))?;
                     let (n, d) = (n.parse::<f64>(), d.parse::<f64>());
                     fps = match (n, d) {
                         (Ok(n), Ok(d)) if n > 0.0 && d > 0.0 && (n / d).is_finite() => n / d,
@@ -112,7 +115,9 @@ impl<'a> Y4m<'a> {
                     };
                 }
                 "C" if !value.starts_with("420") => {
-                    return Err(invalid(format!("colour space {value:?} (only 4:2:0 is read)")))
+                    return Err(invalid(format!(
+                        "colour space {value:?} (only 4:2:0 is read)"
+                    )))
                 }
                 "I" if value != "p" && value != "?" => {
                     return Err(invalid("interlaced frames"));
@@ -124,15 +129,21 @@ impl<'a> Y4m<'a> {
             return Err(invalid("no W and H tags"));
         };
         if width == 0 || height == 0 || u64::from(width) * u64::from(height) > MAX_PIXELS {
-            return Err(invalid(format!("frames of {width}x{height} (at most {MAX_PIXELS} pixels)")));
+            return Err(invalid(format!(
+                "frames of {width}x{height} (at most {MAX_PIXELS} pixels)"
+            )));
         }
         let len = frame_len(width, height);
         let mut frames = Vec::new();
         let mut at = end + 1;
         while at < bytes.len() {
-            let e = line_end(at).ok_or_else(|| invalid(format!("frame {} has no FRAME line", frames.len())))?;
+            let e = line_end(at)
+                .ok_or_else(|| invalid(format!("frame {} has no FRAME line", frames.len())))?;
             if !bytes[at..e].starts_with(b"FRAME") {
-                return Err(invalid(format!("frame {} does not start with FRAME", frames.len())));
+                return Err(invalid(format!(
+                    "frame {} does not start with FRAME",
+                    frames.len()
+                )));
             }
             let planes = bytes
                 .get(e + 1..e + 1 + len)
@@ -190,7 +201,9 @@ mod tests {
 
     #[test]
     fn frames_read_back_within_chroma_rounding() {
-        let img = RgbImage::from_fn(7, 5, |x, y| image::Rgb([(x * 30) as u8, (y * 50) as u8, 128]));
+        let img = RgbImage::from_fn(7, 5, |x, y| {
+            image::Rgb([(x * 30) as u8, (y * 50) as u8, 128])
+        });
         let mut file = header(7, 5, 10);
         for _ in 0..3 {
             file.extend(encode_frame(&img));
@@ -201,14 +214,22 @@ mod tests {
         let flat = RgbImage::from_pixel(7, 5, image::Rgb([90, 160, 40]));
         let mut flat_file = header(7, 5, 10);
         flat_file.extend(encode_frame(&flat));
-        let flat_back = Y4m::parse(&flat_file).expect("parses").frame(0).expect("frame");
+        let flat_back = Y4m::parse(&flat_file)
+            .expect("parses")
+            .frame(0)
+            .expect("frame");
         for (a, b) in flat.pixels().zip(flat_back.pixels()) {
             for c in 0..3 {
-                assert!((i32::from(a[c]) - i32::from(b[c])).abs() <= 2, "{a:?} {b:?}");
+                assert!(
+                    (i32::from(a[c]) - i32::from(b[c])).abs() <= 2,
+                    "{a:?} {b:?}"
+                );
             }
         }
         // Luma survives exactly up to rounding even where chroma is averaged.
-        let luma = |p: &image::Rgb<u8>| 0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2]);
+        let luma = |p: &image::Rgb<u8>| {
+            0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2])
+        };
         for (a, b) in img.pixels().zip(back.pixels()) {
             assert!((luma(a) - luma(b)).abs() < 30.0, "{a:?} {b:?}");
         }

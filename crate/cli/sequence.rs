@@ -45,6 +45,10 @@ pub(crate) struct SequenceArgs {
     /// The video (YUV4MPEG2).
     #[arg(long)]
     out: PathBuf,
+    /// Write each frame's number into its bottom 8 rows (16 blocks, black or white, lowest bit left) so
+    /// that a test can tell which frame a camera delivered.
+    #[arg(long)]
+    barcode: bool,
     /// Its ground truth (JSON: K, the reference's GT pose, per frame the pose, the relative rotation, the
     /// fraction inside the picture and the box).
     #[arg(long)]
@@ -86,7 +90,10 @@ pub(crate) fn run(a: SequenceArgs) -> CliResult {
     video.write_all(&y4m::header(k.width, k.height, a.fps))?;
     let mut frames = Vec::with_capacity(poses.len());
     for pose in &poses {
-        let (img, truth) = render_frame(&model, &k, pose, &reference, &behind);
+        let (mut img, truth) = render_frame(&model, &k, pose, &reference, &behind);
+        if a.barcode {
+            barcode(&mut img, frames.len());
+        }
         video.write_all(&y4m::encode_frame(&img))?;
         frames.push(truth);
     }
@@ -118,4 +125,18 @@ pub(crate) fn run(a: SequenceArgs) -> CliResult {
         a.truth.display()
     );
     Ok(())
+}
+
+/// Frame number `n` as 16 blocks across the bottom 8 rows: white for a set bit, lowest bit left.
+fn barcode(img: &mut image::RgbImage, n: usize) {
+    let (w, h) = img.dimensions();
+    let block = w / 16;
+    for bit in 0..16 {
+        let on = (n >> bit) & 1 == 1;
+        for y in h.saturating_sub(8)..h {
+            for x in bit * block..(bit + 1) * block {
+                img.put_pixel(x, y, image::Rgb([if on { 255 } else { 0 }; 3]));
+            }
+        }
+    }
 }

@@ -112,15 +112,21 @@ fn query_in_box(
 }
 
 pub(crate) fn run(a: TrackArgs) -> CliResult {
-    let bop = a.pair.bop.as_ref().ok_or("track needs --bop DIR for its reference")?;
+    let bop = a
+        .pair
+        .bop
+        .as_ref()
+        .ok_or("track needs --bop DIR for its reference")?;
     let obj = a.pair.obj.ok_or("track needs --obj ID")?;
     let options = options_of(a.options.as_deref())?;
     let truth: Option<SequenceTruth> = a
         .truth
         .as_ref()
         .map(|p| -> Result<SequenceTruth, String> {
-            let text = std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
-            serde_json::from_str(&text).map_err(|e| format!("{} is not a sequence truth: {e}", p.display()))
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| format!("cannot read {}: {e}", p.display()))?;
+            serde_json::from_str(&text)
+                .map_err(|e| format!("{} is not a sequence truth: {e}", p.display()))
         })
         .transpose()?;
     let bytes = decode::read_file(&a.video)?;
@@ -151,11 +157,10 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
             .and_then(|t| t.frames.get(i)?.bbox)
             .map(|[x, y, w, h]| BoxPx { x, y, w, h })
     };
-    let start_box = a
-        .pair
-        .query_box
-        .or_else(|| truth_box(a.start))
-        .ok_or("give --query-box for the start frame (or a --truth that shows the object there)")?;
+    let start_box =
+        a.pair.query_box.or_else(|| truth_box(a.start)).ok_or(
+            "give --query-box for the start frame (or a --truth that shows the object there)",
+        )?;
     let scene = BopScene::open(bop, a.pair.scene)?;
     let mut reference = scene.frame(a.reference, obj, Some(a.pair.depth_dir))?;
     let ref_fell_back = match a.pair.ref_box {
@@ -163,29 +168,42 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
         None => false,
     };
     if ref_fell_back {
-        eprintln!("note: the reference's segmentation found nothing in its box: the box is its mask");
+        eprintln!(
+            "note: the reference's segmentation found nothing in its box: the box is its mask"
+        );
     }
     let extractor = (!a.no_semantic).then(|| a.model.load(None)).transpose()?;
     let cfg = SearchConfig::named(&a.config)?.for_protocol(Protocol::Product);
     let ctx = a.device.context()?;
     let backend = a.device.backend(ctx.as_ref());
     let frame = |i: usize| video.frame(i % video.len()).ok_or("a frame past the end");
-    let full_estimate = |i: usize, bbox: BoxPx| -> Result<(Pair, refpose::solve::estimate::Estimate), Box<dyn std::error::Error>> {
-        let q = query_in_box(&a, frame(i)?, k, bbox, &reference.frame, extractor.as_ref())?;
-        let mut pair = Pair::prepare(&reference.frame, &q, &a.pair.mesh_options(), Placement::Product)?;
-        if let Some(e) = &extractor {
-            pair.add_semantic(e)?;
-        }
-        let est = pollster::block_on(estimate(backend, &pair, &cfg))?;
-        Ok((pair, est))
-    };
+    let full_estimate =
+        |i: usize,
+         bbox: BoxPx|
+         -> Result<(Pair, refpose::solve::estimate::Estimate), Box<dyn std::error::Error>> {
+            let q = query_in_box(&a, frame(i)?, k, bbox, &reference.frame, extractor.as_ref())?;
+            let mut pair = Pair::prepare(
+                &reference.frame,
+                &q,
+                &a.pair.mesh_options(),
+                Placement::Product,
+            )?;
+            if let Some(e) = &extractor {
+                pair.add_semantic(e)?;
+            }
+            let est = pollster::block_on(estimate(backend, &pair, &cfg))?;
+            Ok((pair, est))
+        };
     let t0 = refpose::clock::now_s();
     let (pair, est) = full_estimate(a.start, start_box)?;
     let estimate_s = refpose::clock::now_s() - t0;
     let error_of = |i: usize, r: &glam::DMat3| {
         truth.as_ref().and_then(|t| {
             let f = t.frames.get(i % t.frames.len())?;
-            Some(geodesic_deg(r, &glam::DMat3::from_cols_array_2d(&f.relative_rotation).transpose()))
+            Some(geodesic_deg(
+                r,
+                &glam::DMat3::from_cols_array_2d(&f.relative_rotation).transpose(),
+            ))
         })
     };
     println!(
@@ -226,7 +244,10 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
     let mut sorted = seconds.clone();
     sorted.sort_unstable_by(f64::total_cmp);
     let median_s = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
-    let tracking = records.iter().filter(|r| r.1.state == TrackState::Tracking).count();
+    let tracking = records
+        .iter()
+        .filter(|r| r.1.state == TrackState::Tracking)
+        .count();
     let mut summary = json!({
         "frames": records.len(), "tracking": tracking, "median_step_s": median_s,
         "tracked_fps": if median_s > 0.0 { 1.0 / median_s } else { 0.0 },
@@ -253,7 +274,10 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
         sorted.sort_unstable_by(f64::total_cmp);
         let median_err = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
         let away: Vec<_> = records.iter().filter(|r| gone(r.0)).collect();
-        let lost_away = away.iter().filter(|r| r.1.state != TrackState::Tracking).count();
+        let lost_away = away
+            .iter()
+            .filter(|r| r.1.state != TrackState::Tracking)
+            .count();
         // Recovery: after each stretch away, the first frame whole on view that tracks within 15 degrees.
         let mut recoveries = Vec::new();
         let mut since: Option<usize> = None;
@@ -261,7 +285,8 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
             if gone(r.0) {
                 since.get_or_insert(r.0);
             } else if let Some(s) = since {
-                if whole(r.0) && r.1.state == TrackState::Tracking && r.2.is_some_and(|e| e <= 15.0) {
+                if whole(r.0) && r.1.state == TrackState::Tracking && r.2.is_some_and(|e| e <= 15.0)
+                {
                     recoveries.push((r.0 - s) as f64 / video.fps);
                     since = None;
                 }
@@ -287,7 +312,9 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
         if let Some(n) = a.full_every {
             let mut pairs = Vec::new();
             for r in records.iter().filter(|r| whole(r.0)).step_by(n.max(1)) {
-                let Some(b) = truth_box(r.0 % video.len()) else { continue };
+                let Some(b) = truth_box(r.0 % video.len()) else {
+                    continue;
+                };
                 let (p, e) = full_estimate(r.0, b)?;
                 let full = error_of(r.0, &p.relative_rotation(&e.rotation())).unwrap_or(f64::NAN);
                 pairs.push((r.2.unwrap_or(f64::NAN), full));
@@ -304,7 +331,8 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
                 mt,
                 mf
             );
-            summary["full_compared"] = json!({"frames": pairs.len(), "tracked_median_deg": mt, "full_median_deg": mf});
+            summary["full_compared"] =
+                json!({"frames": pairs.len(), "tracked_median_deg": mt, "full_median_deg": mf});
         }
     }
     if let Some(p) = &a.json {

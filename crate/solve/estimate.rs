@@ -160,7 +160,6 @@ pub async fn refine_in(
     }
 }
 
-
 /// Search, then refinement if configured, at the pair's translation.
 pub async fn estimate(
     backend: Backend<'_>,

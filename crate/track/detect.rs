@@ -197,7 +197,11 @@ mod tests {
             for i in 0..side {
                 let u = i as f32 / side as f32;
                 let v = j as f32 / side as f32;
-                img.set(at.0 + i, at.1 + j, [u, v, if u + v > 1.0 { 0.9 } else { 0.1 }]);
+                img.set(
+                    at.0 + i,
+                    at.1 + j,
+                    [u, v, if u + v > 1.0 { 0.9 } else { 0.1 }],
+                );
             }
         }
         img

@@ -15,16 +15,16 @@ use crate::clock::now_s;
 use crate::crop::{product_crop_with, rgb_of, Crop, Rgb};
 use crate::geometry::rotation::nearest_rotation;
 use crate::geometry::{Intrinsics, Pose};
-use detect::Appearance;
 use crate::mesh::Mesh;
 use crate::protocol::Pair;
 use crate::solve::estimate::{refine_in, scorer, Backend};
-use crate::solve::Scorer;
 use crate::solve::refine::{RefineConfig, Refined};
 use crate::solve::score::ScoreSetup;
 use crate::solve::target::LossTarget;
+use crate::solve::Scorer;
 use crate::solve::SearchConfig;
 use crate::Error;
+use detect::Appearance;
 use glam::{DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
@@ -313,7 +313,9 @@ impl Tracker {
                 .crop_pose
                 .filter(|c| self.near(&frame.frame.k, c, &starts[0]))
                 .unwrap_or(starts[0]);
-            let found = self.fit(backend, &mut frame, &starts, &crop_at, 1.0).await?;
+            let found = self
+                .fit(backend, &mut frame, &starts, &crop_at, 1.0)
+                .await?;
             self.crop_pose = Some(crop_at);
             (found, self.options.evaluations)
         };
@@ -325,7 +327,11 @@ impl Tracker {
         };
         let lost = |why: Lost| TrackState::Lost(if was_lost { Lost::NotFound } else { why });
         let (loss, state, inside) = match found {
-            None => (None, lost(Lost::LeftPicture), self.window(k, &self.pose).inside),
+            None => (
+                None,
+                lost(Lost::LeftPicture),
+                self.window(k, &self.pose).inside,
+            ),
             Some((refined, inside)) => {
                 let state = if inside < self.options.min_inside {
                     lost(Lost::LeftPicture)
@@ -405,7 +411,8 @@ impl Tracker {
             );
         }
         let inside = inside as f64 / self.mesh.positions.len().max(1) as f64;
-        let in_picture = lo.x >= 0.0 && lo.y >= 0.0 && hi.x < k.width as f64 && hi.y < k.height as f64;
+        let in_picture =
+            lo.x >= 0.0 && lo.y >= 0.0 && hi.x < k.width as f64 && hi.y < k.height as f64;
         let tight = (in_picture && hi.x > lo.x && hi.y > lo.y).then(|| {
             let size = (hi - lo).ceil();
             (lo.x as u32, lo.y as u32, size.x as u32, size.y as u32)
@@ -450,7 +457,8 @@ impl Tracker {
     /// the margin, at the picture's size.
     fn silhouette(&self, k: &Intrinsics, pose: &Pose) -> Mask {
         let factor = (SILHOUETTE_SIDE / k.width.max(k.height) as f64).min(1.0);
-        let small = crate::cpu::raster::render_at(&self.mesh, &k.scaled(factor), pose, self.config.culling);
+        let small =
+            crate::cpu::raster::render_at(&self.mesh, &k.scaled(factor), pose, self.config.culling);
         let (sw, sh) = (small.width as usize, small.height as usize);
         let covered = Mask {
             width: small.width,
@@ -535,7 +543,11 @@ impl Tracker {
     fn moved(&self, pose: &Pose, d: [f64; 6], scale: f64) -> Pose {
         let o = &self.options;
         let z = pose.t.z;
-        let shift = DVec3::new(d[0] * o.probe_shift, d[1] * o.probe_shift, d[2] * o.probe_depth);
+        let shift = DVec3::new(
+            d[0] * o.probe_shift,
+            d[1] * o.probe_shift,
+            d[2] * o.probe_depth,
+        );
         let turn = glam::DMat3::from_rotation_z((d[5] * o.probe_deg * scale).to_radians())
             * glam::DMat3::from_rotation_y((d[4] * o.probe_deg * scale).to_radians())
             * glam::DMat3::from_rotation_x((d[3] * o.probe_deg * scale).to_radians());
@@ -570,7 +582,11 @@ impl Tracker {
             *step = if curvature > 1e-9 {
                 (0.5 * (minus - plus) / curvature).clamp(-1.5, 1.5)
             } else if minus.min(plus) < centre as f64 {
-                if minus < plus { -1.0 } else { 1.0 }
+                if minus < plus {
+                    -1.0
+                } else {
+                    1.0
+                }
             } else {
                 0.0
             };
@@ -578,7 +594,11 @@ impl Tracker {
         let combined = self.moved(pose, d, scale);
         let combined_loss = scorer.losses(std::slice::from_ref(&combined)).await?[0];
         let mut best = (*pose, centre);
-        for (p, l) in poses.iter().zip(&losses).chain([(&combined, &combined_loss)]) {
+        for (p, l) in poses
+            .iter()
+            .zip(&losses)
+            .chain([(&combined, &combined_loss)])
+        {
             if *l < best.1 {
                 best = (*p, *l);
             }
@@ -600,7 +620,11 @@ impl Tracker {
     fn matched_poses(&self, seen: &Seen, frame: &TrackFrame) -> Vec<Pose> {
         let k = &frame.frame.k;
         seen.appearance
-            .find(&frame.rgb_f, &RECOVERY_DEPTHS.map(|d| 1.0 / d), RECOVERY_MATCHES)
+            .find(
+                &frame.rgb_f,
+                &RECOVERY_DEPTHS.map(|d| 1.0 / d),
+                RECOVERY_MATCHES,
+            )
             .iter()
             .map(|m| {
                 let uv = m.centre + seen.offset * m.scale;
@@ -668,7 +692,9 @@ impl Tracker {
                 target: &target,
                 config: &self.config,
             };
-            let loss = scorer(backend, setup)?.losses(std::slice::from_ref(pose)).await?[0];
+            let loss = scorer(backend, setup)?
+                .losses(std::slice::from_ref(pose))
+                .await?[0];
             evaluations += 1;
             if best.is_none_or(|(b, _)| loss < b) {
                 best = Some((loss, *pose));
@@ -677,8 +703,9 @@ impl Tracker {
         let Some((_, start)) = best else {
             return Ok((None, evaluations));
         };
-        let found = self.fit(backend, frame, &[start], &start, RECOVERY_SCALE).await?;
+        let found = self
+            .fit(backend, frame, &[start], &start, RECOVERY_SCALE)
+            .await?;
         Ok((found, evaluations + self.options.evaluations))
     }
 }
-

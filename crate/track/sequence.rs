@@ -110,7 +110,10 @@ pub fn path(keys: &[Pose], k: &Intrinsics, radius: f64, timing: &PathTiming) -> 
     };
     let n = frames_of(timing.exit_s, timing.fps);
     poses.extend((1..=n).map(|i| between(first, &away, ease(i as f64 / n as f64))));
-    poses.extend(std::iter::repeat_n(away, frames_of(timing.away_s, timing.fps)));
+    poses.extend(std::iter::repeat_n(
+        away,
+        frames_of(timing.away_s, timing.fps),
+    ));
     poses.extend((1..=n).map(|i| between(&away, first, ease(i as f64 / n as f64))));
     poses
 }
@@ -174,7 +177,11 @@ pub fn render_frame(
     for (i, p) in img.rgb.iter().enumerate() {
         if p[3] > 0.5 {
             let (x, y) = (i as u32 % k.width, i as u32 / k.width);
-            out.put_pixel(x, y, image::Rgb([p[0], p[1], p[2]].map(|c| (c * 255.0).round().clamp(0.0, 255.0) as u8)));
+            out.put_pixel(
+                x,
+                y,
+                image::Rgb([p[0], p[1], p[2]].map(|c| (c * 255.0).round().clamp(0.0, 255.0) as u8)),
+            );
             covered.set(x, y, true);
         }
     }
@@ -184,7 +191,11 @@ pub fn render_frame(
         .filter(|p| {
             let c = pose.apply(DVec3::from(p.map(f64::from)));
             let uv = k.project(c);
-            c.z > 0.0 && uv.x >= 0.0 && uv.y >= 0.0 && uv.x < k.width as f64 && uv.y < k.height as f64
+            c.z > 0.0
+                && uv.x >= 0.0
+                && uv.y >= 0.0
+                && uv.x < k.width as f64
+                && uv.y < k.height as f64
         })
         .count() as f64
         / model.positions.len().max(1) as f64;
@@ -227,7 +238,7 @@ mod tests {
         assert!(crate::geometry::geodesic_deg(&p[49].r, &b.r) < 1e-6);
         let far = p[80];
         assert!(k.project(far.t).x > 640.0 + 2.0 * 500.0 * 0.05 - 1e-6);
-        assert!((p.last().unwrap().t - a.t).length() < 1e-12);
+        assert!((p.last().expect("a path").t - a.t).length() < 1e-12);
     }
 
     #[test]

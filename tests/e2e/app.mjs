@@ -25,7 +25,12 @@
 //   model is not fetched, not even by a run; turned on, the model's download shows bytes of total and a run
 //   uses it; then, the server stopped and the context offline, a second visit starts from the service
 //   worker's cache and runs with semantic maps; a new build (another pkg/version.js) replaces the cached one.
-// Usage: node tests/e2e/app.mjs [load|auto|kernels|nogpu|upload|boxes|phone|all]   (screenshots in out/e2e/)
+// - live: the live mode on a fake camera playing a sequence that `refpose sequence` renders from the BOP
+//   model of the sample's object along a path through real frames' GT poses (needs ../shared; skipped
+//   with the reason otherwise): a frozen frame is estimated from a typed box, then tracked; the tracked
+//   rotation is within MAX_TRACK_ERROR_DEG of the path's on MIN_TRACKED of the frames that show the object
+//   whole, the frame rate is reported, and the stretch out of the picture is reported lost and recovered.
+// Usage: node tests/e2e/app.mjs [load|auto|kernels|nogpu|upload|boxes|phone|live|all]   (screenshots in out/e2e/)
 import { chromium } from 'playwright-core';
 import { mkdir, readFile, stat, writeFile } from 'node:fs/promises';
 import { join } from 'node:path';
@@ -58,6 +63,34 @@ const USABLE_MS = 3000;
 // The longest the page's own thread may be busy at once while it loads (the wasm compiles in the worker).
 const MAX_TASK_MS = 500;
 const mb = (n) => (n / 1e6).toFixed(1);
+
+// The issue's bounds: the tracked rotation within 15 deg of the path's on 80% of the frames that show the
+// object whole.
+const MAX_TRACK_ERROR_DEG = 15;
+const MIN_TRACKED = 0.8;
+// How long the tracking runs: two passes of the looped sequence.
+const TRACK_MS = 32_000;
+const LMO = new URL('../../../shared/data/lmo-scene2/lmo/', import.meta.url).pathname;
+
+/** The sequence's frame number from the barcode `refpose sequence --barcode` wrote into its bottom rows. */
+const BARCODE_HOOK = () => {
+  window.__grabbed = [];
+  const read = CanvasRenderingContext2D.prototype.getImageData;
+  CanvasRenderingContext2D.prototype.getImageData = function (...args) {
+    const img = read.apply(this, args);
+    if (this.canvas.id === 'live-grab') {
+      const { width, height, data } = img;
+      let n = 0;
+      for (let bit = 0; bit < 16; bit++) {
+        const i = 4 * ((height - 4) * width + Math.floor((bit + 0.5) * (width / 16)));
+        if (data[i] + data[i + 1] + data[i + 2] > 3 * 128) n |= 1 << bit;
+      }
+      window.__grabbed.push(n);
+    }
+    return img;
+  };
+};
+
 
 function check(ok, what) {
   if (!ok) throw new Error(`e2e: ${what}`);
@@ -352,6 +385,7 @@ try {
     }
   }
   if (which === 'phone' || which === 'all') await phone(base);
+  if (which === 'live' || which === 'all') await liveMode(base);
 } finally {
   server.close();
 }
@@ -633,5 +667,86 @@ async function firstLoad() {
   } finally {
     await browser.close();
     server.close();
+  }
+}
+
+// ---- Live mode ----------------------------------------------------------------------------------------
+
+async function liveMode(base) {
+  const model = join(LMO, 'models/obj_000005.ply');
+  if (!(await stat(model).catch(() => null))) {
+    console.log(`e2e [live]: skipped: ${model} is not here (../shared holds the BOP model the sequence is rendered from)`);
+    return;
+  }
+  const target = process.env.CARGO_TARGET_DIR || 'target';
+  const bin = (await stat(join(target, 'release/refpose')).catch(() => null)) ? join(target, 'release/refpose') : join(target, 'debug/refpose');
+  await mkdir('out/e2e', { recursive: true });
+  const [video, truthPath] = ['out/e2e/live.y4m', 'out/e2e/live-truth.json'];
+  const { execFileSync } = await import('node:child_process');
+  execFileSync(bin, ['sequence', '--bop', LMO, '--obj', '5', '--ref', '1107', '--keys', '79,3,156,17', '--background', '79',
+    '--barcode', '--out', video, '--truth', truthPath], { stdio: 'inherit' });
+  const truth = JSON.parse(await readFile(truthPath, 'utf8'));
+  const browser = await chromium.launch({
+    executablePath: CHROMIUM,
+    args: [...FLAGS, '--use-fake-device-for-media-stream', '--use-fake-ui-for-media-stream', `--use-file-for-fake-video-capture=${join(process.cwd(), video)}`],
+  });
+  try {
+    const page = await browser.newPage();
+    const problems = [];
+    page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
+    await page.addInitScript(BARCODE_HOOK);
+    await page.goto(`${base}/`);
+    await page.waitForFunction(() => !document.getElementById('run').disabled, null, { timeout: 120_000 });
+    await page.locator('#live-start').click();
+    await page.waitForFunction(() => /640x480/.test(document.getElementById('live-source').textContent), null, { timeout: 30_000 });
+    const guessed = await page.locator('#live-k-note').textContent();
+    check(/approximate/.test(guessed), `[live] the camera's K is guessed and labelled: "${guessed}"`);
+    const k = truth.k;
+    for (const [n, v] of [['fx', k.fx], ['fy', k.fy], ['cx', k.cx], ['cy', k.cy]]) await page.fill(`#live-${n}`, String(v));
+    await page.dispatchEvent('#live-fx', 'input');
+    // Freeze a frame of the path's first stretch, where the object holds still, and draw its box.
+    await page.locator('#live-freeze').click();
+    await page.waitForFunction(() => document.getElementById('pair-status').textContent.includes('frozen frame'), null, { timeout: 30_000 });
+    const frozen = await page.evaluate(() => window.__grabbed.at(-1));
+    const [x, y, w, h] = truth.frames[frozen].bbox;
+    await page.fill('#q-box', `${x},${y},${w},${h}`);
+    await page.press('#q-box', 'Enter');
+    check((await maskDone(page, 'q')).state === 'ok', `[live] the frozen frame (${frozen}) is cut from its box`);
+    await page.locator('#run').click();
+    await page.locator('#result').waitFor({ state: 'visible', timeout: 300_000 });
+    await page.waitForFunction(() => !document.getElementById('live-track').disabled, null, { timeout: 10_000 });
+    await page.locator('#live-track').click();
+    await page.waitForTimeout(TRACK_MS);
+    await page.locator('#live-stop').click();
+    const status = await page.locator('#live-status').evaluate((e) => ({ ...e.dataset, text: e.textContent }));
+    const lines = await page.evaluate(async () => (await (await fetch(document.getElementById('live-download').href)).text())
+      .trim().split('\n').map((l) => JSON.parse(l)));
+    const grabbed = await page.evaluate(() => window.__grabbed);
+    await page.screenshot({ path: 'out/e2e/live.png', fullPage: true });
+    const rowsOf = (m) => m.flat();
+    const scored = lines.map((l) => {
+      const n = grabbed[l.grab - 1];
+      const f = truth.frames[n];
+      return { n, state: l.state, inside: f.inside, error: angleBetween(rowsOf(l.rotation), rowsOf(f.relative_rotation)) };
+    });
+    await writeFile('out/e2e/live-scored.json', JSON.stringify(scored));
+    const whole = scored.filter((s) => s.inside >= 0.999);
+    const within = whole.filter((s) => s.error <= MAX_TRACK_ERROR_DEG).length;
+    const errors = whole.map((s) => s.error).sort((a, b) => a - b);
+    const rate = Number(status.rate);
+    console.log(`e2e [live]: ${lines.length} frames tracked in ${TRACK_MS / 1000} s (${(lines.length / (TRACK_MS / 1000)).toFixed(1)} per second; the page said ${rate} over its last 2 s); ` +
+      `median error on the frames showing the object whole ${errors[errors.length >> 1].toFixed(2)} deg; "${status.text}"`);
+    check(scored.some((s) => s.state === 'tracking'), `[live] tracking starts (${scored.filter((s) => s.state === 'tracking').length} of ${scored.length} frames tracking)`);
+    check(rate > 0 && /tracked frames\/s · latency/.test(status.text), `[live] the frame rate and the latency are reported: "${status.text}"`);
+    check(within >= MIN_TRACKED * whole.length, `[live] within ${MAX_TRACK_ERROR_DEG} deg of the path on ${within} of ${whole.length} frames showing the object whole (>= ${MIN_TRACKED * 100}%)`);
+    const away = scored.filter((s) => s.inside === 0);
+    check(away.length > 0 && away.every((s) => s.state === 'lost'), `[live] the ${away.length} frames with the object out of the picture are reported lost`);
+    const lastAway = scored.findLastIndex((s) => s.inside === 0);
+    const firstAway = scored.findIndex((s) => s.inside === 0);
+    const recovered = scored.slice(firstAway).find((s) => s.inside >= 0.999 && s.state === 'tracking' && s.error <= MAX_TRACK_ERROR_DEG);
+    check(Boolean(recovered), `[live] after the object left the picture (grab ${firstAway}), tracking recovers when it returns (frame ${recovered ? recovered.n : 'none'}; last away grab ${lastAway})`);
+    check(problems.length === 0, `[live] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
+  } finally {
+    await browser.close();
   }
 }

@@ -1,0 +1,126 @@
+//! Tracking (live AR) natively, on the sequence `refpose sequence` renders from the sample's object's BOP
+//! model (needs ../shared): the sample's reference, a full estimate on the first frame from its box, then
+//! every second frame tracked (as a tab at about half the video's rate drops the others). The issue's
+//! bounds: within 15 degrees of the path on 80% of the frames that show the object whole; the stretch out
+//! of the picture reported lost, and tracking found again when the object returns.
+
+mod common;
+
+use refpose::capture::y4m::Y4m;
+use std::path::PathBuf;
+use std::process::Command;
+
+fn refpose(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_refpose"))
+        .args(args)
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .output()
+        .expect("refpose runs")
+}
+
+fn tmp(name: &str) -> String {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(name)
+        .display()
+        .to_string()
+}
+
+#[test]
+fn the_sample_object_is_tracked_along_a_rendered_path_lost_and_found_again() {
+    let Some(lmo) = common::shared_lmo() else {
+        return;
+    };
+    let (video, truth, summary) = (
+        tmp("track.y4m"),
+        tmp("track-truth.json"),
+        tmp("track-summary.json"),
+    );
+    let lmo = lmo.display().to_string();
+    let made = refpose(&[
+        "sequence",
+        "--bop",
+        &lmo,
+        "--obj",
+        "5",
+        "--ref",
+        "1107",
+        "--keys",
+        "79,3,156,17",
+        "--background",
+        "79",
+        "--out",
+        &video,
+        "--truth",
+        &truth,
+    ]);
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let sample = common::sample().display().to_string();
+    let run = refpose(&[
+        "track",
+        "--bop",
+        &sample,
+        "--obj",
+        "5",
+        "--ref",
+        "1107",
+        "--depth-dir",
+        "depth_render",
+        "--ref-box",
+        "108,86,72,117",
+        "--video",
+        &video,
+        "--truth",
+        &truth,
+        "--device",
+        "cpu",
+        "--every",
+        "2",
+        "--loops",
+        "2",
+        "--json",
+        &summary,
+    ]);
+    let out = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    println!("{out}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("JSON");
+    let within = s["within_15_pct"].as_f64().expect("scored");
+    assert!(
+        within >= 80.0,
+        "only {within}% of the frames within 15 degrees: {out}"
+    );
+    assert_eq!(
+        s["lost_away"], s["away"],
+        "frames out of the picture not reported lost: {out}"
+    );
+    assert!(s["away"].as_u64() > Some(0));
+    let recovered = s["recovered_after_s"].as_array().map_or(0, Vec::len);
+    assert!(
+        recovered >= 1,
+        "tracking never found the object again: {out}"
+    );
+}
+
+#[test]
+fn a_truncated_video_is_refused_with_the_reason() {
+    let mut bytes = refpose::capture::y4m::header(4, 4, 10);
+    bytes.extend(refpose::capture::y4m::encode_frame(&image::RgbImage::new(
+        4, 4,
+    )));
+    bytes.truncate(bytes.len() - 5);
+    let err = Y4m::parse(&bytes).expect_err("truncated").to_string();
+    common::refused(
+        "a truncated .y4m video (refpose track --video)",
+        &err,
+        "frame 0 is truncated",
+    );
+}
