@@ -168,6 +168,8 @@ pub struct Tracker {
     pose: Pose,
     anchor: Vec<f32>,
     appearance: Option<Seen>,
+    /// The object as the first tracked frame (the estimated one) saw it.
+    first_seen: Option<Seen>,
     /// The last frame-to-frame change (rotation applied on the left, translation added), while tracking.
     motion: Option<Pose>,
     /// The pose the last tracked frame's crop was cut around.
@@ -192,6 +194,8 @@ struct Seen {
     appearance: Appearance,
     /// The mesh origin's projection from the template box's centre (frame pixels).
     offset: DVec2,
+    /// The pose it was seen at.
+    pose: Pose,
 }
 
 /// A frame being tracked: as a capture frame (its mask replaced for each crop) and its RGB in floats.
@@ -234,6 +238,7 @@ impl Tracker {
             pose: start,
             anchor: Vec::new(),
             appearance: None,
+            first_seen: None,
             motion: None,
             crop_pose: None,
             lost: false,
@@ -385,10 +390,15 @@ impl Tracker {
         };
         if let Some(appearance) = Appearance::of(&frame.rgb_f, b) {
             let centre = DVec2::new(b.0 as f64 + b.2 as f64 / 2.0, b.1 as f64 + b.3 as f64 / 2.0);
-            self.appearance = Some(Seen {
+            let seen = Seen {
                 appearance,
                 offset: k.project(pose.t) - centre,
-            });
+                pose: *pose,
+            };
+            if self.first_seen.is_none() {
+                self.first_seen = Some(seen.clone());
+            }
+            self.appearance = Some(seen);
         }
     }
 
@@ -481,6 +491,17 @@ impl Tracker {
         mask
     }
 
+    /// The scoring of the mesh against a crop's `target` (RGB only: a frame's semantic map would cost
+    /// more than the whole step).
+    fn setup<'a>(&'a self, crop: &Crop, target: &'a LossTarget) -> ScoreSetup<'a> {
+        ScoreSetup {
+            mesh: &self.mesh,
+            k: crop.k,
+            target,
+            config: &self.config,
+        }
+    }
+
     /// How refinement runs for a frame.
     fn refine_config(&self) -> RefineConfig {
         RefineConfig {
@@ -505,12 +526,7 @@ impl Tracker {
             return Ok(None);
         };
         let target = LossTarget::new(&crop.rgb, None);
-        let setup = ScoreSetup {
-            mesh: &self.mesh,
-            k: crop.k,
-            target: &target,
-            config: &self.config,
-        };
+        let setup = self.setup(&crop, &target);
         let mut probing = scorer(backend, setup.clone())?;
         let losses = probing.losses(starts).await?;
         let Some((mut pose, mut loss)) = starts
@@ -615,8 +631,8 @@ impl Tracker {
             && crate::geometry::geodesic_deg(&a.r, &b.r) < 10.0
     }
 
-    /// The poses where the object's last tracked appearance matches `frame` best: the last good rotation,
-    /// the distance scaled by the match's size.
+    /// The poses where an appearance of the object matches `frame` best: the rotation it was seen at,
+    /// its distance then scaled by the match's size.
     fn matched_poses(&self, seen: &Seen, frame: &TrackFrame) -> Vec<Pose> {
         let k = &frame.frame.k;
         seen.appearance
@@ -629,8 +645,8 @@ impl Tracker {
             .map(|m| {
                 let uv = m.centre + seen.offset * m.scale;
                 Pose {
-                    r: self.pose.r,
-                    t: k.back_project(uv.x, uv.y, self.pose.t.z / m.scale),
+                    r: seen.pose.r,
+                    t: k.back_project(uv.x, uv.y, seen.pose.t.z / m.scale),
                 }
             })
             .collect()
@@ -673,9 +689,13 @@ impl Tracker {
         frame: &mut TrackFrame,
     ) -> Result<(Option<(Refined, f64)>, usize), Error> {
         let mut best: Option<(f32, Pose)> = None;
-        let candidates = match &self.appearance {
-            Some(seen) => self.matched_poses(seen, frame),
-            None => self.search_poses(&frame.frame.k),
+        // Matched as it was last seen with confidence and as the estimate saw it (the pose least
+        // drifted), each at the rotation and distance it was seen at.
+        let seen: Vec<&Seen> = self.appearance.iter().chain(&self.first_seen).collect();
+        let candidates = if seen.is_empty() {
+            self.search_poses(&frame.frame.k)
+        } else {
+            seen.iter().flat_map(|s| self.matched_poses(s, frame)).collect()
         };
         let mut evaluations = 0;
         for pose in &candidates {
@@ -686,13 +706,7 @@ impl Tracker {
                 continue;
             }
             let target = LossTarget::new(&crop.rgb, None);
-            let setup = ScoreSetup {
-                mesh: &self.mesh,
-                k: crop.k,
-                target: &target,
-                config: &self.config,
-            };
-            let loss = scorer(backend, setup)?
+            let loss = scorer(backend, self.setup(&crop, &target))?
                 .losses(std::slice::from_ref(pose))
                 .await?[0];
             evaluations += 1;
