@@ -715,6 +715,22 @@ async function liveMode(base) {
     await page.locator('#run').click();
     await page.locator('#result').waitFor({ state: 'visible', timeout: 300_000 });
     await page.waitForFunction(() => !document.getElementById('live-track').disabled, null, { timeout: 10_000 });
+    // A user holds the object still until the estimate is done; the looped sequence is still only in its
+    // first 3 s, so tracking starts when the camera is back there (the frame read from its barcode).
+    await page.waitForFunction(() => {
+      const v = document.getElementById('live-video');
+      const c = document.createElement('canvas');
+      [c.width, c.height] = [v.videoWidth, v.videoHeight];
+      const ctx = c.getContext('2d');
+      ctx.drawImage(v, 0, 0);
+      const { data } = ctx.getImageData(0, c.height - 4, c.width, 1);
+      let n = 0;
+      for (let bit = 0; bit < 16; bit++) {
+        const i = 4 * Math.floor((bit + 0.5) * (c.width / 16));
+        if (data[i] + data[i + 1] + data[i + 2] > 3 * 128) n |= 1 << bit;
+      }
+      return n <= 5;
+    }, null, { timeout: 30_000, polling: 20 });
     await page.locator('#live-track').click();
     await page.waitForTimeout(TRACK_MS);
     await page.locator('#live-stop').click();
