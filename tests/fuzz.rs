@@ -48,6 +48,8 @@ targets!(
     segment,
     mesh,
     bundle,
+    video,
+    model,
 );
 
 #[test]

@@ -100,7 +100,9 @@ impl<'a> Y4m<'a> {
         }
         let (mut width, mut height, mut fps) = (None, None, 25.0);
         for tag in tags {
-            let (key, value) = tag.split_at(tag.len().min(1));
+            // A tag is one letter and its value (the letter need not be ASCII in a broken file).
+            let key_len = tag.chars().next().map_or(0, char::len_utf8);
+            let (key, value) = tag.split_at(key_len);
             match key {
                 "W" => width = value.parse::<u32>().ok(),
                 "H" => height = value.parse::<u32>().ok(),

@@ -695,7 +695,9 @@ impl Tracker {
         let candidates = if seen.is_empty() {
             self.search_poses(&frame.frame.k)
         } else {
-            seen.iter().flat_map(|s| self.matched_poses(s, frame)).collect()
+            seen.iter()
+                .flat_map(|s| self.matched_poses(s, frame))
+                .collect()
         };
         let mut evaluations = 0;
         for pose in &candidates {

@@ -434,6 +434,20 @@ pub(crate) fn all() -> Vec<(&'static str, Vec<(&'static str, Case)>)> {
         ),
         ("mesh", vec![("stride1", mesh(1)), ("stride2", mesh(2))]),
         ("bundle", vec![("product", bundle())]),
+        (
+            "video",
+            vec![
+                ("two_frames", one("video", y4m_video(8, 6, 2))),
+                ("odd_size", one("video", y4m_video(7, 5, 1))),
+            ],
+        ),
+        (
+            "model",
+            vec![
+                ("ascii", one("model", PLY_ASCII.as_bytes().to_vec())),
+                ("binary", one("model", ply_binary())),
+            ],
+        ),
     ]
 }
 
@@ -447,4 +461,45 @@ pub(crate) fn write_corpus() {
             std::fs::write(dir.join(format!("{name}.case")), case.encode()).expect("write seed");
         }
     }
+}
+
+/// A YUV4MPEG2 video of `n` frames of the test picture cut to `w` x `h`.
+fn y4m_video(w: u32, h: u32, n: usize) -> Vec<u8> {
+    let picture = image::imageops::crop_imm(&rgb(0), 0, 0, w, h).to_image();
+    let mut out = refpose::capture::y4m::header(w, h, 10);
+    for _ in 0..n {
+        out.extend(refpose::capture::y4m::encode_frame(&picture));
+    }
+    out
+}
+
+/// A coloured quad as BOP writes models (ASCII).
+const PLY_ASCII: &str = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n\
+property uchar red\nproperty uchar green\nproperty uchar blue\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n\
+0 0 0 255 0 0\n100 0 0 0 255 0\n100 100 0 0 0 255\n0 100 0 10 20 30\n4 0 1 2 3\n";
+
+/// The same quad, binary little-endian.
+fn ply_binary() -> Vec<u8> {
+    let header = PLY_ASCII
+        .split("end_header\n")
+        .next()
+        .unwrap_or_default()
+        .replace("ascii", "binary_little_endian");
+    let mut out = format!("{header}end_header\n").into_bytes();
+    for (p, c) in [
+        ([0.0f32, 0.0, 0.0], [255u8, 0, 0]),
+        ([100.0, 0.0, 0.0], [0, 255, 0]),
+        ([100.0, 100.0, 0.0], [0, 0, 255]),
+        ([0.0, 100.0, 0.0], [10, 20, 30]),
+    ] {
+        for v in p {
+            out.extend(v.to_le_bytes());
+        }
+        out.extend(c);
+    }
+    out.push(4);
+    for i in [0i32, 1, 2, 3] {
+        out.extend(i.to_le_bytes());
+    }
+    out
 }

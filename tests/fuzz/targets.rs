@@ -6,7 +6,7 @@ use super::case::Case;
 use super::runner::{Outcome, Target};
 use super::seeds;
 use refpose::capture::phone::PhoneCapture;
-use refpose::capture::{bop::BopScene, bop::DepthDir, decode, exif, upload};
+use refpose::capture::{bop::BopScene, bop::DepthDir, decode, exif, ply, upload, y4m};
 use refpose::mesh::MeshOptions;
 use refpose::protocol::{Pair, Placement};
 use refpose::segment::{segment_frame, BoxPx, Hints, SegmentOptions};
@@ -170,6 +170,21 @@ fn exif(case: &Case) -> Outcome {
     Ok(())
 }
 
+/// A video (`refpose track --video`), every frame decoded.
+fn video(case: &Case) -> Outcome {
+    let v = y4m::Y4m::parse(case.bytes("video"))?;
+    for i in 0..v.len() {
+        v.frame(i).ok_or("a parsed frame that does not decode")?;
+    }
+    Ok(())
+}
+
+/// An object model (`refpose sequence --model`).
+fn model(case: &Case) -> Outcome {
+    ply::read_model(case.bytes("model"))?;
+    Ok(())
+}
+
 /// A mask from a box: the reference's from depth where the case has depth, the query's by GrabCut.
 fn segment(case: &Case) -> Outcome {
     let k = f64s(case.bytes("k"));
@@ -222,7 +237,7 @@ fn bundle(case: &Case) -> Outcome {
     done(refpose::bundle::Bundle::from_zip(bytes, "fuzz.zip")?.pair())
 }
 
-pub(crate) const ALL: [Target; 13] = [
+pub(crate) const ALL: [Target; 15] = [
     Target {
         name: "decode_rgb",
         run: decode_rgb,
@@ -274,5 +289,13 @@ pub(crate) const ALL: [Target; 13] = [
     Target {
         name: "bundle",
         run: bundle,
+    },
+    Target {
+        name: "video",
+        run: video,
+    },
+    Target {
+        name: "model",
+        run: model,
     },
 ];
