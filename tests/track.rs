@@ -1,8 +1,8 @@
 //! Tracking (live AR) natively, on the sequence `refpose sequence` renders from the sample's object's BOP
 //! model (needs ../shared): the sample's reference, a full estimate on the first frame from its box, then
-//! every second frame tracked (as a tab at about half the video's rate drops the others). The issue's
-//! bounds: within 15 degrees of the path on 80% of the frames that show the object whole; the stretch out
-//! of the picture reported lost, and tracking found again when the object returns.
+//! every second frame tracked over two passes (as a tab at about half the video's rate drops the
+//! others). The bounds: within 15 degrees of the path on 80% of the frames that show the object
+//! whole; the stretch out of the picture reported lost, and tracking found again when it returns.
 
 mod common;
 

@@ -68,8 +68,8 @@ const mb = (n) => (n / 1e6).toFixed(1);
 // object whole.
 const MAX_TRACK_ERROR_DEG = 15;
 const MIN_TRACKED = 0.8;
-// How long the tracking runs: two passes of the looped sequence.
-const TRACK_MS = 32_000;
+// How long the tracking runs: one pass of the looped sequence (14.5 s) and the return after it.
+const TRACK_MS = 20_000;
 const LMO = new URL('../../../shared/data/lmo-scene2/lmo/', import.meta.url).pathname;
 
 /** The sequence's frame number from the barcode `refpose sequence --barcode` wrote into its bottom rows. */
