@@ -1,11 +1,12 @@
-//! Tracking for live AR: after a full estimate on one frame, each new frame is refined from the previous
-//! pose at a reduced resolution, translation included. The crop follows the previous pose's projection and
-//! the mask is its rendered silhouette grown by a margin (room for the object to have moved).
+//! Tracking for live AR: after a full estimate on one frame, each new frame is probed from the previous
+//! pose at a reduced resolution, translation included. The crop is cut around the previous pose's
+//! projection (and held there while the object stays near it); its mask is that projection's box grown by
+//! a margin (room for the object to have moved).
 //!
 //! A frame whose loss jumps above the level the first tracked frames scored at, or whose mesh leaves the
-//! picture, is *lost*. The frames after it are searched for the object around the last pose: its rotation and
-//! distance at a grid of image positions over the whole picture, the best refined, until one scores like
-//! a tracked frame again.
+//! picture, is *lost*. The frames after it are searched for the object: where its appearance (as last seen
+//! with confidence, and as the estimated frame saw it) matches the picture, each match scored at the
+//! rotation and distance it was seen at and the best probed, until one scores like a tracked frame again.
 
 pub mod detect;
 pub mod sequence;
@@ -179,13 +180,63 @@ pub struct Tracker {
     mesh_frame: Pose,
 }
 
-/// Where the mesh projects at a pose: the crop's mask at the frame's size and the fraction of vertices
-/// inside the picture.
-struct Window {
-    mask: Mask,
-    inside: f64,
-    /// The vertices' box (x, y, w, h) before the margin, when it lies whole in the picture.
-    tight: Option<(u32, u32, u32, u32)>,
+/// Where a mesh projects at a pose: the box of its vertices in front of the camera and the fraction of
+/// all its vertices that land inside the picture.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Projection {
+    /// The box's top-left corner (pixels; +inf with no vertex in front).
+    pub lo: DVec2,
+    /// The box's bottom-right corner (pixels; -inf with no vertex in front).
+    pub hi: DVec2,
+    /// The fraction of the vertices in front of the camera and inside the picture.
+    pub inside: f64,
+}
+
+impl Projection {
+    /// Of `positions` (mesh frame, metres) at `pose` seen with `k`.
+    pub fn of(positions: &[[f32; 3]], k: &Intrinsics, pose: &Pose) -> Self {
+        let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+        let mut inside = 0usize;
+        for p in positions {
+            let c = pose.apply(DVec3::from(p.map(f64::from)));
+            if c.z <= 0.0 {
+                continue;
+            }
+            let uv = k.project(c);
+            lo = lo.min(uv);
+            hi = hi.max(uv);
+            inside += usize::from(
+                (0.0..k.width as f64).contains(&uv.x) && (0.0..k.height as f64).contains(&uv.y),
+            );
+        }
+        Self {
+            lo,
+            hi,
+            inside: inside as f64 / positions.len().max(1) as f64,
+        }
+    }
+
+    /// The box (x, y, w, h) when it lies whole in the picture.
+    fn tight(&self, k: &Intrinsics) -> Option<(u32, u32, u32, u32)> {
+        let (lo, hi) = (self.lo, self.hi);
+        let in_picture =
+            lo.x >= 0.0 && lo.y >= 0.0 && hi.x < k.width as f64 && hi.y < k.height as f64;
+        (in_picture && hi.x > lo.x && hi.y > lo.y).then(|| {
+            let size = (hi - lo).ceil();
+            (lo.x as u32, lo.y as u32, size.x as u32, size.y as u32)
+        })
+    }
+
+    /// The box grown by `margin` times its longer side and cut to the picture (None when nothing of it
+    /// is left).
+    fn grown(&self, k: &Intrinsics, margin: f64) -> Option<(DVec2, DVec2)> {
+        let grow = DVec2::splat(margin * (self.hi - self.lo).max_element());
+        let (lo, hi) = (
+            (self.lo - grow).max(DVec2::ZERO),
+            (self.hi + grow).min(DVec2::new(k.width as f64, k.height as f64)),
+        );
+        (lo.x < hi.x && lo.y < hi.y).then_some((lo, hi))
+    }
 }
 
 /// The object as the last frame that tracked it whole saw it.
@@ -318,11 +369,11 @@ impl Tracker {
                 .crop_pose
                 .filter(|c| self.near(&frame.frame.k, c, &starts[0]))
                 .unwrap_or(starts[0]);
-            let found = self
+            let fitted = self
                 .fit(backend, &mut frame, &starts, &crop_at, 1.0)
                 .await?;
             self.crop_pose = Some(crop_at);
-            (found, self.options.evaluations)
+            fitted
         };
         // A lost track stays lost, whatever the search saw, until a frame passes both checks.
         let ratio = if was_lost {
@@ -335,7 +386,7 @@ impl Tracker {
             None => (
                 None,
                 lost(Lost::LeftPicture),
-                self.window(k, &self.pose).inside,
+                self.projection(k, &self.pose).inside,
             ),
             Some((refined, inside)) => {
                 let state = if inside < self.options.min_inside {
@@ -385,7 +436,7 @@ impl Tracker {
     /// Keeps the object's appearance in a frame it tracked whole in.
     fn remember(&mut self, frame: &TrackFrame, pose: &Pose) {
         let k = &frame.frame.k;
-        let Some(b) = self.window(k, pose).tight else {
+        let Some(b) = self.projection(k, pose).tight(k) else {
             return;
         };
         if let Some(appearance) = Appearance::of(&frame.rgb_f, b) {
@@ -402,65 +453,33 @@ impl Tracker {
         }
     }
 
-    /// Where the mesh at `pose` projects in a picture with intrinsics `k`: the box of its vertices grown
-    /// by the margin and cut to the picture (the crop's mask: a box, not the silhouette, so that the target
-    /// never takes the shape of the pose being scored), and the fraction of vertices inside the picture.
-    fn window(&self, k: &Intrinsics, pose: &Pose) -> Window {
-        let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
-        let mut inside = 0usize;
-        for p in &self.mesh.positions {
-            let c = pose.apply(DVec3::from(p.map(f64::from)));
-            if c.z <= 0.0 {
-                continue;
-            }
-            let uv = k.project(c);
-            lo = lo.min(uv);
-            hi = hi.max(uv);
-            inside += usize::from(
-                (0.0..k.width as f64).contains(&uv.x) && (0.0..k.height as f64).contains(&uv.y),
-            );
-        }
-        let inside = inside as f64 / self.mesh.positions.len().max(1) as f64;
-        let in_picture =
-            lo.x >= 0.0 && lo.y >= 0.0 && hi.x < k.width as f64 && hi.y < k.height as f64;
-        let tight = (in_picture && hi.x > lo.x && hi.y > lo.y).then(|| {
-            let size = (hi - lo).ceil();
-            (lo.x as u32, lo.y as u32, size.x as u32, size.y as u32)
-        });
-        let grow = DVec2::splat(self.options.margin * (hi - lo).max_element());
-        let (lo, hi) = (
-            (lo - grow).max(DVec2::ZERO),
-            (hi + grow).min(DVec2::new(k.width as f64, k.height as f64)),
-        );
-        let mut mask = Mask::new(k.width, k.height);
-        if lo.x < hi.x && lo.y < hi.y {
-            for y in lo.y as u32..(hi.y.ceil() as u32).min(k.height) {
-                for x in lo.x as u32..(hi.x.ceil() as u32).min(k.width) {
-                    mask.set(x, y, true);
-                }
-            }
-        }
-        Window {
-            mask,
-            inside,
-            tight,
-        }
+    /// Where the tracked mesh at `pose` projects in a picture with intrinsics `k`.
+    fn projection(&self, k: &Intrinsics, pose: &Pose) -> Projection {
+        Projection::of(&self.mesh.positions, k, pose)
     }
 
-    /// The loss crop of `frame` around the mesh's silhouette at `pose`, with the silhouette's inside
-    /// fraction; None when the silhouette misses the picture.
+    /// The loss crop of `frame` around the mesh's projection at `pose`, its mask of `shape` (a box, not
+    /// the silhouette, by default, so that the target never takes the shape of the pose being scored),
+    /// with the projection's inside fraction; None when the projection misses the picture.
     fn crop(&self, frame: &mut TrackFrame, pose: &Pose, shape: Shape) -> Option<(Crop, f64)> {
-        let mut s = self.window(&frame.frame.k, pose);
-        if s.mask.count() == 0 {
-            return None;
-        }
-        if shape == Shape::Silhouette {
-            s.mask = self.silhouette(&frame.frame.k, pose);
-        }
-        frame.frame.mask = s.mask;
+        let k = frame.frame.k;
+        let projection = self.projection(&k, pose);
+        let (lo, hi) = projection.grown(&k, self.options.margin)?;
+        frame.frame.mask = match shape {
+            Shape::Box => {
+                let mut mask = Mask::new(k.width, k.height);
+                for y in lo.y as u32..(hi.y.ceil() as u32).min(k.height) {
+                    for x in lo.x as u32..(hi.x.ceil() as u32).min(k.width) {
+                        mask.set(x, y, true);
+                    }
+                }
+                mask
+            }
+            Shape::Silhouette => self.silhouette(&k, pose),
+        };
         product_crop_with(&frame.frame, &frame.rgb_f, self.options.side)
             .ok()
-            .map(|c| (c, s.inside))
+            .map(|c| (c, projection.inside))
     }
 
     /// The mesh's silhouette at `pose` (rendered at most [`SILHOUETTE_SIDE`] pixels a side), grown by
@@ -513,7 +532,8 @@ impl Tracker {
         }
     }
 
-    /// Refines `start` on `frame` in the crop around its silhouette.
+    /// The best of `starts`, probed (and refined where configured) on `frame` in the crop cut around
+    /// `crop_at`; with the projection's inside fraction and the loss evaluations it took.
     async fn fit(
         &self,
         backend: Backend<'_>,
@@ -521,9 +541,9 @@ impl Tracker {
         starts: &[Pose],
         crop_at: &Pose,
         first_scale: f64,
-    ) -> Result<Option<(Refined, f64)>, Error> {
+    ) -> Result<(Option<(Refined, f64)>, usize), Error> {
         let Some((crop, inside)) = self.crop(frame, crop_at, self.options.shape) else {
-            return Ok(None);
+            return Ok((None, 0));
         };
         let target = LossTarget::new(&crop.rgb, None);
         let setup = self.setup(&crop, &target);
@@ -535,7 +555,7 @@ impl Tracker {
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(p, l)| (*p, l))
         else {
-            return Ok(None);
+            return Ok((None, 0));
         };
         let rounds = self.options.probes + (first_scale.log2().round().max(0.0) as usize);
         for round in 0..rounds {
@@ -551,7 +571,9 @@ impl Tracker {
                 history: Vec::new(),
             }
         };
-        Ok(Some((refined, inside)))
+        // Each probe round scores its twelve moves and their combination.
+        let evaluations = starts.len() + 13 * rounds + refined.history.len();
+        Ok((Some((refined, inside)), evaluations))
     }
 
     /// `pose` moved by `d` probe steps (of `scale` times the first round's) along image x, y, depth and
@@ -652,9 +674,10 @@ impl Tracker {
             .collect()
     }
 
-    /// The poses a lost track is searched at before any frame has tracked (no appearance to match): the last good rotation at each of [`RECOVERY_DEPTHS`] times
-    /// its distance, on a grid over the picture half the object's projected size apart (wider where that
-    /// would be more than [`MAX_RECOVERY_POSITIONS`]).
+    /// The poses a lost track is searched at before any frame has tracked (no appearance to match): the
+    /// last good rotation at each of [`RECOVERY_DEPTHS`] times its distance, on a grid over the picture
+    /// half the object's projected size apart (wider where that would be more than
+    /// [`MAX_RECOVERY_POSITIONS`]).
     fn search_poses(&self, k: &Intrinsics) -> Vec<Pose> {
         let (w, h) = (k.width as f64, k.height as f64);
         let mut poses = Vec::new();
@@ -682,7 +705,8 @@ impl Tracker {
         poses
     }
 
-    /// A lost track's search: every grid position scored once in its own crop, the best refined.
+    /// A lost track's search: every candidate (appearance matches, or the grid before any) scored once in
+    /// its own crop, the best probed; with the loss evaluations it took.
     async fn search(
         &self,
         backend: Backend<'_>,
@@ -719,9 +743,9 @@ impl Tracker {
         let Some((_, start)) = best else {
             return Ok((None, evaluations));
         };
-        let found = self
+        let (found, fitted) = self
             .fit(backend, frame, &[start], &start, RECOVERY_SCALE)
             .await?;
-        Ok((found, evaluations + self.options.evaluations))
+        Ok((found, evaluations + fitted))
     }
 }

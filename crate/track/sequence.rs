@@ -185,24 +185,10 @@ pub fn render_frame(
             covered.set(x, y, true);
         }
     }
-    let inside = model
-        .positions
-        .iter()
-        .filter(|p| {
-            let c = pose.apply(DVec3::from(p.map(f64::from)));
-            let uv = k.project(c);
-            c.z > 0.0
-                && uv.x >= 0.0
-                && uv.y >= 0.0
-                && uv.x < k.width as f64
-                && uv.y < k.height as f64
-        })
-        .count() as f64
-        / model.positions.len().max(1) as f64;
     let truth = TruthFrame {
         pose: *pose,
         relative_rotation: crate::geometry::rotation::rows(&(pose.r * reference.r.transpose())),
-        inside,
+        inside: super::Projection::of(&model.positions, k, pose).inside,
         bbox: covered.bbox().map(|(x, y, w, h)| [x, y, w, h]),
     };
     (out, truth)
