@@ -288,6 +288,22 @@ pub fn segmented(bbox: BoxPx, hints: &Hints, frame: &mut Frame) -> Result<(f64, 
     Ok((iou, fallback))
 }
 
+/// BOP image `imid`'s frame of object `obj` with depth from `depth_dir` (a reference), its mask from
+/// `from`; where segmented in a box, also the IoU against the GT mask and whether it fell back to the box.
+pub fn reference_frame(
+    scene: &BopScene,
+    imid: u32,
+    obj: u32,
+    depth_dir: DepthDir,
+    from: MaskFrom,
+) -> Result<(BopFrame, Option<(f64, bool)>), Error> {
+    let mut r = scene.frame(imid, obj, Some(depth_dir))?;
+    let segmentation = mask_box(scene, imid, obj, from)?
+        .map(|b| segmented(b, &Hints::none(), &mut r.frame))
+        .transpose()?;
+    Ok((r, segmentation))
+}
+
 /// The query's hints for its box: the semantic prior learnt from the reference's mask as it now is
 /// (segmented or GT), unless the reference fell back to its whole box or its object is too small to
 /// learn from.
@@ -345,19 +361,13 @@ impl BopPair {
         masks: [MaskFrom; 2],
         prior: Option<&SemanticPrior<'_>>,
     ) -> Result<Self, Error> {
-        let mut r: BopFrame = scene.frame(reference, obj, Some(depth_dir))?;
+        let (r, reference_segmented) = reference_frame(scene, reference, obj, depth_dir, masks[0])?;
         let mut q: BopFrame = scene.frame(query, obj, None)?;
-        let boxes = [
-            mask_box(scene, reference, obj, masks[0])?,
-            mask_box(scene, query, obj, masks[1])?,
-        ];
-        let mask_iou = (boxes != [None; 2])
+        let query_box = mask_box(scene, query, obj, masks[1])?;
+        let mask_iou = (reference_segmented.is_some() || query_box.is_some())
             .then(|| -> Result<MaskIou, Error> {
-                let (reference, fr) = match boxes[0] {
-                    Some(b) => segmented(b, &Hints::none(), &mut r.frame)?,
-                    None => (1.0, false),
-                };
-                let (query, fq) = match boxes[1] {
+                let (reference, fr) = reference_segmented.unwrap_or((1.0, false));
+                let (query, fq) = match query_box {
                     Some(b) => {
                         let hints = query_hints(prior, &r.frame, fr, &q.frame, b)?;
                         segmented(b, &hints, &mut q.frame)?

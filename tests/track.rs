@@ -124,3 +124,34 @@ fn a_truncated_video_is_refused_with_the_reason() {
         "frame 0 is truncated",
     );
 }
+
+#[test]
+fn a_video_k_that_is_not_a_camera_is_refused_with_the_reason() {
+    let video = tmp("k-check.y4m");
+    let mut bytes = refpose::capture::y4m::header(32, 24, 10);
+    bytes.extend(refpose::capture::y4m::encode_frame(&image::RgbImage::new(
+        32, 24,
+    )));
+    std::fs::write(&video, bytes).expect("video");
+    let sample = common::sample().display().to_string();
+    let out = refpose(&[
+        "track",
+        "--bop",
+        &sample,
+        "--obj",
+        "5",
+        "--ref",
+        "1107",
+        "--video",
+        &video,
+        "--video-k",
+        "0,500,16,12",
+    ]);
+    assert!(!out.status.success(), "a zero focal length is accepted");
+    let err = String::from_utf8_lossy(&out.stderr);
+    common::refused(
+        "a zero focal length in --video-k (refpose track)",
+        err.trim().trim_start_matches("error: "),
+        "--video-k: focal lengths fx = 0, fy = 500 are not positive",
+    );
+}

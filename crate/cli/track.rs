@@ -8,10 +8,10 @@ use super::render::Device;
 use super::CliResult;
 use clap::Args;
 use refpose::capture::bop::BopScene;
-use refpose::capture::{decode, y4m::Y4m, Frame, Mask};
+use refpose::capture::{decode, upload, y4m::Y4m, Frame, Mask};
 use refpose::geometry::{geodesic_deg, rotation::rows, Intrinsics};
-use refpose::protocol::{query_hints, segmented, Pair, Placement, Protocol};
-use refpose::segment::{BoxPx, Hints};
+use refpose::protocol::{query_hints, reference_frame, segmented, Pair, Placement, Protocol};
+use refpose::segment::BoxPx;
 use refpose::solve::estimate::estimate;
 use refpose::solve::SearchConfig;
 use refpose::track::sequence::SequenceTruth;
@@ -70,6 +70,12 @@ pub(crate) struct TrackArgs {
     json: Option<PathBuf>,
 }
 
+/// The median (the upper one of an even count), None for none.
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.sort_unstable_by(f64::total_cmp);
+    v.get(v.len() / 2).copied()
+}
+
 /// Tracking options: the defaults with the fields of a JSON object replaced.
 fn options_of(text: Option<&str>) -> Result<TrackOptions, String> {
     let mut v = serde_json::to_value(TrackOptions::default()).map_err(|e| e.to_string())?;
@@ -95,7 +101,7 @@ fn query_in_box(
     rgb: image::RgbImage,
     k: Intrinsics,
     bbox: BoxPx,
-    reference: &Frame,
+    (reference, reference_fell_back): (&Frame, bool),
     extractor: Option<&refpose::features::FeatureExtractor>,
 ) -> Result<Frame, refpose::Error> {
     let mut q = Frame {
@@ -106,7 +112,7 @@ fn query_in_box(
         provenance: format!("{}", a.video.display()),
     };
     let prior = a.pair.box_prior(extractor);
-    let hints = query_hints(prior.as_ref(), reference, false, &q, bbox)?;
+    let hints = query_hints(prior.as_ref(), reference, reference_fell_back, &q, bbox)?;
     segmented(bbox, &hints, &mut q)?;
     Ok(q)
 }
@@ -132,15 +138,14 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
     let bytes = decode::read_file(&a.video)?;
     let video = Y4m::parse(&bytes).map_err(|e| format!("{}: {e}", a.video.display()))?;
     let k = match (&a.video_k, &truth) {
-        (Some(v), _) if v.len() == 4 => Intrinsics {
-            fx: v[0],
-            fy: v[1],
-            cx: v[2],
-            cy: v[3],
-            width: video.width,
-            height: video.height,
-        },
-        (Some(_), _) => return Err("--video-k is fx,fy,cx,cy".into()),
+        (Some(v), _) => {
+            let k: [f64; 4] = v
+                .as_slice()
+                .try_into()
+                .map_err(|_| "--video-k is fx,fy,cx,cy")?;
+            upload::intrinsics(k, video.width, video.height)
+                .map_err(|e| format!("--video-k: {e}"))?
+        }
         (None, Some(t)) => t.k,
         (None, None) => return Err("give --video-k fx,fy,cx,cy or --truth".into()),
     };
@@ -162,11 +167,14 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
             "give --query-box for the start frame (or a --truth that shows the object there)",
         )?;
     let scene = BopScene::open(bop, a.pair.scene)?;
-    let mut reference = scene.frame(a.reference, obj, Some(a.pair.depth_dir))?;
-    let ref_fell_back = match a.pair.ref_box {
-        Some(b) => segmented(b, &Hints::none(), &mut reference.frame)?.1,
-        None => false,
-    };
+    let (reference, segmentation) = reference_frame(
+        &scene,
+        a.reference,
+        obj,
+        a.pair.depth_dir,
+        a.pair.mask_sources()[0],
+    )?;
+    let ref_fell_back = segmentation.is_some_and(|(_, fell_back)| fell_back);
     if ref_fell_back {
         eprintln!(
             "note: the reference's segmentation found nothing in its box: the box is its mask"
@@ -181,7 +189,14 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
         |i: usize,
          bbox: BoxPx|
          -> Result<(Pair, refpose::solve::estimate::Estimate), Box<dyn std::error::Error>> {
-            let q = query_in_box(&a, frame(i)?, k, bbox, &reference.frame, extractor.as_ref())?;
+            let q = query_in_box(
+                &a,
+                frame(i)?,
+                k,
+                bbox,
+                (&reference.frame, ref_fell_back),
+                extractor.as_ref(),
+            )?;
             let mut pair = Pair::prepare(
                 &reference.frame,
                 &q,
@@ -240,10 +255,7 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
     if let Some(o) = out.as_mut() {
         o.flush()?;
     }
-    let seconds: Vec<f64> = records.iter().map(|r| r.1.seconds).collect();
-    let mut sorted = seconds.clone();
-    sorted.sort_unstable_by(f64::total_cmp);
-    let median_s = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+    let median_s = median(records.iter().map(|r| r.1.seconds).collect()).unwrap_or(0.0);
     let tracking = records
         .iter()
         .filter(|r| r.1.state == TrackState::Tracking)
@@ -270,9 +282,7 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
             .filter_map(|r| r.2)
             .collect();
         let within = on_view.iter().filter(|&&e| e <= 15.0).count();
-        let mut sorted = on_view.clone();
-        sorted.sort_unstable_by(f64::total_cmp);
-        let median_err = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
+        let median_err = median(on_view.clone()).unwrap_or(f64::NAN);
         let away: Vec<_> = records.iter().filter(|r| gone(r.0)).collect();
         let lost_away = away
             .iter()
@@ -319,12 +329,11 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
                 let full = error_of(r.0, &p.relative_rotation(&e.rotation())).unwrap_or(f64::NAN);
                 pairs.push((r.2.unwrap_or(f64::NAN), full));
             }
-            let med = |mut v: Vec<f64>| {
-                v.sort_unstable_by(f64::total_cmp);
-                v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-            };
             let (tracked, full): (Vec<f64>, Vec<f64>) = pairs.iter().copied().unzip();
-            let (mt, mf) = (med(tracked), med(full));
+            let (mt, mf) = (
+                median(tracked).unwrap_or(f64::NAN),
+                median(full).unwrap_or(f64::NAN),
+            );
             println!(
                 "on {} of those frames: tracked median {:.2} deg, a full estimate per frame {:.2} deg",
                 pairs.len(),
