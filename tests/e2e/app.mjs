@@ -74,19 +74,20 @@ const LMO = new URL('../../../shared/data/lmo-scene2/lmo/', import.meta.url).pat
 
 /** The sequence's frame number from the barcode `refpose sequence --barcode` wrote into its bottom rows. */
 const BARCODE_HOOK = () => {
+  /** The frame number in the bottom rows of an RGBA picture. */
+  window.__frameNumber = ({ width, height, data }) => {
+    let n = 0;
+    for (let bit = 0; bit < 16; bit++) {
+      const i = 4 * ((height - 4) * width + Math.floor((bit + 0.5) * (width / 16)));
+      if (data[i] + data[i + 1] + data[i + 2] > 3 * 128) n |= 1 << bit;
+    }
+    return n;
+  };
   window.__grabbed = [];
   const read = CanvasRenderingContext2D.prototype.getImageData;
   CanvasRenderingContext2D.prototype.getImageData = function (...args) {
     const img = read.apply(this, args);
-    if (this.canvas.id === 'live-grab') {
-      const { width, height, data } = img;
-      let n = 0;
-      for (let bit = 0; bit < 16; bit++) {
-        const i = 4 * ((height - 4) * width + Math.floor((bit + 0.5) * (width / 16)));
-        if (data[i] + data[i + 1] + data[i + 2] > 3 * 128) n |= 1 << bit;
-      }
-      window.__grabbed.push(n);
-    }
+    if (this.canvas.id === 'live-grab') window.__grabbed.push(window.__frameNumber(img));
     return img;
   };
 };
@@ -723,13 +724,7 @@ async function liveMode(base) {
       [c.width, c.height] = [v.videoWidth, v.videoHeight];
       const ctx = c.getContext('2d');
       ctx.drawImage(v, 0, 0);
-      const { data } = ctx.getImageData(0, c.height - 4, c.width, 1);
-      let n = 0;
-      for (let bit = 0; bit < 16; bit++) {
-        const i = 4 * Math.floor((bit + 0.5) * (c.width / 16));
-        if (data[i] + data[i + 1] + data[i + 2] > 3 * 128) n |= 1 << bit;
-      }
-      return n <= 5;
+      return window.__frameNumber(ctx.getImageData(0, 0, c.width, c.height)) <= 5;
     }, null, { timeout: 30_000, polling: 20 });
     await page.locator('#live-track').click();
     await page.waitForTimeout(TRACK_MS);

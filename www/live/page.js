@@ -28,7 +28,7 @@ const live = {
 
 const video = () => $('live-video');
 
-/** K typed in, or null with the reason. */
+/** K as typed (or guessed) in the fields, or null where one is not a number. */
 function typedK() {
   const k = ['fx', 'fy', 'cx', 'cy'].map((n) => Number.parseFloat($(`live-${n}`).value));
   return k.every(Number.isFinite) ? k : null;
@@ -215,7 +215,7 @@ export function onTracked(m) {
   status.dataset.frames = String(live.lines.length);
   status.textContent = `${lost ? `LOST (${why})` : 'tracking'} · loss ${s.loss === null ? '–' : s.loss.toFixed(3)}` +
     ` · ${rate.toFixed(1)} tracked frames/s · latency ${latency.toFixed(0)} ms (step ${(s.seconds * 1000).toFixed(0)} ms)`;
-  if (live.lines.length % 10 === 0) publishRecording();
+  $('live-download').hidden = false;
   requestAnimationFrame(sendFrame);
 }
 
@@ -246,6 +246,8 @@ function drawOverlay(m) {
   });
 }
 
+/** Points the download link at the recording as it is: when tracking stops, and when the link is clicked
+ * (before the browser follows it), rather than after every frame. */
 function publishRecording() {
   const a = $('live-download');
   if (a.href) URL.revokeObjectURL(a.href);
@@ -261,6 +263,7 @@ export function setupLive({ worker, freeze, busy }) {
   $('live-freeze').onclick = freezeFrame;
   $('live-track').onclick = startTracking;
   $('live-stop').onclick = stopTracking;
+  $('live-download').onclick = publishRecording;
   for (const n of ['fx', 'fy', 'cx', 'cy']) $(`live-${n}`).addEventListener('input', onTypedK);
   video().addEventListener('loadedmetadata', showSource);
 }
