@@ -37,18 +37,8 @@ pub(crate) struct EstimateArgs {
     /// The query (RGB): an image id with --bop; otherwise CAPTURE#N or a picture (PNG, JPEG).
     #[arg(long)]
     query: String,
-    /// Search configuration: paper (4200 candidates at 360x480), fast (coarse-to-fine) or a JSON
-    /// file (the "config" object of a --json result).
-    #[arg(long, default_value = "fast")]
-    config: String,
-    /// Rasterizer and loss: gpu or cpu (the CPU twins; slow).
-    #[arg(long, value_enum, default_value = "auto")]
-    device: Device,
     #[command(flatten)]
-    model: ModelArgs,
-    /// Leave out the semantic maps (RGB loss only).
-    #[arg(long)]
-    no_semantic: bool,
+    solve: SolveArgs,
     /// Skip the gradient refinement (init only).
     #[arg(long)]
     no_refine: bool,
@@ -59,6 +49,32 @@ pub(crate) struct EstimateArgs {
     /// `refpose reproduce` reruns.
     #[arg(long)]
     bundle_out: Option<PathBuf>,
+}
+
+/// How an estimate runs: its search, its device and its semantic maps (`estimate` and `track`).
+#[derive(Args, Debug)]
+pub(crate) struct SolveArgs {
+    /// Search configuration: paper (4200 candidates at 360x480), fast (coarse-to-fine) or a JSON
+    /// file (the "config" object of a --json result).
+    #[arg(long, default_value = "fast")]
+    pub(crate) config: String,
+    /// Rasterizer and loss: gpu or cpu (the CPU twins; slow).
+    #[arg(long, value_enum, default_value = "auto")]
+    pub(crate) device: Device,
+    #[command(flatten)]
+    pub(crate) model: ModelArgs,
+    /// Leave out the semantic maps (RGB loss only; a query's box is then cut on colour alone).
+    #[arg(long)]
+    pub(crate) no_semantic: bool,
+}
+
+impl SolveArgs {
+    /// The feature extractor, unless --no-semantic (the semantic maps and the box prior need it).
+    pub(crate) fn extractor(&self) -> Result<Option<FeatureExtractor>, refpose::Error> {
+        (!self.no_semantic)
+            .then(|| self.model.load(None))
+            .transpose()
+    }
 }
 
 impl EstimateArgs {
@@ -74,7 +90,7 @@ impl EstimateArgs {
             return Ok(());
         };
         let (est, cfg, device) = run;
-        let model = (!self.no_semantic).then(|| self.model.model.display().to_string());
+        let model = (!self.solve.no_semantic).then(|| self.solve.model.model.display().to_string());
         let bundle = Bundle::new(
             frames[0],
             frames[1],
@@ -91,15 +107,13 @@ impl EstimateArgs {
         Ok(())
     }
 
-    /// The feature extractor, unless --no-semantic (the semantic maps and the box prior need it).
+    /// The feature extractor, unless --no-semantic.
     fn extractor(&self) -> Result<Option<FeatureExtractor>, refpose::Error> {
-        (!self.no_semantic)
-            .then(|| self.model.load(None))
-            .transpose()
+        self.solve.extractor()
     }
 
     fn config(&self, protocol: Protocol) -> Result<SearchConfig, String> {
-        let mut cfg = SearchConfig::named(&self.config)?.for_protocol(protocol);
+        let mut cfg = SearchConfig::named(&self.solve.config)?.for_protocol(protocol);
         if self.no_refine {
             cfg.refine = None;
         }
@@ -150,7 +164,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
                         "final_error_pct": final_error.1},
         "gt_angle_deg": geodesic_deg(&pair.reference_gt.r, &pair.query_gt.r),
         "top_k": top,
-        "semantic": !a.no_semantic,
+        "semantic": !a.solve.no_semantic,
         "seconds": {"prepare": prepare, "features": features, "stages": result.stages, "refine": est.refine_seconds},
     });
     println!(
@@ -204,8 +218,8 @@ fn solve(
         pair.add_semantic(e)?;
     }
     let features = now_s() - t;
-    let ctx = a.device.context()?;
-    let backend = a.device.backend(ctx.as_ref());
+    let ctx = a.solve.device.context()?;
+    let backend = a.solve.device.backend(ctx.as_ref());
     let est = pollster::block_on(estimate(backend, pair, cfg))?;
     Ok((est, features, backend.name()))
 }
@@ -322,7 +336,7 @@ fn run_files(a: EstimateArgs) -> CliResult {
         "error_vs_phone_deg": phone.map(|_| vs_phone(&est.rotation())),
         "refine_history": est.refined.as_ref().map(|r| &r.history),
         "top_k": top,
-        "semantic": !a.no_semantic,
+        "semantic": !a.solve.no_semantic,
         "seconds": {"prepare": prepare, "features": features, "stages": est.search.stages, "refine": est.refine_seconds},
     });
     let frames = [&inputs.reference, &inputs.query];

@@ -2,9 +2,8 @@
 //! estimate on the start frame inside a box, then each frame tracked from the previous pose; with a
 //! `refpose sequence` truth, every frame is scored and the run summarised.
 
-use super::features::ModelArgs;
+use super::estimate::SolveArgs;
 use super::pair_args::PairArgs;
-use super::render::Device;
 use super::CliResult;
 use clap::Args;
 use refpose::capture::bop::BopScene;
@@ -51,17 +50,9 @@ pub(crate) struct TrackArgs {
     /// Tracking settings as JSON (the fields of TrackOptions; missing ones keep their defaults).
     #[arg(long)]
     options: Option<String>,
-    /// Search configuration of the full estimates.
-    #[arg(long, default_value = "fast")]
-    config: String,
-    /// Rasterizer and loss.
-    #[arg(long, value_enum, default_value = "auto")]
-    device: Device,
+    /// The full estimates' search, the device of them and of the tracking, and their semantic maps.
     #[command(flatten)]
-    model: ModelArgs,
-    /// Leave out the semantic maps (in the full estimates and the query's box prior).
-    #[arg(long)]
-    no_semantic: bool,
+    solve: SolveArgs,
     /// Write one JSON line per tracked frame here.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -180,10 +171,10 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
             "note: the reference's segmentation found nothing in its box: the box is its mask"
         );
     }
-    let extractor = (!a.no_semantic).then(|| a.model.load(None)).transpose()?;
-    let cfg = SearchConfig::named(&a.config)?.for_protocol(Protocol::Product);
-    let ctx = a.device.context()?;
-    let backend = a.device.backend(ctx.as_ref());
+    let extractor = a.solve.extractor()?;
+    let cfg = SearchConfig::named(&a.solve.config)?.for_protocol(Protocol::Product);
+    let ctx = a.solve.device.context()?;
+    let backend = a.solve.device.backend(ctx.as_ref());
     let frame = |i: usize| video.frame(i % video.len()).ok_or("a frame past the end");
     let full_estimate =
         |i: usize,
