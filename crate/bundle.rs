@@ -30,6 +30,39 @@ pub const CROSS_BACKEND_DEG: f64 = 1.0;
 /// ... and its loss by this fraction of the recorded loss.
 pub const CROSS_BACKEND_LOSS: f64 = 0.02;
 
+/// A backend as bundles and links record it: its name and the machine code that ran it. The CPU twins
+/// and the feature extractor's kernels round differently on wasm32 and on x86_64 with and without FMA
+/// (the tab's CPU twins against the native ones: 0.006 degrees apart on the sample), so "the same
+/// backend", which must give the identical result, is the same name on the same kind of machine.
+pub fn backend_id(name: &str) -> String {
+    format!("{name} on {}", machine())
+}
+
+/// The architecture and the CPU features its kernels are chosen by.
+fn machine() -> String {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let features = [
+            ("avx2", std::arch::is_x86_feature_detected!("avx2")),
+            ("fma", std::arch::is_x86_feature_detected!("fma")),
+            ("avx512f", std::arch::is_x86_feature_detected!("avx512f")),
+        ];
+        let on: Vec<&str> = features.iter().filter(|f| f.1).map(|f| f.0).collect();
+        format!(
+            "x86_64 ({})",
+            if on.is_empty() {
+                "sse2".to_owned()
+            } else {
+                on.join(", ")
+            }
+        )
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        std::env::consts::ARCH.to_owned()
+    }
+}
+
 /// What a frame's files do not say.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FrameRecord {
@@ -82,10 +115,6 @@ impl RecordedResult {
                 .collect(),
         }
     }
-
-    fn rotation(&self) -> DMat3 {
-        DMat3::from_cols_array_2d(&self.relative_rotation).transpose()
-    }
 }
 
 /// Everything but the frames' pixels.
@@ -95,7 +124,7 @@ pub struct Manifest {
     pub format: u32,
     /// The refpose version that wrote it.
     pub refpose: String,
-    /// The backend that ran (the solver's name for it).
+    /// The backend that ran ([`backend_id`]).
     pub backend: String,
     /// The search configuration as run.
     pub config: SearchConfig,
@@ -139,20 +168,80 @@ fn mask_png(frame: &Frame) -> Result<Vec<u8>, CaptureError> {
     png(grey.into())
 }
 
+/// A result as a link or a bundle states it, to check a rerun against.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Expected {
+    /// The relative rotation (reference camera -> query camera), rows.
+    pub relative_rotation: [[f64; 3]; 3],
+    /// The final loss.
+    pub loss: f32,
+    /// The backend that gave it ([`backend_id`]).
+    pub backend: String,
+}
+
+impl Expected {
+    /// `result`, as `backend` gave it.
+    pub fn of(result: &RecordedResult, backend: &str) -> Self {
+        Self {
+            relative_rotation: result.relative_rotation,
+            loss: result.loss,
+            backend: backend.to_owned(),
+        }
+    }
+
+    /// How `new` compares with this: on the same backend it must be identical, on another within
+    /// [`CROSS_BACKEND_DEG`] and [`CROSS_BACKEND_LOSS`].
+    pub fn compare(&self, new: &Expected) -> Agreement {
+        let rotation = |e: &Expected| DMat3::from_cols_array_2d(&e.relative_rotation).transpose();
+        let rotation_deg = geodesic_deg(&rotation(self), &rotation(new));
+        let loss_change =
+            (f64::from(new.loss) - f64::from(self.loss)).abs() / f64::from(self.loss).max(1e-12);
+        let same_backend = new.backend == self.backend;
+        let reproduced = if same_backend {
+            new.relative_rotation == self.relative_rotation && new.loss == self.loss
+        } else {
+            rotation_deg <= CROSS_BACKEND_DEG && loss_change <= CROSS_BACKEND_LOSS
+        };
+        Agreement {
+            rotation_deg,
+            loss_change,
+            same_backend,
+            reproduced,
+        }
+    }
+}
+
 /// How a rerun compares with the recorded result.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Agreement {
     /// Degrees between the recorded and the new rotation.
     pub rotation_deg: f64,
     /// |new loss - recorded loss| / recorded loss.
     pub loss_change: f64,
+    /// Whether the rerun ran on the recorded backend.
+    pub same_backend: bool,
     /// Whether it counts as reproduced: identical on the same backend, within
     /// [`CROSS_BACKEND_DEG`] and [`CROSS_BACKEND_LOSS`] on another.
     pub reproduced: bool,
 }
 
+impl Agreement {
+    /// The rule the rerun was held to, for a user.
+    pub fn rule(&self) -> String {
+        if self.same_backend {
+            "the same backend must give the identical result".to_owned()
+        } else {
+            format!(
+                "another backend must come within {CROSS_BACKEND_DEG} deg and {}% of the loss",
+                100.0 * CROSS_BACKEND_LOSS
+            )
+        }
+    }
+}
+
 impl Bundle {
-    /// A bundle of a finished run.
+    /// A bundle of a finished run on `backend` (the solver's name for it).
     #[allow(clippy::too_many_arguments)] // a run's inputs, its settings and its result, each a plain value
     pub fn new(
         reference: &Frame,
@@ -173,7 +262,7 @@ impl Bundle {
             manifest: Manifest {
                 format: FORMAT,
                 refpose: env!("CARGO_PKG_VERSION").to_owned(),
-                backend: backend.to_owned(),
+                backend: backend_id(backend),
                 config: config.clone(),
                 placement,
                 mesh,
@@ -239,6 +328,10 @@ impl Bundle {
             path: format!("{name}: {MANIFEST}"),
             what: format!("not a bundle manifest ({e})"),
         })?;
+        // A bundle comes from anyone: its configuration is held to what a run can do.
+        manifest.config.validate().map_err(|e| {
+            CaptureError::Invalid(format!("{name}: its configuration cannot run: {e}"))
+        })?;
         let reference = read_frame(&mut zip, "reference", &manifest.reference)?;
         let query = read_frame(&mut zip, "query", &manifest.query)?;
         Ok(Self {
@@ -254,22 +347,18 @@ impl Bundle {
         Pair::prepare(&self.reference, &self.query, &m.mesh, m.placement)
     }
 
-    /// How `new`, a rerun on `backend`, compares with the recorded result.
+    /// The recorded result as a link states it.
+    pub fn expected(&self) -> Expected {
+        Expected::of(&self.manifest.result, &self.manifest.backend)
+    }
+
+    /// How `new`, a rerun on `backend` (the solver's name for it), compares with the recorded result (on
+    /// the same backend its hypotheses and pose must be identical too).
     pub fn compare(&self, new: &RecordedResult, backend: &str) -> Agreement {
-        let recorded = &self.manifest.result;
-        let rotation_deg = geodesic_deg(&recorded.rotation(), &new.rotation());
-        let loss_change = (f64::from(new.loss) - f64::from(recorded.loss)).abs()
-            / f64::from(recorded.loss).max(1e-12);
-        let reproduced = if backend == self.manifest.backend {
-            new == recorded
-        } else {
-            rotation_deg <= CROSS_BACKEND_DEG && loss_change <= CROSS_BACKEND_LOSS
-        };
-        Agreement {
-            rotation_deg,
-            loss_change,
-            reproduced,
-        }
+        let new_expected = Expected::of(new, &backend_id(backend));
+        let mut agreement = self.expected().compare(&new_expected);
+        agreement.reproduced &= !agreement.same_backend || *new == self.manifest.result;
+        agreement
     }
 }
 

@@ -13,6 +13,7 @@ pub mod eval;
 pub mod features;
 pub mod geometry;
 pub mod gpu;
+pub mod link;
 pub mod mesh;
 mod parallel;
 pub mod picture;
@@ -30,3 +31,5 @@ pub use error::Error;
 pub mod web;
 #[cfg(target_arch = "wasm32")]
 pub mod web_phone;
+#[cfg(target_arch = "wasm32")]
+pub mod web_repro;

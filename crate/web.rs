@@ -3,6 +3,7 @@
 //! a box (and strokes), and a product-mode session that prepares a pair, estimates its rotation on WebGPU
 //! (or the CPU twins) and draws its crops and renders.
 
+use crate::bundle::RecordedResult;
 use crate::capture::{decode, upload, Frame, Mask, Plane};
 use crate::crop::{rgb_of, Rgb};
 use crate::features::{ExtractorOptions, FeatureExtractor};
@@ -17,6 +18,7 @@ use crate::solve::estimate::{estimate, Backend};
 use crate::solve::summary::Summary;
 use crate::solve::SearchConfig;
 use glam::{DMat3, DVec3};
+use std::cell::RefCell;
 use std::rc::Rc;
 use wasm_bindgen::prelude::*;
 
@@ -373,9 +375,43 @@ fn rgba_of(img: &Rgb) -> Vec<u8> {
 /// One pair under the product protocol, from preparation to the estimate's pictures.
 #[wasm_bindgen]
 pub struct Session {
-    pair: Rc<Pair>,
+    pub(crate) pair: Rc<Pair>,
+    /// How the mesh was built and placed.
+    pub(crate) mesh: MeshOptions,
+    pub(crate) placement: Placement,
+    /// The reference as the pair was prepared from it (for a reproduction bundle).
+    pub(crate) reference: Frame,
     /// The query as given (its whole picture): a tracker's first frame.
-    query: Frame,
+    pub(crate) query: Frame,
+    /// The last estimate's configuration, backend and result.
+    pub(crate) last: Rc<RefCell<Option<Run>>>,
+}
+
+/// What an estimate ran with and gave.
+pub(crate) struct Run {
+    pub(crate) config: SearchConfig,
+    /// The solver's name for it.
+    pub(crate) backend: String,
+    pub(crate) result: RecordedResult,
+}
+
+impl Session {
+    /// A session of `pair`, prepared from these frames with this mesh and placement.
+    pub(crate) fn of(
+        pair: Pair,
+        (mesh, placement): (MeshOptions, Placement),
+        reference: &Frame,
+        query: &Frame,
+    ) -> Self {
+        Session {
+            pair: Rc::new(pair),
+            mesh,
+            placement,
+            reference: reference.clone(),
+            query: query.clone(),
+            last: Rc::default(),
+        }
+    }
 }
 
 #[wasm_bindgen]
@@ -383,17 +419,10 @@ impl Session {
     /// Crops both captures, builds the reference's 2.5D mesh and places it from the masks.
     #[wasm_bindgen(constructor)]
     pub fn new(reference: &Reference, query: &Query) -> Result<Session, JsValue> {
-        let pair = Pair::prepare(
-            &reference.0.frame,
-            &query.0.frame,
-            &MeshOptions::default(),
-            Placement::Product,
-        )
-        .map_err(js_error)?;
-        Ok(Session {
-            pair: Rc::new(pair),
-            query: query.0.frame.clone(),
-        })
+        let (r, q) = (&reference.0.frame, &query.0.frame);
+        let mesh = MeshOptions::default();
+        let pair = Pair::prepare(r, q, &mesh, Placement::Product).map_err(js_error)?;
+        Ok(Session::of(pair, (mesh, Placement::Product), r, q))
     }
 
     /// Vertices and triangles of the mesh, "V vertices, T triangles".
@@ -422,6 +451,7 @@ impl Session {
     /// the one asked for.
     pub fn estimate(&self, config: String, device: String) -> js_sys::Promise {
         let pair = Rc::clone(&self.pair);
+        let last = Rc::clone(&self.last);
         wasm_bindgen_futures::future_to_promise(async move {
             let cfg = SearchConfig::from_name_or_json(&config)
                 .map_err(js_error)?
@@ -450,6 +480,11 @@ impl Session {
             }
             let est = estimate(backend, &pair, &cfg).await.map_err(js_error)?;
             let summary = Summary::new(&pair, &est, &cfg, backend.name(), note);
+            *last.borrow_mut() = Some(Run {
+                config: cfg,
+                backend: backend.name(),
+                result: RecordedResult::of(&pair, &est),
+            });
             serde_json::to_string(&summary)
                 .map(|s| JsValue::from_str(&s))
                 .map_err(js_error)

@@ -6,6 +6,7 @@ mod common;
 
 use refpose::bundle::{Bundle, RecordedResult, CROSS_BACKEND_DEG};
 use refpose::capture::bop::BopScene;
+use refpose::link::{LinkInputs, LinkState};
 use refpose::protocol::{BopPair, Pair, Protocol};
 use refpose::solve::config::{Coarse, Sampler};
 use refpose::solve::estimate::{estimate, Backend};
@@ -170,5 +171,141 @@ fn malformed_bundles_are_refused_with_what_is_wrong() {
         "a bundle whose query picture was replaced",
         &e,
         "the bundle was altered",
+    );
+}
+
+#[test]
+fn a_bundle_that_asks_for_an_impossible_search_is_refused() {
+    let (_, _, bundle) = sample();
+    let zip = bundle.to_zip().expect("zips");
+    let mut manifest = serde_json::to_value(&bundle.manifest).expect("json");
+    manifest["config"]["sampler"]["count"] = 1_000_000_000.into();
+    let e = Bundle::from_zip(
+        with_entry(
+            &zip,
+            "refpose-bundle.json",
+            Some(manifest.to_string().into_bytes()),
+        ),
+        "huge.refpose.zip",
+    )
+    .err()
+    .map(|e| e.to_string())
+    .unwrap_or_default();
+    common::refused(
+        "a bundle whose search asks for a billion rotations",
+        &e,
+        "sampler.count",
+    );
+}
+
+/// A link's hash of `json` (a state as the page or a stranger writes it).
+fn hash_of(json: &str) -> String {
+    let mut z = flate2::write::DeflateEncoder::new(Vec::new(), flate2::Compression::default());
+    z.write_all(json.as_bytes()).expect("deflate");
+    let packed = z.finish().expect("deflate");
+    // base64url by hand, as a stranger's tool would write it.
+    let alphabet = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789-_";
+    let mut out = String::from("r1.");
+    for c in packed.chunks(3) {
+        let n = c.iter().fold(0u32, |n, &b| (n << 8) | u32::from(b)) << (8 * (3 - c.len()));
+        for i in 0..=c.len() {
+            out.push(char::from(alphabet[((n >> (18 - 6 * i)) & 63) as usize]));
+        }
+    }
+    out
+}
+
+#[test]
+fn refpose_link_names_the_published_bundle_and_bad_links_are_refused() {
+    let (_, _, bundle) = sample();
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("link");
+    std::fs::create_dir_all(&dir).expect("folder");
+    let file = dir.join("run.refpose.zip");
+    std::fs::write(&file, bundle.to_zip().expect("zips")).expect("writes");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_refpose"))
+        .args([
+            "link",
+            file.to_str().expect("path"),
+            "--url",
+            "https://example.org/r/run.refpose.zip",
+        ])
+        .args(["--page", "https://refpose.example/app/"])
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let link = String::from_utf8(out.stdout).expect("utf-8");
+    let (page, hash) = link.trim().split_once('#').expect("a hash");
+    assert_eq!(page, "https://refpose.example/app/");
+    let state = LinkState::decode(hash, "https://refpose.example").expect("reads");
+    assert_eq!(state.expect, Some(bundle.expected()));
+    let LinkInputs::Bundle { url, bytes } = &state.inputs else {
+        panic!("a bundle link: {state:?}")
+    };
+    assert_eq!(url, "https://example.org/r/run.refpose.zip");
+    assert_eq!(*bytes, std::fs::metadata(&file).expect("size").len());
+
+    let refused = |hash: &str| {
+        LinkState::decode(hash, "https://refpose.example")
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
+    };
+    common::refused(
+        "a link cut short",
+        &refused(&hash[..hash.len() * 2 / 3]),
+        "cut short",
+    );
+    common::refused(
+        "a link of a later version",
+        &refused("r2.eJwDAAAAAAE"),
+        "version 2 link",
+    );
+    common::refused(
+        "a link longer than 16 KiB",
+        &refused(&format!("r1.{}", "A".repeat(20_000))),
+        "at most 16384",
+    );
+    let sample = |config: &str, extra: &str| {
+        format!(
+            r#"{{"device":"auto","inputs":{{"kind":"sample","config":{config},"semantic":true,"masks":{{"kind":"gt"}}}},"expect":null{extra}}}"#
+        )
+    };
+    common::refused(
+        "a link with a script in its config",
+        &refused(&hash_of(&sample(r#""<script>alert(1)</script>""#, ""))),
+        "is none of paper and fast",
+    );
+    common::refused(
+        "a link with a field refpose does not know",
+        &refused(&hash_of(&sample(r#""fast""#, r#","html":"<img src=x>""#))),
+        "unknown field `html`",
+    );
+    let bundle_at = |url: &str| {
+        format!(
+            r#"{{"device":"auto","inputs":{{"kind":"bundle","url":"{url}","bytes":1000}},"expect":null}}"#
+        )
+    };
+    common::refused(
+        "a link to a bundle over plain http elsewhere",
+        &refused(&hash_of(&bundle_at("http://example.org/run.refpose.zip"))),
+        "neither https nor this page's own address",
+    );
+    common::refused(
+        "a link to a bundle behind a user name (https://trusted@evil)",
+        &refused(&hash_of(&bundle_at(
+            "https://refpose.example@evil.example/run.refpose.zip",
+        ))),
+        "a user name",
+    );
+    let huge =
+        hash_of(&bundle_at("https://example.org/run.refpose.zip").replace("1000", "999999999999"));
+    common::refused(
+        "a link to a bundle of a terabyte",
+        &refused(&huge),
+        "1 byte to 200 MB",
     );
 }

@@ -4,6 +4,7 @@
 // own module (phone/page.js), which hands its pairs to choosePair like the other inputs.
 import { onPhoneMessage, setupPhone } from './phone/page.js';
 import { onEstimate, onTracked, setupLive } from './live/page.js';
+import { onAnswer, openLink, setupRepro, showLinks, showReproduction } from './repro/page.js';
 
 const $ = (id) => document.getElementById(id);
 const SAMPLE = { dir: 'sample/test/000002', obj: 5, reference: 1107, query: 79 };
@@ -16,6 +17,8 @@ const state = {
   liveQuery: false, // the query is a frame frozen in the live section
   seq: 0, // ids of mask requests: the worker answers each, the page keeps the latest per image
   editors: {},
+  scoredAgainst: { gt: null, gtName: null }, // the ground truth the running estimate is scored against
+  presetBoxes: null, // {reference, query} boxes "x,y,w,h" a link gives the sample
 };
 const WHICH = ['reference', 'query'];
 const NAME = { reference: 'reference', query: 'query' };
@@ -94,14 +97,15 @@ async function loadSample() {
   const gtMasks = $('sample-gt-masks').checked;
   const rc = camera[reference];
   const relative = mul(rowsOf(gt[query][qi].cam_R_m2c), transpose(rowsOf(gt[reference][ri].cam_R_m2c)));
-  const preset = (param, im, i, gtMask) => {
-    if (state.params.get(param)) return { box: state.params.get(param), note: 'from the link' };
+  const preset = (which, param, im, i, gtMask) => {
+    const given = (state.presetBoxes && state.presetBoxes[which]) || state.params.get(param);
+    if (given) return { box: given, note: 'from the link' };
     const visib = info && info[im] && info[im][i] && info[im][i].bbox_visib;
     return visib
       ? { box: visib.join(','), note: 'preset: the sample\'s bbox_visib (BOP\'s box of the visible object)' }
       : { box: tightBox(gtMask).join(','), note: 'preset: the tight box of the sample\'s ground-truth mask' };
   };
-  const boxes = { reference: preset('rbox', reference, ri, refGt), query: preset('qbox', query, qi, qGt) };
+  const boxes = { reference: preset('reference', 'rbox', reference, ri, refGt), query: preset('query', 'qbox', query, qi, qGt) };
   return {
     pair: {
       reference: { rgb, depth, mask: gtMasks ? mask : null, unit: rc.depth_scale / 1000, k: kOf(rc.cam_K) },
@@ -532,7 +536,36 @@ function setBusy(busy) {
   }
 }
 
-function run() {
+/** Starts the worker on a run or a reproduction, the page busy until its result or error. */
+function start(message) {
+  showError(null);
+  state.scoredAgainst = message.type === 'run' ? { gt: state.gt, gtName: state.gtName } : { gt: null, gtName: null };
+  setBusy(true);
+  $('result').hidden = true;
+  $('stage').textContent = 'starting…';
+  $('bar').value = 0;
+  state.worker.postMessage(message);
+}
+
+/** The device a run asks for: the one chosen, or the CPU without WebGPU. */
+const device = () => (state.useGpu ? $('device').value : 'cpu');
+
+/** The sample's inputs as a link states them, or null where a link would not rerun this run (its
+ * strokes are not in links). */
+function sampleLink() {
+  if (!state.isSample || WHICH.some((w) => state.editors[w].strokes.length)) return null;
+  const boxOf = (w) => state.editors[w].box.split(',').map(Number);
+  const value = $('config').value;
+  return {
+    kind: 'sample',
+    config: value.trim().startsWith('{') ? JSON.parse(value) : value,
+    semantic: $('semantic').checked,
+    masks: $('sample-gt-masks').checked ? { kind: 'gt' } : { kind: 'boxes', reference: boxOf('reference'), query: boxOf('query') },
+  };
+}
+
+/** Estimates the loaded pair; `expect` is the result a link states, to compare the new one with. */
+function run(expect = null) {
   if (!state.pair) return;
   showError(null);
   for (const w of WHICH) {
@@ -541,20 +574,37 @@ function run() {
       return;
     }
   }
-  setBusy(true);
-  $('result').hidden = true;
-  $('stage').textContent = 'starting…';
-  $('bar').value = 0;
-  state.worker.postMessage({
+  start({
     type: 'run',
     // Copied to the worker, so the pair can run again; the ids let it reuse the masks it found already.
     pair: { reference: captureOf('reference'), query: captureOf('query') },
     ids: { reference: state.editors.reference.id, query: state.editors.query.id },
     config: $('config').value,
     semantic: $('semantic').checked,
-    device: state.useGpu ? $('device').value : 'cpu',
+    device: device(),
     live: state.liveQuery,
+    link: sampleLink(),
+    expect,
   });
+}
+
+/** Sets the page as a sample link's state says, loads the sample and runs it against its result. */
+async function openSample(link) {
+  const { config, semantic, masks } = link.inputs;
+  setConfig(typeof config === 'string' ? config : JSON.stringify(config));
+  $('semantic').checked = semantic;
+  if (state.useGpu) $('device').value = link.device;
+  $('sample-gt-masks').checked = masks.kind === 'gt';
+  state.presetBoxes = masks.kind === 'boxes' ? { reference: masks.reference.join(','), query: masks.query.join(',') } : null;
+  await choosePair(loadSample);
+  state.presetBoxes = null;
+  if (state.pair) run(link.expect);
+}
+
+/** Chooses a configuration by name, or a configuration's JSON (a link's). */
+function setConfig(config) {
+  if (config.trim().startsWith('{')) $('config').add(new Option('custom, from the link', config, true, true));
+  else $('config').value = config;
 }
 
 function onMessage(e) {
@@ -577,9 +627,13 @@ function onMessage(e) {
   } else if (m.type === 'error') {
     setBusy(false);
     showError(m.message);
+  } else if (m.type === 'answer') {
+    onAnswer(m);
   } else if (m.type === 'result') {
     setBusy(false);
     showResult(m);
+    showLinks(m);
+    showReproduction(m);
     onEstimate(m.tracker);
   }
 }
@@ -610,13 +664,15 @@ function overlay(query, render) {
 }
 
 function showResult({ summary, pictures, mesh, times, kHow }) {
+  // A reproduction's pair is the bundle's, which has no ground truth here.
+  const { gt, gtName } = state.scoredAgainst;
   const rot = summary.relative_rotation;
-  const err = state.gt ? geodesicDeg(rot.rows, state.gt) : null;
+  const err = gt ? geodesicDeg(rot.rows, gt) : null;
   $('headline').textContent = `Turned ${rot.angle_deg.toFixed(1)}° about (${rot.axis.map((v) => v.toFixed(3)).join(', ')})` +
-    (err === null ? '' : ` — ${err.toFixed(2)}° from ${state.gtName.long}`);
+    (err === null ? '' : ` — ${err.toFixed(2)}° from ${gtName.long}`);
   $('check').hidden = err === null;
-  $('check').textContent = err === null ? '' : `${state.gtName.long[0].toUpperCase()}${state.gtName.long.slice(1)}: a ` +
-    `${geodesicDeg(state.gt, [[1, 0, 0], [0, 1, 0], [0, 0, 1]]).toFixed(1)}° turn; the estimate is ${err.toFixed(2)}° from it.`;
+  $('check').textContent = err === null ? '' : `${gtName.long[0].toUpperCase()}${gtName.long.slice(1)}: a ` +
+    `${geodesicDeg(gt, [[1, 0, 0], [0, 1, 0], [0, 0, 1]]).toFixed(1)}° turn; the estimate is ${err.toFixed(2)}° from it.`;
   $('k-note').hidden = !kHow;
   $('k-note').textContent = kHow ? `The query's K is approximate (${kHow}; the principal point at the image centre), so the rotation is less exact than with a calibrated K.` : '';
   $('matrix').innerHTML = rot.rows.map((r) => `<tr>${r.map((v) => `<td>${v.toFixed(4)}</td>`).join('')}</tr>`).join('');
@@ -626,24 +682,11 @@ function showResult({ summary, pictures, mesh, times, kHow }) {
     `mesh ${mesh}; ${stages}; refinement ${summary.refine_seconds.toFixed(2)} s. In this tab: ` +
     Object.entries(times).map(([k, v]) => `${k} ${v.toFixed(2)} s`).join(', ') + '.';
   $('topk').innerHTML = summary.top_k.map((h) => {
-    const e = state.gt ? `, ${geodesicDeg(h.relative_rotation.rows, state.gt).toFixed(1)}° from ${state.gtName.short}` : '';
+    const e = gt ? `, ${geodesicDeg(h.relative_rotation.rows, gt).toFixed(1)}° from ${gtName.short}` : '';
     return `<li>${h.relative_rotation.angle_deg.toFixed(1)}° turn, loss ${h.loss.toFixed(4)}${e}</li>`;
   }).join('');
   const blob = new Blob([JSON.stringify(summary, null, 2)], { type: 'application/json' });
   $('download').href = URL.createObjectURL(blob);
-  // Strokes are not in the link, so a link would not reproduce a run that had some.
-  state.permalink = state.isSample && WHICH.every((w) => !state.editors[w].strokes.length);
-  $('permalink').hidden = !state.permalink;
-  if (state.permalink) {
-    const p = new URLSearchParams({ config: $('config').value, semantic: $('semantic').checked ? '1' : '0', device: $('device').value });
-    if ($('sample-gt-masks').checked) p.set('masks', 'gt');
-    else {
-      p.set('rbox', state.editors.reference.box);
-      p.set('qbox', state.editors.query.box);
-    }
-    p.set('run', '1');
-    $('permalink').href = `${location.pathname}?${p}`;
-  }
   draw('c-reference', pictures.reference);
   draw('c-query', pictures.query);
   draw('c-render', pictures.render);
@@ -759,21 +802,19 @@ async function main() {
   state.useGpu = await gpu;
   if (!state.useGpu) $('device').value = 'cpu';
   if (params.get('masks') === 'gt') $('sample-gt-masks').checked = true;
-  const config = params.get('config');
-  if (config && config.trim().startsWith('{')) {
-    // A configuration's JSON (the "config" of a result): a link reproduces an exact run.
-    $('config').add(new Option('custom, from the link', config, true, true));
-  } else if (config) {
-    $('config').value = config;
-  }
+  // The address's parameters (config: a name or a configuration's JSON) set the page up; a link's hash
+  // (repro/page.js) reruns a run and checks its result.
+  if (params.get('config')) setConfig(params.get('config'));
   if (['auto', 'gpu', 'cpu'].includes(params.get('device'))) $('device').value = params.get('device');
-  await choosePair(loadSample);
+  setupRepro({ worker: state.worker, busy: () => state.busy, start, openSample, device });
+  const linked = await openLink();
+  if (!linked) await choosePair(loadSample);
   // The feature model is downloaded only for semantic maps: once the sample's masks are found if they are
   // on, else when they are turned on.
   const wantModel = () => { if ($('semantic').checked) state.worker.postMessage({ type: 'model' }); };
   $('semantic').onchange = wantModel;
   wantModel();
-  if (params.get('run') === '1') run();
+  if (params.get('run') === '1' && !linked) run();
 }
 
 main();

@@ -4,8 +4,16 @@
 //   {type: 'segment', which, id, capture}: builds one capture (its mask uploaded, or found from its box and
 //     strokes) and keeps it for a run with the same id; out: {type: 'mask', ..., kHow} or
 //     {type: 'mask-error', ...} (kHow: how an approximate K was found, or undefined);
-//   {type: 'run', pair, ids, config, semantic, device, live}: out: progress, then result ({summary, pictures,
-//     mesh, times, kHow, tracker}) or error; with `live`, a tracker starts at the estimate (tracker: true);
+//   {type: 'run', pair, ids, config, semantic, device, live, link, expect}: out: progress, then result
+//     ({summary, pictures, mesh, times, kHow, tracker, link, reproduction}) or error; with `live`, a tracker
+//     starts at the estimate (tracker: true); with `link` (a link state's inputs, the sample's), `link` is
+//     the hash that reruns it; with `expect` (a link's result), `reproduction` is {agreement, expected};
+//   {type: 'reproduce', bytes, name, device, expect}: reruns a reproduction bundle; out as for a run, with
+//     `reproduction` {agreement, expected (the bundle's record), rerun, bundle, refpose, modelNote, frames}; a link's
+//     `expect` must be the bundle's record;
+//   {type: 'ask', id, op, args}: out {type: 'answer', id, value} or {type: 'answer', id, error}; ops:
+//     bundle -> the last run's reproduction bundle (bytes, transferred); bundle-link {url, device} -> the
+//     hash of a link to that bundle published at url; read-link {hash, origin} -> {state, host};
 //   {type: 'track', rgba, width, height, k}: one frame for the tracker made by the last run whose `live` was
 //     set (from its estimate); out: {type: 'tracked', step, overlay: {width, height, rgba}} (the mesh at the
 //     new pose at half the frame's size) or {type: 'tracked', error};
@@ -30,12 +38,13 @@
 // query's k may be null: its EXIF gives an approximate one) or a frame of the phone capture ({phone:
 // {handle, frame, rgb, minConfidence}, mask, box, include, exclude, files}).
 import './pkg/version.js'; // self.REFPOSE_VERSION: {build, model}, written by tests/build_web.sh
-import init, { Extractor, Query, Reference, Session, approximateK } from './pkg/refpose.js';
+import init, { Extractor, Query, ReproBundle, Reference, Session, approximateK, makeLink, readLink } from './pkg/refpose.js';
 import { answer, frameCapture } from './phone/worker.js';
 
 const VERSION = self.REFPOSE_VERSION;
 const WASM_URL = `pkg/refpose_bg.wasm?v=${VERSION.build}`;
-const MODEL_URL = `models/efficientnet-lite0-dense.onnx?v=${VERSION.model}`;
+const MODEL_FILE = 'efficientnet-lite0-dense.onnx';
+const MODEL_URL = `models/${MODEL_FILE}?v=${VERSION.model}`;
 /** Least milliseconds between two download reports (the first and the last are always sent). */
 const REPORT_MS = 50;
 
@@ -240,7 +249,43 @@ async function segment({ which, id, capture: c, semantic }) {
 
 const picture = (session, which, size) => ({ width: size[0], height: size[1], rgba: session.picture(which) });
 
-async function run({ pair, ids, config, semantic, device, live }) {
+/** The last estimate's session: its bundle and its result, until the next run. */
+let lastSession = null;
+function keepSession(session) {
+  if (lastSession) lastSession.free();
+  lastSession = session;
+}
+
+/** Searches and refines a prepared session (the semantic maps added with `ex` when given) and draws it. */
+async function solve(session, { config, device, ex, times }) {
+  const mesh = session.meshSize();
+  if (ex) {
+    progress('semantic maps of both crops (tract, on the CPU)', 0.15);
+    await timed(times, 'features', () => session.addSemantic(ex));
+  }
+  const where = { gpu: 'WebGPU', cpu: 'the CPU', auto: 'the fastest device' }[device];
+  progress(`searching rotations and refining the best on ${where}`, 0.3);
+  const summary = JSON.parse(await timed(times, 'estimate', () => session.estimate(config, device)));
+  progress('drawing', 0.97);
+  const loss = session.lossSize();
+  const refSize = session.referenceSize();
+  const pose = summary.mesh_pose;
+  const pictures = {
+    reference: picture(session, 'reference', refSize),
+    query: picture(session, 'query', loss),
+    render: { width: loss[0], height: loss[1], rgba: session.render(Float64Array.from(pose.rows.flat()), Float64Array.from(pose.translation)) },
+  };
+  if (ex) {
+    pictures.refSem = picture(session, 'reference-semantic', refSize);
+    pictures.qSem = picture(session, 'query-semantic', loss);
+  }
+  return { summary, pictures, mesh };
+}
+
+/** The link state of a run ({device, inputs, expect}) as the hash that reruns it. */
+const linkOf = (device, inputs, session) => makeLink(JSON.stringify({ device, inputs, expect: JSON.parse(session.expected()) }));
+
+async function run({ pair, ids, config, semantic, device, live, link, expect }) {
   await ready;
   const times = {};
   const boxes = ['reference', 'query'].filter((w) => !pair[w].mask).length;
@@ -262,31 +307,71 @@ async function run({ pair, ids, config, semantic, device, live }) {
   }
   progress('cropping and building the 2.5D mesh', 0.1);
   const session = await timed(times, 'mesh', () => new Session(reference.capture, query.capture));
-  const mesh = session.meshSize();
-  if (semantic) {
-    progress('semantic maps of both crops (tract, on the CPU)', 0.15);
-    await timed(times, 'features', () => session.addSemantic(ex));
-  }
-  const where = { gpu: 'WebGPU', cpu: 'the CPU', auto: 'the fastest device' }[device];
-  progress(`searching rotations and refining the best on ${where}`, 0.3);
-  const summary = JSON.parse(await timed(times, 'estimate', () => session.estimate(config, device)));
-  progress('drawing', 0.97);
-  const loss = session.lossSize();
-  const refSize = session.referenceSize();
-  const pose = summary.mesh_pose;
-  const pictures = {
-    reference: picture(session, 'reference', refSize),
-    query: picture(session, 'query', loss),
-    render: { width: loss[0], height: loss[1], rgba: session.render(Float64Array.from(pose.rows.flat()), Float64Array.from(pose.translation)) },
-  };
-  if (semantic) {
-    pictures.refSem = picture(session, 'reference-semantic', refSize);
-    pictures.qSem = picture(session, 'query-semantic', loss);
-  }
+  keepSession(session);
+  const out = await solve(session, { config, device, ex, times });
+  const pose = out.summary.mesh_pose;
   if (tracker) tracker.free();
   tracker = live ? session.tracker(config, Float64Array.from(pose.rows.flat()), Float64Array.from(pose.translation)) : null;
-  session.free();
-  return { summary, pictures, mesh, times, kHow: query.kHow, tracker: Boolean(tracker) };
+  return {
+    ...out, times, kHow: query.kHow, tracker: Boolean(tracker),
+    link: link ? linkOf(device, link, session) : null,
+    reproduction: expect ? { agreement: JSON.parse(session.compare(JSON.stringify(expect))), expected: expect, rerun: JSON.parse(session.expected()) } : null,
+  };
+}
+
+/** Reruns a reproduction bundle's bytes (`expect`: the result a link says it holds, or null) and compares
+ * the new result with the recorded one. */
+async function reproduce({ bytes, name, device, expect }) {
+  await ready;
+  const times = {};
+  progress('reading the bundle', 0.02);
+  const bundle = await timed(times, 'bundle', () => new ReproBundle(bytes, name));
+  try {
+    const manifest = JSON.parse(bundle.manifest());
+    const recorded = JSON.parse(bundle.expected());
+    if (expect && !sameResult(expect, recorded)) {
+      throw new Error(`${name} records another result than the link that named it (loss ${recorded.loss} on ${recorded.backend}, the link: ${expect.loss} on ${expect.backend}): the file at that address was changed since the link was made`);
+    }
+    let ex = null;
+    if (manifest.model) {
+      progress('loading the feature model', 0.06);
+      ex = await timed(times, 'model', loadExtractor);
+    }
+    progress('cropping and building the 2.5D mesh', 0.1);
+    const session = await timed(times, 'mesh', () => bundle.session());
+    keepSession(session);
+    const out = await solve(session, { config: bundle.config(), device, ex, times });
+    return {
+      ...out, times, kHow: null, tracker: false, link: null,
+      reproduction: {
+        agreement: JSON.parse(bundle.compare(session)), expected: recorded, rerun: JSON.parse(session.expected()),
+        bundle: name, refpose: manifest.refpose,
+        modelNote: manifest.model && manifest.model !== MODEL_FILE ? `the bundle was made with the model ${manifest.model}; this tab has ${MODEL_FILE}` : null,
+        frames: { reference: manifest.reference.provenance, query: manifest.query.provenance },
+      },
+    };
+  } finally {
+    bundle.free();
+  }
+}
+
+/** Whether two stated results are the same ({relative_rotation, loss, backend}; numbers exact). */
+const sameResult = (a, b) => a.backend === b.backend && a.loss === b.loss &&
+  a.relative_rotation.flat().every((v, i) => v === b.relative_rotation.flat()[i]);
+
+/** The page's questions about reproduction: a bundle of the last run, a link to one, a link read. */
+function ask({ op, args }) {
+  if (op === 'bundle') {
+    if (!lastSession) throw new Error('no estimate yet: run one first');
+    return lastSession.bundle(MODEL_FILE);
+  }
+  if (op === 'bundle-link') {
+    if (!lastSession) throw new Error('no estimate yet: run one first');
+    const bytes = lastSession.bundle(MODEL_FILE).length;
+    return linkOf(args.device, { kind: 'bundle', url: args.url, bytes }, lastSession);
+  }
+  if (op === 'read-link') return JSON.parse(readLink(args.hash, args.origin));
+  throw new Error(`unknown question ${op}`);
 }
 
 /** One frame tracked, and the mesh drawn at its pose at half the frame's size. */
@@ -310,12 +395,20 @@ async function handle(m) {
     }
   } else if (m.type === 'phone') {
     await answer(m, { ready, messageOf });
-  } else if (m.type === 'run') {
+  } else if (m.type === 'run' || m.type === 'reproduce') {
     try {
-      const out = await run(m);
+      const out = await (m.type === 'run' ? run(m) : reproduce(m));
       postMessage({ type: 'result', ...out });
     } catch (err) {
       postMessage({ type: 'error', message: messageOf(err) });
+    }
+  } else if (m.type === 'ask') {
+    await ready;
+    try {
+      const value = ask(m);
+      postMessage({ type: 'answer', id: m.id, value }, value instanceof Uint8Array ? [value.buffer] : []);
+    } catch (err) {
+      postMessage({ type: 'answer', id: m.id, error: messageOf(err) });
     }
   }
 }

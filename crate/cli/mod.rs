@@ -10,6 +10,7 @@ mod estimate;
 mod eval;
 mod features;
 mod file_inputs;
+mod link;
 mod msssim;
 mod pair_args;
 mod render;
@@ -46,6 +47,8 @@ enum Command {
     Estimate(estimate::EstimateArgs),
     /// Rerun a reproduction bundle (`estimate --bundle-out`) and check its recorded result.
     Reproduce(reproduce::ReproduceArgs),
+    /// The web app's address that reruns a bundle published at a URL and checks its result.
+    Link(link::LinkArgs),
     /// What a phone capture (Record3D .r3d, Stray Scanner folder or zip) holds: frames, K, depth.
     CaptureInfo(capture_info::CaptureInfoArgs),
     /// Evaluate on BOP pairs under the paper or product protocol: table, JSON, CSV.
@@ -92,6 +95,7 @@ pub(crate) fn run(cli: Cli) -> CliResult {
         Command::Estimate(a) => estimate::run(a),
         Command::CaptureInfo(a) => capture_info::run(a),
         Command::Reproduce(a) => reproduce::run(a),
+        Command::Link(a) => link::run(a),
         Command::Eval(a) => eval::run(a),
         Command::EvalMerge(a) => eval::merge(a),
         Command::Features(a) => features::run(a),

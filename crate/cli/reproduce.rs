@@ -5,7 +5,7 @@ use super::features::ModelArgs;
 use super::render::Device;
 use super::CliResult;
 use clap::Args;
-use refpose::bundle::{Bundle, RecordedResult, CROSS_BACKEND_DEG, CROSS_BACKEND_LOSS};
+use refpose::bundle::{Bundle, RecordedResult};
 use refpose::capture::decode;
 use refpose::solve::estimate::estimate;
 use std::path::PathBuf;
@@ -70,16 +70,9 @@ pub(crate) fn run(a: ReproduceArgs) -> CliResult {
         println!("reproduced");
         return Ok(());
     }
-    let rule = if backend.name() == m.backend {
-        "the same backend must give the identical result".to_owned()
-    } else {
-        format!(
-            "another backend must come within {CROSS_BACKEND_DEG} deg and {}% of the loss",
-            100.0 * CROSS_BACKEND_LOSS
-        )
-    };
     Err(format!(
-        "{name} does not reproduce: {rule}; the bundle's inputs or result differ from what was run"
+        "{name} does not reproduce: {}; the bundle's inputs or result differ from what was run",
+        agreement.rule()
     )
     .into())
 }

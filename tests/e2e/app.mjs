@@ -36,6 +36,9 @@ import { mkdir, readFile, stat, writeFile } from 'node:fs/promises';
 import { join } from 'node:path';
 import { serve } from '../serve.mjs';
 import { broken, longR3d, queryPhoto, sampleR3d, sampleStray } from './captures.mjs';
+import { execFileSync } from 'node:child_process';
+import { deflateRawSync, inflateRawSync } from 'node:zlib';
+import { zip } from './zip.mjs';
 
 const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
 const FLAGS = ['--headless', '--no-sandbox', '--disable-quic', '--no-first-run',
@@ -387,6 +390,7 @@ try {
   }
   if (which === 'phone' || which === 'all') await phone(base);
   if (which === 'live' || which === 'all') await liveMode(base);
+  if (which === 'repro' || which === 'all') await reproMode();
 } finally {
   server.close();
 }
@@ -671,6 +675,12 @@ async function firstLoad() {
   }
 }
 
+/** The native CLI the tests built: the release build where there is one, else the dev build. */
+async function refposeBin() {
+  const target = process.env.CARGO_TARGET_DIR || 'target';
+  return (await stat(join(target, 'release/refpose')).catch(() => null)) ? join(target, 'release/refpose') : join(target, 'debug/refpose');
+}
+
 // ---- Live mode ----------------------------------------------------------------------------------------
 
 async function liveMode(base) {
@@ -679,11 +689,9 @@ async function liveMode(base) {
     console.log(`e2e [live]: skipped: ${model} is not here (../shared holds the BOP model the sequence is rendered from)`);
     return;
   }
-  const target = process.env.CARGO_TARGET_DIR || 'target';
-  const bin = (await stat(join(target, 'release/refpose')).catch(() => null)) ? join(target, 'release/refpose') : join(target, 'debug/refpose');
+  const bin = await refposeBin();
   await mkdir('out/e2e', { recursive: true });
   const [video, truthPath] = ['out/e2e/live.y4m', 'out/e2e/live-truth.json'];
-  const { execFileSync } = await import('node:child_process');
   execFileSync(bin, ['sequence', '--bop', LMO, '--obj', '5', '--ref', '1107', '--keys', '79,3,156,17', '--background', '79',
     '--barcode', '--out', video, '--truth', truthPath], { stdio: 'inherit' });
   const truth = JSON.parse(await readFile(truthPath, 'utf8'));
@@ -759,5 +767,146 @@ async function liveMode(base) {
     check(problems.length === 0, `[live] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
   } finally {
     await browser.close();
+  }
+}
+
+// ---- Reproduction -------------------------------------------------------------------------------------
+
+/** The entries of a ZIP whose local headers hold the sizes (as the refpose library writes them). */
+function unzip(bytes) {
+  const entries = [];
+  for (let at = 0; bytes.readUInt32LE(at) === 0x04034b50;) {
+    const [method, size, nameLength, extraLength] = [bytes.readUInt16LE(at + 8), bytes.readUInt32LE(at + 18), bytes.readUInt16LE(at + 26), bytes.readUInt16LE(at + 28)];
+    const name = bytes.subarray(at + 30, at + 30 + nameLength).toString('utf8');
+    const start = at + 30 + nameLength + extraLength;
+    const packed = bytes.subarray(start, start + size);
+    entries.push({ name, data: method === 8 ? inflateRawSync(packed) : Buffer.from(packed) });
+    at = start + size;
+  }
+  return entries;
+}
+
+/** A bundle with its recorded loss raised by a quarter, repacked. */
+function tampered(bundle) {
+  return zip(unzip(bundle).map((e) => {
+    if (e.name !== 'refpose-bundle.json') return { ...e, deflate: true };
+    const manifest = JSON.parse(e.data.toString('utf8'));
+    manifest.result.loss *= 1.25;
+    return { name: e.name, data: Buffer.from(JSON.stringify(manifest)), deflate: true };
+  }));
+}
+
+/** A link's hash of a state's JSON, written as a stranger's tool would. */
+function hashOf(json) {
+  return `r1.${deflateRawSync(Buffer.from(json)).toString('base64url')}`;
+}
+
+/** Waits for a reproduction's verdict (or a message instead) and returns it. */
+async function verdict(page, name) {
+  const done = await Promise.race([
+    page.waitForFunction(() => ['match', 'mismatch'].includes(document.getElementById('repro-result').dataset.state) &&
+      !document.getElementById('result').hidden, null, { timeout: 300_000 }).then(() => 'verdict'),
+    page.locator('#error').waitFor({ state: 'visible', timeout: 300_000 }).then(() => 'error'),
+  ]);
+  if (done === 'error') throw new Error(`e2e [repro] ${name}: the page reports: ${await page.locator('#error').textContent()}`);
+  const panel = page.locator('#repro-result');
+  return { state: await panel.getAttribute('data-state'), text: await page.locator('#repro-verdict').textContent() };
+}
+
+/** Opens `url` and returns what the link line says once it says something other than work under way. */
+async function linkLine(page, url) {
+  await page.goto('about:blank'); // a new document, not a hash change in the last one
+  await page.goto(url);
+  await page.waitForFunction(() => {
+    const el = document.getElementById('link-status');
+    return !el.hidden && !['busy', 'sample', ''].includes(el.dataset.state);
+  }, null, { timeout: 120_000 });
+  return page.locator('#link-status').evaluate((e) => ({ state: e.dataset.state, text: e.textContent }));
+}
+
+async function reproMode() {
+  const bin = await refposeBin();
+  await mkdir('out/e2e', { recursive: true });
+  // The CLI's bundle of the sample (boxes only, fast configuration, semantic maps on), published by this
+  // test's server, with the CLI's link to it; beside it the same bundle with its result edited.
+  execFileSync(bin, ['estimate', '--bop', 'www/sample', '--obj', '5', '--ref', '1107', '--query', '79', '--depth-dir', 'depth_render',
+    '--protocol', 'product', '--masks', 'box', '--config', 'fast', '--bundle-out', 'out/e2e/cli.refpose.zip'], { stdio: 'inherit' });
+  const cli = await readFile('out/e2e/cli.refpose.zip');
+  const server = await serve(0, { files: { '/bundles/cli.refpose.zip': cli } });
+  const base = `http://127.0.0.1:${server.address().port}`;
+  const link = execFileSync(bin, ['link', 'out/e2e/cli.refpose.zip', '--url', `${base}/bundles/cli.refpose.zip`, '--page', `${base}/`]).toString().trim();
+  await writeFile('out/e2e/tampered.refpose.zip', tampered(cli));
+  const browser = await chromium.launch({ executablePath: CHROMIUM, args: [...FLAGS, '--enable-unsafe-webgpu'] });
+  try {
+    const page = await browser.newPage();
+    const problems = [];
+    page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
+    await page.addInitScript(() => { window.__injected = 0; });
+
+    // A run in the tab: its bundle downloaded and rerun by the native CLI, and its link.
+    await page.goto(`${base}/?run=1`);
+    await page.locator('#result').waitFor({ state: 'visible', timeout: 300_000 });
+    const [download] = await Promise.all([page.waitForEvent('download'), page.locator('#bundle-download').click()]);
+    const tabBundle = 'out/e2e/tab.refpose.zip';
+    await download.saveAs(tabBundle);
+    check(/\.refpose\.zip$/.test(download.suggestedFilename()), `[repro] the tab's bundle downloads (${download.suggestedFilename()}, ${(await stat(tabBundle)).size} bytes)`);
+    const native = execFileSync(bin, ['reproduce', tabBundle, '--device', 'cpu']).toString();
+    console.log(native.trim());
+    check(/\nreproduced\n?$/.test(native), '[repro] the native CLI reproduces the bundle the tab wrote');
+    const sampleLink = await page.locator('#permalink').getAttribute('href');
+    check(await page.locator('#permalink').isVisible() && /^\/#r1\./.test(sampleLink), `[repro] the run's link is offered (${sampleLink.length} characters)`);
+    await page.fill('#bundle-url', 'http://elsewhere.example/run.refpose.zip');
+    await page.dispatchEvent('#bundle-url', 'change');
+    await page.waitForFunction(() => document.getElementById('bundle-link-note').textContent.includes('https'));
+    check(await page.locator('#bundle-link').isHidden(), '[repro] a bundle published over plain http elsewhere gets no link');
+
+    // The run's link reruns the sample and finds the stated result.
+    await page.goto(`${base}${sampleLink}`);
+    const rerun = await verdict(page, 'the sample link');
+    check(rerun.state === 'match' && /identical/.test(rerun.text), `[repro] the sample's link reruns to the identical result: "${rerun.text}"`);
+
+    // The CLI's link: the host and size are shown and nothing is fetched before the user agrees.
+    const asked = await linkLine(page, link);
+    const consent = await page.locator('#link-consent-text').textContent();
+    check(asked.state === 'consent' && consent.includes(`127.0.0.1:${server.address().port}`) && /MB\)/.test(consent) &&
+      !server.requests.includes('/bundles/cli.refpose.zip'), `[repro] a bundle link shows its host and size first: "${consent}"`);
+    await page.locator('#link-consent-no').click();
+    check(!server.requests.includes('/bundles/cli.refpose.zip'), '[repro] declined, nothing is fetched');
+    await page.reload();
+    await page.locator('#link-consent-yes').click({ timeout: 60_000 });
+    const cliRerun = await verdict(page, 'the CLI bundle');
+    check(cliRerun.state === 'match', `[repro] the tab reproduces the bundle the CLI wrote: "${cliRerun.text}"`);
+
+    // An edited result does not reproduce.
+    await page.setInputFiles('#bundle-file', 'out/e2e/tampered.refpose.zip');
+    await page.locator('#result').waitFor({ state: 'hidden', timeout: 60_000 }); // the rerun has started
+    const edited = await verdict(page, 'the edited bundle');
+    check(edited.state === 'mismatch' && /Does not reproduce/.test(edited.text), `[repro] a bundle with an edited result does not reproduce: "${edited.text}"`);
+
+    // Malformed bundles and links are refused with what is wrong; nothing from them becomes HTML.
+    await page.setInputFiles('#bundle-file', { name: 'cut.refpose.zip', mimeType: 'application/zip', buffer: cli.subarray(0, cli.length >> 1) });
+    await page.locator('#error').waitFor({ state: 'visible', timeout: 60_000 });
+    const cut = await page.locator('#error').textContent();
+    check(/not a readable ZIP/.test(cut), `[repro] a bundle cut short is refused: "${cut}"`);
+    await recordRefusal('a reproduction bundle cut short', cut);
+    const hash = sampleLink.split('#')[1];
+    const sampleState = (extra) => `{"device":"auto","inputs":{"kind":"sample","config":"fast","semantic":true,"masks":{"kind":"gt"}},"expect":null${extra}}`;
+    const bad = [
+      ['a link cut short', `#${hash.slice(0, hash.length >> 1)}`, /cut short/],
+      ['a link of a later version', '#r2.AAAA', /version 2 link/],
+      ['a link longer than 16 KiB', `#r1.${'A'.repeat(20_000)}`, /at most 16384/],
+      ['a link with a script in a field', `#${hashOf(sampleState(',"html":"<img src=x onerror=window.__injected=1>"'))}`, /unknown field `html`/],
+      ['a link to a bundle over plain http elsewhere', `#${hashOf('{"device":"auto","inputs":{"kind":"bundle","url":"http://example.org/a.refpose.zip","bytes":1000},"expect":null}')}`, /neither https nor this page's own address/],
+    ];
+    for (const [what, h, pattern] of bad) {
+      const shown = await linkLine(page, `${base}/${h}`);
+      check(shown.state === 'error' && pattern.test(shown.text), `[repro] ${what} is refused: "${shown.text}"`);
+      await recordRefusal(what, shown.text);
+    }
+    check(await page.evaluate(() => window.__injected) === 0 && await page.locator('img[src="x"]').count() === 0, '[repro] no field of a link became HTML');
+    check(problems.length === 0, `[repro] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
+  } finally {
+    await browser.close();
+    server.close();
   }
 }
