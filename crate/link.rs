@@ -143,7 +143,12 @@ impl LinkState {
                 "its state expands past {MAX_STATE_BYTES} bytes"
             )));
         }
-        let state: Self = serde_json::from_slice(&json)
+        Self::from_json(&json, origin)
+    }
+
+    /// A state from the JSON a hash unpacks to, checked as [`decode`](Self::decode) checks it.
+    pub fn from_json(json: &[u8], origin: &str) -> Result<Self, LinkError> {
+        let state: Self = serde_json::from_slice(json)
             .map_err(|e| bad(format!("its state is not one this page reads ({e})")))?;
         state.check(Some(origin))?;
         Ok(state)

@@ -14,7 +14,8 @@ use crate::picture::byte;
 use crate::protocol::{Pair, Placement};
 use crate::segment::semantic::SemanticPrior;
 use crate::segment::{segment_frame, BoxPx, Hints, PriorOptions, SegmentOptions};
-use crate::solve::estimate::{estimate, Backend};
+use crate::solve::estimate::{estimate_reporting, Backend};
+use crate::solve::progress::Progress;
 use crate::solve::summary::Summary;
 use crate::solve::SearchConfig;
 use glam::{DMat3, DVec3};
@@ -448,8 +449,14 @@ impl Session {
     /// `device`: "gpu" (the WebGPU kernels), "cpu" (the CPU twins) or "auto" (WebGPU on a hardware adapter,
     /// the CPU twins on a software one such as SwiftShader, where they are much faster, or without
     /// WebGPU). Resolves to the JSON of a [`Summary`], whose note says when the device differs from
-    /// the one asked for.
-    pub fn estimate(&self, config: String, device: String) -> js_sys::Promise {
+    /// the one asked for. `progress` is called with the JSON of each [`Progress`] report (candidates of a
+    /// stage scored, refinement evaluations); what it throws is ignored.
+    pub fn estimate(
+        &self,
+        config: String,
+        device: String,
+        progress: js_sys::Function,
+    ) -> js_sys::Promise {
         let pair = Rc::clone(&self.pair);
         let last = Rc::clone(&self.last);
         wasm_bindgen_futures::future_to_promise(async move {
@@ -478,7 +485,14 @@ impl Session {
                     c.describe()
                 ));
             }
-            let est = estimate(backend, &pair, &cfg).await.map_err(js_error)?;
+            let mut report = |p: Progress| {
+                if let Ok(json) = serde_json::to_string(&p) {
+                    let _ = progress.call1(&JsValue::NULL, &JsValue::from_str(&json));
+                }
+            };
+            let est = estimate_reporting(backend, &pair, &cfg, &mut report)
+                .await
+                .map_err(js_error)?;
             let summary = Summary::new(&pair, &est, &cfg, backend.name(), note);
             *last.borrow_mut() = Some(Run {
                 config: cfg,

@@ -50,6 +50,7 @@ targets!(
     bundle,
     video,
     model,
+    link,
 );
 
 #[test]

@@ -96,9 +96,9 @@ fn refinement_corrects_rotation_and_translation_together() {
     let r = pollster::block_on(refine_rotation(
         Backend::Cpu,
         &pair,
-        &cfg,
-        &refine_cfg,
+        (&cfg, &refine_cfg),
         &start,
+        &mut |_| {},
     ))
     .expect("refine");
     let (e0, e1) = (

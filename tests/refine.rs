@@ -322,9 +322,9 @@ fn refinement_reduces_loss_and_error_from_perturbed_poses() {
         let r = pollster::block_on(refine_rotation(
             Backend::Cpu,
             pair,
-            &cfg,
-            &RefineConfig::default(),
+            (&cfg, &RefineConfig::default()),
             &start,
+            &mut |_| {},
         ))
         .expect("refine");
         let (e0, e1) = (

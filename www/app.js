@@ -2,16 +2,18 @@
 // include/exclude strokes) on each image, hands them to the worker, which finds the masks, and shows the
 // masks, the worker's progress and the result. All computing happens in worker.js. Phone captures have their
 // own module (phone/page.js), which hands its pairs to choosePair like the other inputs.
-import { onPhoneMessage, setupPhone } from './phone/page.js';
+import { onPhoneMessage, onWorkerReset as phoneReset, setupPhone } from './phone/page.js';
 import { onEstimate, onTracked, setupLive } from './live/page.js';
-import { onAnswer, openLink, setupRepro, showLinks, showReproduction } from './repro/page.js';
+import { onAnswer, onWorkerReset as reproReset, openLink, setupRepro, showLinks, showReproduction } from './repro/page.js';
 
 const $ = (id) => document.getElementById(id);
 const SAMPLE = { dir: 'sample/test/000002', obj: 5, reference: 1107, query: 79 };
 
 const state = {
-  pair: null, gt: null, gtName: null, isSample: false, useGpu: false, worker: null, timer: null, busy: false,
+  pair: null, gt: null, gtName: null, isSample: false, useGpu: false, timer: null, busy: false,
   wasmReady: false, // the worker has its wasm running
+  // The worker, behind a handle the page's modules keep: a cancel replaces the worker inside.
+  worker: { current: null, postMessage(m, transfer) { if (transfer) this.current.postMessage(m, transfer); else this.current.postMessage(m); } },
   sampleMasks: null, // the sample's ground-truth mask PNGs, used when the checkbox asks for them
   params: new URLSearchParams(location.search),
   liveQuery: false, // the query is a frame frozen in the live section
@@ -539,6 +541,7 @@ function setBusy(busy) {
 /** Starts the worker on a run or a reproduction, the page busy until its result or error. */
 function start(message) {
   showError(null);
+  $('cancelled').hidden = true;
   state.scoredAgainst = message.type === 'run' ? { gt: state.gt, gtName: state.gtName } : { gt: null, gtName: null };
   setBusy(true);
   $('result').hidden = true;
@@ -562,6 +565,26 @@ function sampleLink() {
     semantic: $('semantic').checked,
     masks: $('sample-gt-masks').checked ? { kind: 'gt' } : { kind: 'boxes', reference: boxOf('reference'), query: boxOf('query') },
   };
+}
+
+/** Stops the run at once: the worker is dropped and a fresh one started (the wasm and the model come
+ * from the browser's cache), which finds the masks again from the boxes the page still has. */
+function cancel() {
+  if (!state.busy) return;
+  const t0 = performance.now();
+  state.worker.current.terminate();
+  state.wasmReady = false;
+  startWorker();
+  phoneReset();
+  reproReset();
+  onEstimate(false);
+  setBusy(false);
+  if (state.pair) for (const w of WHICH) requestMask(w);
+  if ($('semantic').checked) state.worker.postMessage({ type: 'model' });
+  $('cancelled').hidden = false;
+  $('cancelled').textContent = `Cancelled: the run was stopped in ${Math.round(performance.now() - t0)} ms. ` +
+    'The page is ready for the next run.';
+  $('cancelled').dataset.ms = String(performance.now() - t0);
 }
 
 /** Estimates the loaded pair; `expect` is the result a link states, to compare the new one with. */
@@ -774,15 +797,22 @@ function markUsable() {
 
 // ---- Start ---------------------------------------------------------------------------------------------
 
+/** Starts the worker behind the page's stable handle on it (`state.worker`, which a cancel keeps). */
+function startWorker() {
+  const w = new Worker('worker.js', { type: 'module' });
+  w.onmessage = onMessage;
+  w.onerror = (e) => { setBusy(false); showError(`the worker failed: ${e.message || 'see the console'}`); };
+  state.worker.current = w;
+}
+
 async function main() {
   const gpu = checkGpu();
   await keepForOffline();
-  state.worker = new Worker('worker.js', { type: 'module' });
-  state.worker.onmessage = onMessage;
-  state.worker.onerror = (e) => { setBusy(false); showError(`the worker failed: ${e.message || 'see the console'}`); };
+  startWorker();
+  $('cancel').onclick = cancel;
   $('load-sample').onclick = () => choosePair(loadSample);
   $('load-own').onclick = () => choosePair(loadOwn);
-  $('run').onclick = run;
+  $('run').onclick = () => run();
   state.editors = { reference: makeEditor('reference', 'ref'), query: makeEditor('query', 'q') };
   setupPhone({ worker: state.worker, choose: choosePair, busy: () => state.busy });
   setupLive({ worker: state.worker, freeze: freezeQuery, busy: () => state.busy });

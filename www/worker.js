@@ -103,6 +103,39 @@ const TITLE = { reference: 'The reference', query: 'The query' };
 
 const progress = (stage, fraction) => postMessage({ type: 'progress', stage, fraction });
 
+/** What each search stage does, and the share of the bar it fills (a search without a coarse stage
+ * gives its full stage the coarse stage's share too). */
+const STAGES = {
+  coarse: { what: 'coarse stage at reduced size', span: [0.3, 0.62] },
+  full: { what: 'full size', span: [0.62, 0.74] },
+  depth: { what: 'the distance of the best', span: [0.74, 0.77] },
+  local: { what: 'around the best', span: [0.77, 0.85] },
+};
+const REFINE_SPAN = [0.85, 0.97];
+/** Least milliseconds between two progress messages inside a stage. */
+const PROGRESS_MS = 100;
+
+/** A receiver of the estimate's reports (JSON of a Progress) that tells the page how far it has got. */
+function stageProgress(device) {
+  let coarse = false;
+  let last = -Infinity;
+  return (json) => {
+    const p = JSON.parse(json);
+    const finished = p.kind === 'scored' ? p.done === p.total : p.step === p.steps;
+    if (!finished && performance.now() - last < PROGRESS_MS) return;
+    last = performance.now();
+    if (p.kind === 'refined') {
+      const [a, b] = REFINE_SPAN;
+      progress(`refining the best by gradient steps: ${p.step} of at most ${p.steps}, loss ${p.loss.toFixed(4)}`, a + ((b - a) * p.step) / p.steps);
+      return;
+    }
+    coarse ||= p.stage === 'coarse';
+    const stage = STAGES[p.stage];
+    const [a, b] = p.stage === 'full' && !coarse ? [STAGES.coarse.span[0], stage.span[1]] : stage.span;
+    progress(`searching rotations on ${device}, ${stage.what}: ${p.done} of ${p.total} scored`, a + ((b - a) * p.done) / p.total);
+  };
+}
+
 /** Runs `f` and records its seconds under `name` in `times`. */
 async function timed(times, name, f) {
   const t0 = performance.now();
@@ -264,8 +297,9 @@ async function solve(session, { config, device, ex, times }) {
     await timed(times, 'features', () => session.addSemantic(ex));
   }
   const where = { gpu: 'WebGPU', cpu: 'the CPU', auto: 'the fastest device' }[device];
-  progress(`searching rotations and refining the best on ${where}`, 0.3);
-  const summary = JSON.parse(await timed(times, 'estimate', () => session.estimate(config, device)));
+  progress(`searching rotations on ${where}`, 0.3);
+  const report = stageProgress(where);
+  const summary = JSON.parse(await timed(times, 'estimate', () => session.estimate(config, device, report)));
   progress('drawing', 0.97);
   const loss = session.lossSize();
   const refSize = session.referenceSize();

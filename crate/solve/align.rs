@@ -306,11 +306,11 @@ mod tests {
             let (mut coarse, mut fine) = (Towards(truth), Towards(truth));
             pollster::block_on(crate::solve::search(
                 &cfg,
-                Some(&mut coarse),
-                &mut fine,
+                (Some(&mut coarse), &mut fine),
                 start,
                 &[],
                 aligner.as_ref(),
+                &mut |_| {},
             ))
             .expect("search")
         };

@@ -2,6 +2,7 @@
 
 use super::align::{Align, Aligner};
 use super::config::SearchConfig;
+use super::progress::Report;
 use super::refine::{refine, RefineConfig, Refined};
 use super::score::{CpuScorer, GpuGradientScorer, GpuScorer, HybridScorer, ScoreSetup};
 use super::search::{search, Scorer, SearchResult, DEPTH_FACTORS};
@@ -74,6 +75,14 @@ impl Scorer for AnyScorer<'_> {
             AnyScorer::Cpu(s) => s.losses(poses).await,
         }
     }
+
+    fn report_every(&self) -> usize {
+        match self {
+            AnyScorer::Gpu(s) => s.report_every(),
+            AnyScorer::Hybrid(s) => s.report_every(),
+            AnyScorer::Cpu(s) => s.report_every(),
+        }
+    }
 }
 
 /// The scorer `backend` scores a setup's losses with.
@@ -129,9 +138,9 @@ fn loss_target(pair: &Pair) -> LossTarget {
 pub async fn refine_rotation(
     backend: Backend<'_>,
     pair: &Pair,
-    cfg: &SearchConfig,
-    refine_cfg: &RefineConfig,
+    (cfg, refine_cfg): (&SearchConfig, &RefineConfig),
     start: &Pose,
+    report: Report<'_>,
 ) -> Result<Refined, Error> {
     let target = loss_target(pair);
     let setup = ScoreSetup {
@@ -140,7 +149,7 @@ pub async fn refine_rotation(
         target: &target,
         config: cfg,
     };
-    refine_in(backend, setup, start, refine_cfg).await
+    refine_in(backend, setup, start, refine_cfg, report).await
 }
 
 /// Refines `start` on `backend` against the setup's target.
@@ -149,13 +158,15 @@ pub async fn refine_in(
     setup: ScoreSetup<'_>,
     start: &Pose,
     refine_cfg: &RefineConfig,
+    report: Report<'_>,
 ) -> Result<Refined, Error> {
     match backend {
         Backend::Gpu(ctx) => {
-            refine(&mut GpuGradientScorer::new(ctx, setup)?, start, refine_cfg).await
+            let mut scorer = GpuGradientScorer::new(ctx, setup)?;
+            refine(&mut scorer, start, refine_cfg, report).await
         }
         Backend::Hybrid(_) | Backend::Cpu => {
-            refine(&mut CpuScorer::new(setup)?, start, refine_cfg).await
+            refine(&mut CpuScorer::new(setup)?, start, refine_cfg, report).await
         }
     }
 }
@@ -166,12 +177,23 @@ pub async fn estimate(
     pair: &Pair,
     cfg: &SearchConfig,
 ) -> Result<Estimate, Error> {
-    let search = estimate_rotation(backend, pair, cfg).await?;
+    estimate_reporting(backend, pair, cfg, &mut |_| {}).await
+}
+
+/// [`estimate`], telling `report` how far each stage has got (the web app's progress).
+pub async fn estimate_reporting(
+    backend: Backend<'_>,
+    pair: &Pair,
+    cfg: &SearchConfig,
+    report: Report<'_>,
+) -> Result<Estimate, Error> {
+    let search = estimate_rotation(backend, pair, cfg, &mut *report).await?;
     let t0 = now_s();
     let mut refined: Option<Refined> = None;
     if let Some(r) = &cfg.refine {
         for h in search.top.iter().take(cfg.refine_starts.max(1)) {
-            let candidate = refine_rotation(backend, pair, cfg, r, &h.pose()).await?;
+            let candidate =
+                refine_rotation(backend, pair, (cfg, r), &h.pose(), &mut *report).await?;
             if refined
                 .as_ref()
                 .is_none_or(|best| candidate.loss < best.loss)
@@ -192,6 +214,7 @@ pub async fn estimate_rotation(
     backend: Backend<'_>,
     pair: &Pair,
     cfg: &SearchConfig,
+    report: Report<'_>,
 ) -> Result<SearchResult, Error> {
     let target = loss_target(pair);
     let k = pair.loss_k();
@@ -245,11 +268,11 @@ pub async fn estimate_rotation(
     let aligner = align_mesh.and_then(|m| Aligner::new(align, m, k, &pair.query.crop2.mask));
     search(
         cfg,
-        coarse.as_mut(),
-        &mut fine,
+        (coarse.as_mut(), &mut fine),
         pair.translation,
         depths,
         aligner.as_ref(),
+        report,
     )
     .await
 }

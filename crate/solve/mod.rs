@@ -3,6 +3,7 @@
 pub mod align;
 pub mod config;
 pub mod estimate;
+pub mod progress;
 pub mod refine;
 pub mod score;
 pub mod search;

@@ -2,6 +2,7 @@
 //! quaternion (w, x, y, z), renormalised after every step, with ReduceLROnPlateau; optionally the translation
 //! too. Returns the lowest-loss pose seen, so it is never worse than its start.
 
+use super::progress::{Progress, Report};
 use crate::cpu::raster_backward::PoseGradient;
 use crate::geometry::Pose;
 use crate::Error;
@@ -203,11 +204,12 @@ pub struct Refined {
     pub history: Vec<RefineStep>,
 }
 
-/// Refines `start` by Adam on the loss of `scorer`.
+/// Refines `start` by Adam on the loss of `scorer`; `report` hears of every evaluation.
 pub async fn refine<S: GradientScorer>(
     scorer: &mut S,
     start: &Pose,
     cfg: &RefineConfig,
+    report: Report<'_>,
 ) -> Result<Refined, Error> {
     let mut q = quaternion_of(&start.r);
     let mut t = start.t.to_array();
@@ -222,6 +224,11 @@ pub async fn refine<S: GradientScorer>(
             t: DVec3::from(t),
         };
         let (loss, grad) = scorer.loss_and_gradient(&pose).await?;
+        report(Progress::Refined {
+            step: i + 1,
+            steps: cfg.evaluations,
+            loss,
+        });
         if best.is_none_or(|(b, _)| loss < b) {
             best = Some((loss, pose));
         }

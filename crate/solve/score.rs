@@ -195,10 +195,14 @@ impl<'a> GpuScorer<'a> {
 impl Scorer for GpuScorer<'_> {
     async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, Error> {
         let mut out = Vec::with_capacity(poses.len());
-        for chunk in poses.chunks(self.0.targets.layout.capacity as usize) {
+        for chunk in poses.chunks(self.report_every()) {
             out.extend(self.batch(chunk).await?);
         }
         Ok(out)
+    }
+
+    fn report_every(&self) -> usize {
+        self.0.targets.layout.capacity as usize
     }
 }
 

@@ -3,6 +3,7 @@
 
 use super::align::Aligner;
 use super::config::{Sampler, SearchConfig};
+use super::progress::{Progress, Report, REPORT_EVERY};
 use crate::clock::now_s;
 use crate::geometry::rotation::geodesic_deg;
 use crate::geometry::sampler::{neighbourhood, paper_candidates, uniform_grid};
@@ -16,6 +17,12 @@ use serde::Serialize;
 pub trait Scorer {
     /// Losses of `poses`, in order.
     async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, Error>;
+
+    /// Poses scored between two progress reports: as many as the scorer takes at once without losing
+    /// speed.
+    fn report_every(&self) -> usize {
+        REPORT_EVERY
+    }
 }
 
 /// A pose and its loss.
@@ -87,14 +94,24 @@ fn sorted(poses: Vec<Pose>, losses: Vec<f32>) -> Vec<Hypothesis> {
     h
 }
 
+/// Scores a stage's poses, reporting after each share, and ranks them.
 async fn timed<S: Scorer>(
     scorer: &mut S,
-    stage: &str,
+    stage: &'static str,
     poses: Vec<Pose>,
     stages: &mut Vec<StageTime>,
+    report: Report<'_>,
 ) -> Result<Vec<Hypothesis>, Error> {
     let t0 = now_s();
-    let losses = scorer.losses(&poses).await?;
+    let mut losses = Vec::with_capacity(poses.len());
+    for share in poses.chunks(scorer.report_every().max(1)) {
+        losses.extend(scorer.losses(share).await?);
+        report(Progress::Scored {
+            stage,
+            done: losses.len(),
+            total: poses.len(),
+        });
+    }
     stages.push(StageTime {
         stage: stage.into(),
         candidates: poses.len(),
@@ -144,14 +161,15 @@ fn at(rotations: impl IntoIterator<Item = DMat3>, t: DVec3) -> Vec<Pose> {
 /// (the product protocol, whose `t` is only an estimate), the best hypotheses are also scored with their
 /// translation scaled by each factor, which moves the object along its viewing ray (nearer or farther,
 /// the same pixel), and the local stage keeps each seed's best translation. With an `align`er every
-/// candidate is first placed where its silhouette fits the query mask.
+/// candidate is first placed where its silhouette fits the query mask. `report` hears of every share of
+/// candidates scored.
 pub async fn search<C: Scorer, F: Scorer>(
     cfg: &SearchConfig,
-    coarse: Option<&mut C>,
-    fine: &mut F,
+    (coarse, fine): (Option<&mut C>, &mut F),
     t: DVec3,
     depths: &[f64],
     align: Option<&Aligner<'_>>,
+    report: Report<'_>,
 ) -> Result<SearchResult, Error> {
     let mut stages = Vec::new();
     let mut all = at(candidates(&cfg.sampler), t);
@@ -173,7 +191,7 @@ pub async fn search<C: Scorer, F: Scorer>(
         all = place(all, &mut stages);
     }
     let mut pool: Vec<Pose> = match (cfg.coarse, coarse) {
-        (Some(c), Some(scorer)) => timed(scorer, "coarse", all, &mut stages)
+        (Some(c), Some(scorer)) => timed(scorer, "coarse", all, &mut stages, &mut *report)
             .await?
             .into_iter()
             .take(c.keep)
@@ -188,7 +206,7 @@ pub async fn search<C: Scorer, F: Scorer>(
         let fixed = at(pool.iter().map(|p| p.r), t);
         pool.extend(fixed);
     }
-    let mut ranked = timed(fine, "full", pool, &mut stages).await?;
+    let mut ranked = timed(fine, "full", pool, &mut stages, &mut *report).await?;
     if !depths.is_empty() {
         let seeds = cfg.local.map_or(DEPTH_SEEDS, |l| l.seeds.max(DEPTH_SEEDS));
         let scaled: Vec<Pose> = ranked
@@ -203,7 +221,7 @@ pub async fn search<C: Scorer, F: Scorer>(
             .collect();
         merge(
             &mut ranked,
-            timed(fine, "depth", scaled, &mut stages).await?,
+            timed(fine, "depth", scaled, &mut stages, &mut *report).await?,
         );
     }
     if let Some(local) = cfg.local {
@@ -220,7 +238,7 @@ pub async fn search<C: Scorer, F: Scorer>(
             .collect();
         merge(
             &mut ranked,
-            timed(fine, "local", around, &mut stages).await?,
+            timed(fine, "local", around, &mut stages, report).await?,
         );
     }
     let top = distinct_modes(&ranked, cfg.top_k.max(1));
@@ -278,11 +296,11 @@ mod tests {
             let (mut coarse, mut fine) = (Towards(truth), Towards(truth));
             pollster::block_on(search(
                 &cfg,
-                Some(&mut coarse),
-                &mut fine,
+                (Some(&mut coarse), &mut fine),
                 start,
                 depths,
                 None,
+                &mut |_| {},
             ))
             .expect("search")
         };

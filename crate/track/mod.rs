@@ -563,7 +563,7 @@ impl Tracker {
             (pose, loss) = self.probe(&mut probing, &pose, loss, scale).await?;
         }
         let refined = if self.options.evaluations > 0 {
-            refine_in(backend, setup, &pose, &self.refine_config()).await?
+            refine_in(backend, setup, &pose, &self.refine_config(), &mut |_| {}).await?
         } else {
             Refined {
                 pose,

@@ -25,12 +25,17 @@
 //   model is not fetched, not even by a run; turned on, the model's download shows bytes of total and a run
 //   uses it; then, the server stopped and the context offline, a second visit starts from the service
 //   worker's cache and runs with semantic maps; a new build (another pkg/version.js) replaces the cached one.
+// - repro: reproduction: the tab's bundle of a run is reproduced by the native CLI, the CLI's bundle (from its
+//   link, after the page shows the host and size) by the tab, the run's link reruns it to the identical
+//   result, an edited bundle does not reproduce, and malformed bundles and links are refused;
+// - cancel: a run reports progress inside its stages (candidates scored of the total, refinement steps
+//   with their loss), a Cancel stops it within CANCEL_MS, and the next run gives the right rotation;
 // - live: the live mode on a fake camera playing a sequence that `refpose sequence` renders from the BOP
 //   model of the sample's object along a path through real frames' GT poses (needs ../shared; skipped
 //   with the reason otherwise): a frozen frame is estimated from a typed box, then tracked; the tracked
 //   rotation is within MAX_TRACK_ERROR_DEG of the path's on MIN_TRACKED of the frames that show the object
 //   whole, the frame rate is reported, and the stretch out of the picture is reported lost and recovered.
-// Usage: node tests/e2e/app.mjs [load|auto|kernels|nogpu|upload|boxes|phone|live|all]   (screenshots in out/e2e/)
+// Usage: node tests/e2e/app.mjs [load|auto|kernels|nogpu|upload|boxes|phone|live|repro|cancel|all]   (screenshots in out/e2e/)
 import { chromium } from 'playwright-core';
 import { mkdir, readFile, stat, writeFile } from 'node:fs/promises';
 import { join } from 'node:path';
@@ -66,6 +71,8 @@ const USABLE_MS = 3000;
 // The longest the page's own thread may be busy at once while it loads (the wasm compiles in the worker).
 const MAX_TASK_MS = 500;
 const mb = (n) => (n / 1e6).toFixed(1);
+// How soon a Cancel must have stopped the run and left the page ready (issue 17: a fraction of a second).
+const CANCEL_MS = 500;
 
 // The issue's bounds: the tracked rotation within 15 deg of the path's on 80% of the frames that show the
 // object whole.
@@ -391,6 +398,7 @@ try {
   if (which === 'phone' || which === 'all') await phone(base);
   if (which === 'live' || which === 'all') await liveMode(base);
   if (which === 'repro' || which === 'all') await reproMode();
+  if (which === 'cancel' || which === 'all') await cancelMode(base);
 } finally {
   server.close();
 }
@@ -908,5 +916,49 @@ async function reproMode() {
   } finally {
     await browser.close();
     server.close();
+  }
+}
+
+// ---- Progress and cancel ------------------------------------------------------------------------------
+
+async function cancelMode(base) {
+  const browser = await chromium.launch({ executablePath: CHROMIUM, args: [...FLAGS, '--enable-unsafe-webgpu'] });
+  try {
+    const page = await browser.newPage();
+    const problems = [];
+    page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
+    // Every stage text the page shows, as it shows them.
+    await page.addInitScript(() => {
+      window.__stages = [];
+      addEventListener('DOMContentLoaded', () => {
+        const el = document.getElementById('stage');
+        new MutationObserver(() => window.__stages.push(el.textContent)).observe(el, { childList: true, characterData: true, subtree: true });
+      });
+    });
+    await page.goto(`${base}/`);
+    await page.waitForFunction(() => !document.getElementById('run').disabled, null, { timeout: 120_000 });
+    await page.waitForFunction(() => ['ok', 'error'].includes(document.getElementById('q-seg').dataset.state), null, { timeout: 60_000 });
+    await page.locator('#run').click();
+    await page.waitForFunction(() => / of \d+ scored/.test(document.getElementById('stage').textContent), null, { timeout: 120_000 });
+    const during = await page.locator('#stage').textContent();
+    await page.locator('#cancel').click();
+    await page.locator('#cancelled').waitFor({ state: 'visible', timeout: 5_000 });
+    const ms = Number(await page.locator('#cancelled').getAttribute('data-ms'));
+    check(ms < CANCEL_MS && await page.locator('#progress').isHidden() && !(await page.locator('#run').isDisabled()),
+      `[cancel] Cancel during "${during}" stops the run in ${ms.toFixed(0)} ms < ${CANCEL_MS} and the page is ready`);
+    // The fresh worker finds the masks again; the next run goes to the end.
+    for (const p of ['ref', 'q']) check((await maskDone(page, p)).state === 'ok', `[cancel] the ${p === 'ref' ? 'reference' : 'query'} mask is found again`);
+    await page.evaluate(() => { window.__stages = []; });
+    await page.locator('#run').click();
+    await page.locator('#result').waitFor({ state: 'visible', timeout: 300_000 });
+    const error = Number(await page.locator('#result').getAttribute('data-error-deg'));
+    check(error < MAX_BOX_ERROR_DEG, `[cancel] the run after the cancel: error ${error.toFixed(2)} deg < ${MAX_BOX_ERROR_DEG}`);
+    const stages = await page.evaluate(() => window.__stages);
+    const coarse = stages.filter((s) => /coarse stage at reduced size: \d+ of 2000 scored/.test(s));
+    const refining = stages.filter((s) => /refining the best by gradient steps: \d+ of at most \d+, loss \d/.test(s));
+    check(coarse.length >= 3 && refining.length >= 3, `[cancel] progress inside the stages: ${coarse.length} reports of the coarse stage ("${coarse[0]}"), ${refining.length} of the refinement ("${refining.at(-1)}")`);
+    check(problems.length === 0, `[cancel] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
+  } finally {
+    await browser.close();
   }
 }

@@ -448,7 +448,59 @@ pub(crate) fn all() -> Vec<(&'static str, Vec<(&'static str, Case)>)> {
                 ("binary", one("model", ply_binary())),
             ],
         ),
+        (
+            "link",
+            vec![
+                ("sample", link(sample_link())),
+                ("bundle", link(bundle_link())),
+            ],
+        ),
     ]
+}
+
+/// A sample link with boxes, a full configuration and a stated result.
+fn sample_link() -> refpose::link::LinkState {
+    use refpose::link::{LinkDevice, LinkInputs, LinkState, SampleMasks};
+    LinkState {
+        device: LinkDevice::Auto,
+        inputs: LinkInputs::Sample {
+            config: serde_json::to_value(refpose::solve::SearchConfig::fast()).expect("json"),
+            semantic: true,
+            masks: SampleMasks::Boxes {
+                reference: [240, 180, 90, 110],
+                query: [300, 200, 80, 100],
+            },
+        },
+        expect: Some(refpose::bundle::Expected {
+            relative_rotation: [[1.0, 0.0, 0.0], [0.0, 0.6, -0.8], [0.0, 0.8, 0.6]],
+            loss: 0.176_485,
+            backend: "cpu on wasm32".into(),
+        }),
+    }
+}
+
+/// A link to a bundle on the page's own server.
+fn bundle_link() -> refpose::link::LinkState {
+    use refpose::link::{LinkDevice, LinkInputs, LinkState};
+    LinkState {
+        device: LinkDevice::Cpu,
+        inputs: LinkInputs::Bundle {
+            url: "http://127.0.0.1:8080/bundles/run.refpose.zip".into(),
+            bytes: 331_420,
+        },
+        expect: None,
+    }
+}
+
+/// A link's two parts: its hash and its state's JSON.
+fn link(state: refpose::link::LinkState) -> Case {
+    Case::new(vec![
+        (
+            "hash",
+            state.encode().expect("the seed's link").into_bytes(),
+        ),
+        ("state.json", serde_json::to_vec(&state).expect("json")),
+    ])
 }
 
 /// Rewrites the committed corpus from [`all`].

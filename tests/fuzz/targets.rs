@@ -237,7 +237,22 @@ fn bundle(case: &Case) -> Outcome {
     done(refpose::bundle::Bundle::from_zip(bytes, "fuzz.zip")?.pair())
 }
 
-pub(crate) const ALL: [Target; 15] = [
+/// A link's hash (`hash`) and a state's JSON (`state.json`) read as the page reads them; a state that
+/// reads must write a link that reads back to it.
+fn link(case: &Case) -> Outcome {
+    use refpose::link::LinkState;
+    const ORIGIN: &str = "http://127.0.0.1:8080";
+    let hash = String::from_utf8_lossy(case.bytes("hash"));
+    let from_hash = LinkState::decode(&hash, ORIGIN);
+    let from_json = LinkState::from_json(case.bytes("state.json"), ORIGIN);
+    for state in [&from_hash, &from_json].into_iter().flatten() {
+        let again = LinkState::decode(&state.encode()?, ORIGIN)?;
+        assert_eq!(&again, state, "a link state does not survive its own link");
+    }
+    all(vec![done(from_hash), done(from_json)])
+}
+
+pub(crate) const ALL: [Target; 16] = [
     Target {
         name: "decode_rgb",
         run: decode_rgb,
@@ -297,5 +312,9 @@ pub(crate) const ALL: [Target; 15] = [
     Target {
         name: "model",
         run: model,
+    },
+    Target {
+        name: "link",
+        run: link,
     },
 ];

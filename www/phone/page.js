@@ -297,6 +297,15 @@ async function phonePair() {
   };
 }
 
+/** The worker was replaced (a run was cancelled): the capture it held is gone. */
+export function onWorkerReset() {
+  if (!phone.opened) return;
+  phone.opened = null;
+  phone.frames = new Map();
+  $('phone-loaded').hidden = true;
+  status(`The cancelled run closed the phone capture: open it again to use its frames.`, 'error');
+}
+
 /** Wires the phone inputs; `choose(loader)` loads a pair into the editors (app.js's choosePair). */
 export function setupPhone({ worker, choose, busy }) {
   phone.worker = worker;

@@ -18,6 +18,12 @@ export function ask(op, args = {}) {
   return new Promise((ok, fail) => pending.set(id, { ok, fail }));
 }
 
+/** The worker was replaced (a run was cancelled): its questions will not be answered. */
+export function onWorkerReset() {
+  for (const p of pending.values()) p.fail(new Error('the run was cancelled'));
+  pending.clear();
+}
+
 /** The worker's answer to `ask`. */
 export function onAnswer(m) {
   const p = pending.get(m.id);
