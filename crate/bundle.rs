@@ -8,12 +8,12 @@ use crate::capture::{decode, depth, CaptureError, Frame};
 use crate::geometry::rotation::rows;
 use crate::geometry::{geodesic_deg, Intrinsics, Pose};
 use crate::mesh::MeshOptions;
+use crate::pack::{self, PngColour, ZipEntry};
 use crate::protocol::{Pair, Placement};
 use crate::solve::estimate::Estimate;
 use crate::solve::SearchConfig;
 use glam::DMat3;
 use serde::{Deserialize, Serialize};
-use std::io::{Cursor, Write};
 
 /// The bundle format this build writes and reads.
 pub const FORMAT: u32 = 1;
@@ -153,19 +153,20 @@ pub struct Bundle {
     pub query: Frame,
 }
 
-fn png(img: image::DynamicImage) -> Result<Vec<u8>, CaptureError> {
-    let mut out = Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png)
-        .map_err(|e| CaptureError::Invalid(format!("cannot encode a bundle picture: {e}")))?;
-    Ok(out.into_inner())
+fn bad_picture(e: String) -> CaptureError {
+    CaptureError::Invalid(format!("cannot encode a bundle picture: {e}"))
+}
+
+fn rgb_png(img: &image::RgbImage) -> Result<Vec<u8>, CaptureError> {
+    pack::png(img.width(), img.height(), PngColour::Rgb, img.as_raw()).map_err(bad_picture)
 }
 
 fn mask_png(frame: &Frame) -> Result<Vec<u8>, CaptureError> {
     let m = &frame.mask;
-    let grey = image::GrayImage::from_fn(m.width, m.height, |x, y| {
-        image::Luma([255 * u8::from(m.get(x, y))])
-    });
-    png(grey.into())
+    let grey: Vec<u8> = (0..m.height)
+        .flat_map(|y| (0..m.width).map(move |x| 255 * u8::from(m.get(x, y))))
+        .collect();
+    pack::png(m.width, m.height, PngColour::Grey, &grey).map_err(bad_picture)
 }
 
 /// A result as a link or a bundle states it, to check a rerun against.
@@ -276,31 +277,29 @@ impl Bundle {
         }
     }
 
-    /// The bundle as a ZIP.
+    /// The bundle as a ZIP (the pictures stored, as PNG compresses them already).
     pub fn to_zip(&self) -> Result<Vec<u8>, CaptureError> {
-        let mut entries: Vec<(String, Vec<u8>)> = vec![(
-            MANIFEST.into(),
-            serde_json::to_vec_pretty(&self.manifest)
-                .map_err(|e| CaptureError::Invalid(format!("cannot write the manifest: {e}")))?,
-        )];
+        let manifest = serde_json::to_vec_pretty(&self.manifest)
+            .map_err(|e| CaptureError::Invalid(format!("cannot write the manifest: {e}")))?;
+        let mut files: Vec<(String, Vec<u8>, bool)> = vec![(MANIFEST.into(), manifest, true)];
         for (name, f) in [("reference", &self.reference), ("query", &self.query)] {
-            entries.push((format!("{name}_rgb.png"), png(f.rgb.clone().into())?));
-            entries.push((format!("{name}_mask.png"), mask_png(f)?));
+            files.push((format!("{name}_rgb.png"), rgb_png(&f.rgb)?, false));
+            files.push((format!("{name}_mask.png"), mask_png(f)?, false));
             if let Some(d) = &f.depth {
                 let raw = d.data.iter().flat_map(|z| z.to_le_bytes()).collect();
-                entries.push((format!("{name}_depth.f32"), raw));
+                files.push((format!("{name}_depth.f32"), raw, true));
             }
         }
-        let mut w = zip::ZipWriter::new(Cursor::new(Vec::new()));
-        let opts = zip::write::SimpleFileOptions::default()
-            .compression_method(zip::CompressionMethod::Deflated);
-        let bad = |e: String| CaptureError::Invalid(format!("cannot write the bundle: {e}"));
-        for (name, data) in &entries {
-            w.start_file(name.as_str(), opts)
-                .map_err(|e| bad(e.to_string()))?;
-            w.write_all(data).map_err(|e| bad(e.to_string()))?;
-        }
-        Ok(w.finish().map_err(|e| bad(e.to_string()))?.into_inner())
+        let entries: Vec<ZipEntry> = files
+            .iter()
+            .map(|(name, data, deflate)| ZipEntry {
+                name,
+                data,
+                deflate: *deflate,
+            })
+            .collect();
+        pack::zip(&entries)
+            .map_err(|e| CaptureError::Invalid(format!("cannot write the bundle: {e}")))
     }
 
     /// Reads a bundle, every entry checked against the manifest.
@@ -311,12 +310,18 @@ impl Bundle {
                 "{name} is not a refpose bundle (no readable {MANIFEST}: {e})"
             ))
         })?;
-        let value: serde_json::Value =
-            serde_json::from_slice(&text).map_err(|e| CaptureError::Json {
+        // The format first, alone, so that another format's manifest is refused for what it is.
+        #[derive(Deserialize)]
+        struct Format {
+            format: Option<serde_json::Value>,
+        }
+        let format = serde_json::from_slice::<Format>(&text)
+            .map_err(|e| CaptureError::Json {
                 path: format!("{name}: {MANIFEST}"),
                 what: format!("not JSON ({e})"),
-            })?;
-        let format = value.get("format").and_then(|f| f.as_u64());
+            })?
+            .format
+            .and_then(|f| f.as_u64());
         if format != Some(u64::from(FORMAT)) {
             let written = format.map_or("no format number".to_string(), |f| format!("format {f}"));
             return Err(CaptureError::Invalid(format!(
@@ -324,7 +329,7 @@ impl Bundle {
                 env!("CARGO_PKG_VERSION")
             )));
         }
-        let manifest: Manifest = serde_json::from_value(value).map_err(|e| CaptureError::Json {
+        let manifest: Manifest = serde_json::from_slice(&text).map_err(|e| CaptureError::Json {
             path: format!("{name}: {MANIFEST}"),
             what: format!("not a bundle manifest ({e})"),
         })?;

@@ -15,6 +15,7 @@ pub mod geometry;
 pub mod gpu;
 pub mod link;
 pub mod mesh;
+pub mod pack;
 mod parallel;
 pub mod picture;
 pub mod protocol;
@@ -33,3 +34,5 @@ pub mod web;
 pub mod web_phone;
 #[cfg(target_arch = "wasm32")]
 pub mod web_repro;
+#[cfg(target_arch = "wasm32")]
+pub mod web_result;

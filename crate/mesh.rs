@@ -93,6 +93,14 @@ fn quantile(values: &mut [f64], q: f64) -> f64 {
 const MIN_EDGE_THRESHOLD: f64 = 1e-4;
 
 impl Mesh {
+    /// The largest distance of a vertex from the mesh frame's origin (metres).
+    pub fn radius(&self) -> f64 {
+        self.positions
+            .iter()
+            .map(|p| glam::DVec3::from(p.map(f64::from)).length())
+            .fold(0.0, f64::max)
+    }
+
     /// Builds the mesh of a crop that carries depth (crop 1 of the reference), in its camera frame.
     pub fn build(crop: &Crop, opts: &MeshOptions) -> Result<Self, MeshError> {
         let depth = crop.depth.as_ref().ok_or(MeshError::NoDepth)?;

@@ -18,6 +18,7 @@ use crate::solve::estimate::{estimate_reporting, Backend};
 use crate::solve::progress::Progress;
 use crate::solve::summary::Summary;
 use crate::solve::SearchConfig;
+use crate::web_result::{axes, rgba_render};
 use glam::{DMat3, DVec3};
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -541,18 +542,18 @@ impl Session {
     /// `translation`: 3, metres), at the loss size, by the CPU rasterizer.
     pub fn render(&self, rotation: &[f64], translation: &[f64]) -> Result<Vec<u8>, JsValue> {
         let pose = pose_of(rotation, translation)?;
-        let img = crate::cpu::raster::render_at(
+        let culling = crate::render::Culling::Paper;
+        Ok(rgba_render(
             &self.pair.mesh,
             &self.pair.loss_k(),
             &pose,
-            crate::render::Culling::Paper,
-        );
-        Ok(img.rgb.iter().flat_map(|p| p.map(byte)).collect())
+            culling,
+        ))
     }
 }
 
 /// A mesh pose from the page: 9 rotation numbers (row-major) and 3 translation numbers (metres).
-fn pose_of(rotation: &[f64], translation: &[f64]) -> Result<Pose, JsValue> {
+pub(crate) fn pose_of(rotation: &[f64], translation: &[f64]) -> Result<Pose, JsValue> {
     let (Ok(r), Ok(t)) = (
         <[f64; 9]>::try_from(rotation),
         <[f64; 3]>::try_from(translation),
@@ -645,11 +646,7 @@ impl Tracker {
         let (rgb, k) = video_frame(rgba, width, height, k)?;
         let step = finished(self.0.step(Backend::Cpu, rgb, &k))?.map_err(js_error)?;
         let pose = self.0.pose();
-        let length = 0.8 * self.0.radius();
-        let axes: Vec<[f64; 2]> = [DVec3::ZERO, DVec3::X, DVec3::Y, DVec3::Z]
-            .iter()
-            .map(|a| k.project(pose.apply(*a * length)).to_array())
-            .collect();
+        let axes = axes(&k, &pose, 0.8 * self.0.radius());
         let out = serde_json::json!({
             "state": step.state, "loss": step.loss, "reference_loss": step.reference_loss,
             "inside": step.inside, "seconds": step.seconds, "evaluations": step.evaluations,
@@ -663,12 +660,7 @@ impl Tracker {
     /// `k` (fx, fy, cx, cy), by the CPU rasterizer.
     pub fn overlay(&self, width: u32, height: u32, k: &[f64]) -> Result<Vec<u8>, JsValue> {
         let k = crate::capture::upload::intrinsics(k4(k)?, width, height).map_err(js_error)?;
-        let img = crate::cpu::raster::render_at(
-            self.0.mesh(),
-            &k,
-            &self.0.pose(),
-            crate::render::Culling::Paper,
-        );
-        Ok(img.rgb.iter().flat_map(|p| p.map(byte)).collect())
+        let culling = crate::render::Culling::Paper;
+        Ok(rgba_render(self.0.mesh(), &k, &self.0.pose(), culling))
     }
 }

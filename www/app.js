@@ -4,7 +4,9 @@
 // own module (phone/page.js), which hands its pairs to choosePair like the other inputs.
 import { onPhoneMessage, onWorkerReset as phoneReset, setupPhone } from './phone/page.js';
 import { onEstimate, onTracked, setupLive } from './live/page.js';
-import { onAnswer, onWorkerReset as reproReset, openLink, setupRepro, showLinks, showReproduction } from './repro/page.js';
+import { askThrough, onAnswer, onWorkerReset as askReset } from './ask.js';
+import { openLink, setupRepro, showLinks, showReproduction } from './repro/page.js';
+import { setupDrawn, showDrawn } from './result/drawn.js';
 
 const $ = (id) => document.getElementById(id);
 const SAMPLE = { dir: 'sample/test/000002', obj: 5, reference: 1107, query: 79 };
@@ -576,7 +578,7 @@ function cancel() {
   state.wasmReady = false;
   startWorker();
   phoneReset();
-  reproReset();
+  askReset();
   onEstimate(false);
   setBusy(false);
   if (state.pair) for (const w of WHICH) requestMask(w);
@@ -655,6 +657,7 @@ function onMessage(e) {
   } else if (m.type === 'result') {
     setBusy(false);
     showResult(m);
+    showDrawn(m);
     showLinks(m);
     showReproduction(m);
     onEstimate(m.tracker);
@@ -836,7 +839,9 @@ async function main() {
   // (repro/page.js) reruns a run and checks its result.
   if (params.get('config')) setConfig(params.get('config'));
   if (['auto', 'gpu', 'cpu'].includes(params.get('device'))) $('device').value = params.get('device');
-  setupRepro({ worker: state.worker, busy: () => state.busy, start, openSample, device });
+  askThrough(state.worker);
+  setupRepro({ busy: () => state.busy, start, openSample, device });
+  setupDrawn();
   const linked = await openLink();
   if (!linked) await choosePair(loadSample);
   // The feature model is downloaded only for semantic maps: once the sample's masks are found if they are

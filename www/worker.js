@@ -13,7 +13,10 @@
 //     `expect` must be the bundle's record;
 //   {type: 'ask', id, op, args}: out {type: 'answer', id, value} or {type: 'answer', id, error}; ops:
 //     bundle -> the last run's reproduction bundle (bytes, transferred); bundle-link {url, device} -> the
-//     hash of a link to that bundle published at url; read-link {hash, origin} -> {state, host};
+//     hash of a link to that bundle published at url; read-link {hash, origin} -> {state, host}; draw
+//     {pose} -> the mesh at a mesh pose over the whole query ({width, height, rgba, axes}); orbit {yaw, pitch,
+//     size, pose} -> the mesh from an orbiting camera ({size, rgba, marks: the query camera's u, v, depth, the
+//     centre's u, v});
 //   {type: 'track', rgba, width, height, k}: one frame for the tracker made by the last run whose `live` was
 //     set (from its estimate); out: {type: 'tracked', step, overlay: {width, height, rgba}} (the mesh at the
 //     new pose at half the frame's size) or {type: 'tracked', error};
@@ -313,7 +316,21 @@ async function solve(session, { config, device, ex, times }) {
     pictures.refSem = picture(session, 'reference-semantic', refSize);
     pictures.qSem = picture(session, 'query-semantic', loss);
   }
+  // The drawn result: the whole query with the estimate over it, and every hypothesis's render.
+  const [width, height] = session.querySize();
+  pictures.full = { width, height, rgba: session.queryPicture() };
+  pictures.drawn = drawn(session, pose);
+  pictures.hypotheses = summary.top_k.map((h) => ({
+    width: loss[0], height: loss[1], rgba: session.render(Float64Array.from(h.mesh_pose.rows.flat()), Float64Array.from(h.mesh_pose.translation)),
+  }));
   return { summary, pictures, mesh };
+}
+
+/** The mesh at a mesh pose over the whole query picture, and the object's axes there. */
+function drawn(session, pose) {
+  const [r, t] = [Float64Array.from(pose.rows.flat()), Float64Array.from(pose.translation)];
+  const [width, height] = session.querySize();
+  return { width, height, rgba: session.queryOverlay(r, t), axes: Array.from(session.queryAxes(r, t)) };
 }
 
 /** The link state of a run ({device, inputs, expect}) as the hash that reruns it. */
@@ -405,6 +422,13 @@ function ask({ op, args }) {
     return linkOf(args.device, { kind: 'bundle', url: args.url, bytes }, lastSession);
   }
   if (op === 'read-link') return JSON.parse(readLink(args.hash, args.origin));
+  if (!lastSession && (op === 'draw' || op === 'orbit')) throw new Error('no estimate yet: run one first');
+  if (op === 'draw') return drawn(lastSession, args.pose);
+  if (op === 'orbit') {
+    const [r, t] = [Float64Array.from(args.pose.rows.flat()), Float64Array.from(args.pose.translation)];
+    const rgba = lastSession.orbit(args.yaw, args.pitch, args.size, r, t);
+    return { size: args.size, rgba, marks: Array.from(lastSession.orbitMarks(args.yaw, args.pitch, args.size, r, t)) };
+  }
   throw new Error(`unknown question ${op}`);
 }
 

@@ -39,6 +39,8 @@ pub struct Candidate {
     pub relative_rotation: Rotation,
     /// Its loss.
     pub loss: f32,
+    /// Its pose of the mesh, for renders.
+    pub mesh_pose: MeshPose,
 }
 
 /// A pose of the mesh (mesh frame -> query camera).
@@ -82,6 +84,8 @@ pub struct Summary {
     pub stages: Vec<StageTime>,
     /// Seconds of the refinement.
     pub refine_seconds: f64,
+    /// The loss of each refinement evaluation, in order (empty without refinement).
+    pub refine_losses: Vec<f32>,
 }
 
 impl Summary {
@@ -93,9 +97,10 @@ impl Summary {
         device: String,
         note: Option<String>,
     ) -> Self {
-        let candidate = |r: &glam::DMat3, loss: f32| Candidate {
-            relative_rotation: Rotation::of(&pair.relative_rotation(r)),
-            loss,
+        let candidate = |h: &crate::solve::Hypothesis| Candidate {
+            relative_rotation: Rotation::of(&pair.relative_rotation(&h.rotation)),
+            loss: h.loss,
+            mesh_pose: MeshPose::from(&h.pose()),
         };
         let best = &est.search.best;
         Self {
@@ -105,15 +110,15 @@ impl Summary {
             relative_rotation: Rotation::of(&pair.relative_rotation(&est.rotation())),
             loss: est.loss(),
             mesh_pose: MeshPose::from(&est.pose()),
-            init: candidate(&best.rotation, best.loss),
-            top_k: est
-                .search
-                .top
-                .iter()
-                .map(|h| candidate(&h.rotation, h.loss))
-                .collect(),
+            init: candidate(best),
+            top_k: est.search.top.iter().map(candidate).collect(),
             stages: est.search.stages.clone(),
             refine_seconds: est.refine_seconds,
+            refine_losses: est
+                .refined
+                .as_ref()
+                .map(|r| r.history.iter().map(|s| s.loss).collect())
+                .unwrap_or_default(),
         }
     }
 }

@@ -277,11 +277,7 @@ impl Tracker {
             ));
         }
         let mesh = pair.mesh_at_stride(options.stride)?;
-        let radius = mesh
-            .positions
-            .iter()
-            .map(|p| DVec3::from(p.map(f64::from)).length())
-            .fold(0.0, f64::max);
+        let radius = mesh.radius();
         Ok(Self {
             mesh,
             config: config.clone(),

@@ -28,14 +28,16 @@
 // - repro: reproduction: the tab's bundle of a run is reproduced by the native CLI, the CLI's bundle (from its
 //   link, after the page shows the host and size) by the tab, the run's link reruns it to the identical
 //   result, an edited bundle does not reproduce, and malformed bundles and links are refused;
-// - cancel: a run reports progress inside its stages (candidates scored of the total, refinement steps
-//   with their loss), a Cancel stops it within CANCEL_MS, and the next run gives the right rotation;
+// - result: a run reports progress inside its stages (candidates scored of the total, refinement steps
+//   with their loss), a Cancel stops it within CANCEL_MS, and the next run gives the right rotation, drawn:
+//   the estimate over the whole query with its axes, the loss curve, a thumbnail per hypothesis (a click
+//   draws it over the query) and the mesh turned by a drag;
 // - live: the live mode on a fake camera playing a sequence that `refpose sequence` renders from the BOP
 //   model of the sample's object along a path through real frames' GT poses (needs ../shared; skipped
 //   with the reason otherwise): a frozen frame is estimated from a typed box, then tracked; the tracked
 //   rotation is within MAX_TRACK_ERROR_DEG of the path's on MIN_TRACKED of the frames that show the object
 //   whole, the frame rate is reported, and the stretch out of the picture is reported lost and recovered.
-// Usage: node tests/e2e/app.mjs [load|auto|kernels|nogpu|upload|boxes|phone|live|repro|cancel|all]   (screenshots in out/e2e/)
+// Usage: node tests/e2e/app.mjs [load|auto|kernels|nogpu|upload|boxes|phone|live|repro|result|all]   (screenshots in out/e2e/)
 import { chromium } from 'playwright-core';
 import { mkdir, readFile, stat, writeFile } from 'node:fs/promises';
 import { join } from 'node:path';
@@ -398,7 +400,7 @@ try {
   if (which === 'phone' || which === 'all') await phone(base);
   if (which === 'live' || which === 'all') await liveMode(base);
   if (which === 'repro' || which === 'all') await reproMode();
-  if (which === 'cancel' || which === 'all') await cancelMode(base);
+  if (which === 'result' || which === 'all') await resultMode(base);
 } finally {
   server.close();
 }
@@ -919,9 +921,9 @@ async function reproMode() {
   }
 }
 
-// ---- Progress and cancel ------------------------------------------------------------------------------
+// ---- Progress, cancel and the result drawn -----------------------------------------------------------
 
-async function cancelMode(base) {
+async function resultMode(base) {
   const browser = await chromium.launch({ executablePath: CHROMIUM, args: [...FLAGS, '--enable-unsafe-webgpu'] });
   try {
     const page = await browser.newPage();
@@ -957,6 +959,31 @@ async function cancelMode(base) {
     const coarse = stages.filter((s) => /coarse stage at reduced size: \d+ of 2000 scored/.test(s));
     const refining = stages.filter((s) => /refining the best by gradient steps: \d+ of at most \d+, loss \d/.test(s));
     check(coarse.length >= 3 && refining.length >= 3, `[cancel] progress inside the stages: ${coarse.length} reports of the coarse stage ("${coarse[0]}"), ${refining.length} of the refinement ("${refining.at(-1)}")`);
+
+    // The result drawn.
+    const full = await page.locator('#c-full').evaluate((c) => ({ w: c.width, h: c.height, covered: Number(c.dataset.covered) }));
+    check(full.w === 640 && full.h === 480 && full.covered > 1000, `[result] the estimate over the whole 640x480 query: ${full.covered} pixels of mesh`);
+    const points = Number(await page.locator('#c-loss').getAttribute('data-points'));
+    check(points > 1, `[result] the refinement's loss curve has ${points} evaluations`);
+    const thumbs = await page.locator('#thumbs .thumb').count();
+    const listed = await page.locator('#topk li').count();
+    check(thumbs === listed && thumbs > 1, `[result] a thumbnail for each of the ${listed} hypotheses`);
+    await page.locator('#thumbs .thumb').nth(1).click();
+    await page.waitForFunction(() => document.getElementById('c-full').dataset.chosen === '1', null, { timeout: 30_000 });
+    check(/Hypothesis 2/.test(await page.locator('#full-caption').textContent()), '[result] a click on the second thumbnail draws it over the query');
+    await page.waitForFunction(() => document.getElementById('c-orbit').dataset.turn === '0,0', null, { timeout: 30_000 });
+    const orbit = page.locator('#c-orbit');
+    await orbit.scrollIntoViewIfNeeded();
+    const r = await orbit.boundingBox();
+    await page.mouse.move(r.x + r.width / 2, r.y + r.height / 2);
+    await page.mouse.down();
+    await page.mouse.move(r.x + r.width / 2 + 120, r.y + r.height / 2, { steps: 6 });
+    await page.mouse.up();
+    await page.waitForFunction(() => document.getElementById('c-orbit').dataset.turn === '60,0', null, { timeout: 30_000 });
+    const covered = Number(await orbit.getAttribute('data-covered'));
+    check(covered > 500, `[result] a drag turns the mesh 60 degrees (${covered} pixels of mesh in the orbit view)`);
+    await mkdir('out/e2e', { recursive: true });
+    await page.screenshot({ path: 'out/e2e/result.png', fullPage: true });
     check(problems.length === 0, `[cancel] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
   } finally {
     await browser.close();

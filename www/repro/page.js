@@ -4,34 +4,12 @@
 // the user has seen its host and size and agreed, only over https or from this page's origin, and never
 // past the size the link states. Everything a link or a bundle says reaches the page as text, never HTML.
 
+import { ask } from '../ask.js';
+
 const $ = (id) => document.getElementById(id);
 
-/** The app's hooks: {worker, busy(), start(message), openSample(state)}. */
+/** The app's hooks: {busy(), start(message), openSample(state), device()}. */
 let app = null;
-let asked = 0;
-const pending = new Map();
-
-/** Asks the worker a reproduction question (see worker.js, `ask`). */
-export function ask(op, args = {}) {
-  const id = ++asked;
-  app.worker.postMessage({ type: 'ask', id, op, args });
-  return new Promise((ok, fail) => pending.set(id, { ok, fail }));
-}
-
-/** The worker was replaced (a run was cancelled): its questions will not be answered. */
-export function onWorkerReset() {
-  for (const p of pending.values()) p.fail(new Error('the run was cancelled'));
-  pending.clear();
-}
-
-/** The worker's answer to `ask`. */
-export function onAnswer(m) {
-  const p = pending.get(m.id);
-  pending.delete(m.id);
-  if (!p) return;
-  if (m.error) p.fail(new Error(m.error));
-  else p.ok(m.value);
-}
 
 const mb = (n) => (n / 1e6).toFixed(n < 1e6 ? 3 : 1);
 
