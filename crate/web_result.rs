@@ -56,6 +56,27 @@ fn orbit_view(mesh: &Mesh, at: &Pose, (yaw, pitch): (f64, f64), size: u32) -> (P
     (pose, k)
 }
 
+/// A view of the mesh from an orbiting camera ([`Session::orbit`]).
+#[wasm_bindgen]
+pub struct OrbitView {
+    rgba: Vec<u8>,
+    marks: Vec<f64>,
+}
+
+#[wasm_bindgen]
+impl OrbitView {
+    /// Its RGBA (alpha = coverage).
+    pub fn rgba(&self) -> Vec<u8> {
+        self.rgba.clone()
+    }
+
+    /// Where the query camera is in it: its pixel and its depth (negative: behind the orbit camera),
+    /// then the mesh centre's pixel (5 numbers).
+    pub fn marks(&self) -> Vec<f64> {
+        self.marks.clone()
+    }
+}
+
 #[wasm_bindgen]
 impl Session {
     /// RGBA (alpha = coverage) of the mesh at a mesh pose (`rotation`: 9 numbers, row-major;
@@ -92,9 +113,9 @@ impl Session {
         vec![self.query.k.width, self.query.k.height]
     }
 
-    /// RGBA of a `size` x `size` view of the mesh from a camera orbiting it, turned by `yaw` and `pitch`
-    /// degrees from how the estimate at a mesh pose (`rotation`, `translation`) shows it; back faces are
-    /// drawn too, so the 2.5D mesh's open side shows from behind.
+    /// The mesh from a camera orbiting it: a `size` x `size` view turned by `yaw` and `pitch` degrees
+    /// from how the estimate at a mesh pose (`rotation`, `translation`) shows it, with the query camera
+    /// of that estimate marked.
     pub fn orbit(
         &self,
         yaw: f64,
@@ -102,35 +123,23 @@ impl Session {
         size: u32,
         rotation: &[f64],
         translation: &[f64],
-    ) -> Result<Vec<u8>, JsValue> {
+    ) -> Result<OrbitView, JsValue> {
         let at = pose_of(rotation, translation)?;
         if !(16..=1024).contains(&size) {
             return Err(js_error(format!(
                 "an orbit view is 16 to 1024 pixels wide, not {size}"
             )));
         }
-        let (pose, k) = orbit_view(&self.pair.mesh, &at, (yaw, pitch), size);
-        let culling = crate::render::Culling::None;
-        Ok(rgba_render(&self.pair.mesh, &k, &pose, culling))
-    }
-
-    /// Where the query camera of the estimate is in [`Session::orbit`]'s view: its pixel and its depth
-    /// (negative: behind the orbit camera), then the mesh centre's pixel (5 numbers).
-    #[wasm_bindgen(js_name = orbitMarks)]
-    pub fn orbit_marks(
-        &self,
-        yaw: f64,
-        pitch: f64,
-        size: u32,
-        rotation: &[f64],
-        translation: &[f64],
-    ) -> Result<Vec<f64>, JsValue> {
-        let at = pose_of(rotation, translation)?;
-        let (pose, k) = orbit_view(&self.pair.mesh, &at, (yaw, pitch), size);
+        let mesh = &self.pair.mesh;
+        let (pose, k) = orbit_view(mesh, &at, (yaw, pitch), size);
         // The query camera's centre in mesh coordinates, then in the orbit camera's.
         let camera = pose.apply(-(at.r.transpose() * at.t));
         let seen = k.project(camera);
         let centre = k.project(pose.t);
-        Ok(vec![seen.x, seen.y, camera.z, centre.x, centre.y])
+        Ok(OrbitView {
+            // Back faces are drawn too, so the 2.5D mesh's open side shows from behind.
+            rgba: rgba_render(mesh, &k, &pose, crate::render::Culling::None),
+            marks: vec![seen.x, seen.y, camera.z, centre.x, centre.y],
+        })
     }
 }

@@ -426,8 +426,12 @@ function ask({ op, args }) {
   if (op === 'draw') return drawn(lastSession, args.pose);
   if (op === 'orbit') {
     const [r, t] = [Float64Array.from(args.pose.rows.flat()), Float64Array.from(args.pose.translation)];
-    const rgba = lastSession.orbit(args.yaw, args.pitch, args.size, r, t);
-    return { size: args.size, rgba, marks: Array.from(lastSession.orbitMarks(args.yaw, args.pitch, args.size, r, t)) };
+    const view = lastSession.orbit(args.yaw, args.pitch, args.size, r, t);
+    try {
+      return { size: args.size, rgba: view.rgba(), marks: Array.from(view.marks()) };
+    } finally {
+      view.free();
+    }
   }
   throw new Error(`unknown question ${op}`);
 }

@@ -962,7 +962,9 @@ async function resultMode(base) {
 
     // The result drawn.
     const full = await page.locator('#c-full').evaluate((c) => ({ w: c.width, h: c.height, covered: Number(c.dataset.covered) }));
-    check(full.w === 640 && full.h === 480 && full.covered > 1000, `[result] the estimate over the whole 640x480 query: ${full.covered} pixels of mesh`);
+    const query = await page.locator('#ed-query canvas.base').evaluate((c) => ({ w: c.width, h: c.height }));
+    check(full.w === query.w && full.h === query.h && full.covered > 1000,
+      `[result] the estimate over the whole ${query.w}x${query.h} query: ${full.covered} pixels of mesh`);
     const points = Number(await page.locator('#c-loss').getAttribute('data-points'));
     check(points > 1, `[result] the refinement's loss curve has ${points} evaluations`);
     const thumbs = await page.locator('#thumbs .thumb').count();

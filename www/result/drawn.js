@@ -52,7 +52,8 @@ function drawLoss(losses) {
   const c = $('c-loss');
   const ctx = c.getContext('2d');
   const [w, h, pad] = [c.width, c.height, 24];
-  ctx.clearRect(0, 0, w, h);
+  ctx.fillStyle = '#fff';
+  ctx.fillRect(0, 0, w, h);
   const [lo, hi] = [Math.min(...losses), Math.max(...losses)];
   const x = (i) => pad + ((w - 2 * pad) * i) / Math.max(1, losses.length - 1);
   const y = (v) => h - pad - ((h - 2 * pad) * (v - lo)) / Math.max(1e-9, hi - lo);
