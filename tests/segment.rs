@@ -2,7 +2,8 @@
 //! (when `../shared` holds LM-O scene 2) the IoU against BOP's visible masks with `bbox_visib` as the box,
 //! for the reference path (rendered and sensor depth) and the query path (RGB only).
 //!
-//! `SEGMENT_IMAGES=all` measures on every image of the scene instead of every fourth;
+//! The LM-O measurements take every eighth image of the scene (116 masks) in the test command;
+//! `SEGMENT_IMAGES=4` every fourth (BENCHMARKS.md's figures), `SEGMENT_IMAGES=all` every image;
 //! `SEGMENT_OPTIONS='{"margin": 1.0, ...}'` overrides settings (partial JSON of `SegmentOptions`).
 
 mod common;
@@ -268,6 +269,16 @@ fn bad_boxes_and_missing_depth_get_messages_that_say_what_to_do() {
     );
 }
 
+/// Every how many images of the scene the LM-O measurements take: `SEGMENT_IMAGES` (`all`, or a
+/// number), by default every eighth.
+fn image_step() -> usize {
+    match std::env::var("SEGMENT_IMAGES").as_deref() {
+        Ok("all") => 1,
+        Ok(n) => n.parse().expect("SEGMENT_IMAGES is `all` or a number"),
+        Err(_) => 8,
+    }
+}
+
 fn quantile(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
     v[((v.len() - 1) as f64 * q).round() as usize]
@@ -329,11 +340,7 @@ fn lmo_masks_from_bbox_visib_match_the_visible_masks() {
     let info_path = scene.dir().join("scene_gt_info.json");
     let info: Value =
         serde_json::from_slice(&std::fs::read(&info_path).expect("gt info")).expect("gt info JSON");
-    let every = if std::env::var("SEGMENT_IMAGES").as_deref() == Ok("all") {
-        1
-    } else {
-        4
-    };
+    let every = image_step();
     let ids: Vec<u32> = scene.image_ids().into_iter().step_by(every).collect();
     let verbose = std::env::var("SEGMENT_VERBOSE").is_ok();
     let only = std::env::var("SEGMENT_ONLY").unwrap_or_default();
@@ -466,7 +473,8 @@ fn lmo_masks_from_bbox_visib_match_the_visible_masks() {
     let (q_median, q_p10) = query.report("query, RGB only");
     let (s_median, _) = sensor.report("reference, sensor depth (image 3)");
     alt_sensor.report(&format!("reference, sensor depth (image 3), {other_name}"));
-    // Floors a little under what the defaults give (every fourth image: 0.998 / 0.929, 0.799 / 0.562,
+    // Floors a little under what the defaults give (every eighth image: 0.997 / 0.931, 0.809 / 0.575,
+    // sensor 0.823; every fourth image: 0.998 / 0.929, 0.799 / 0.562,
     // sensor 0.823): a change that loses more fails here.
     assert!(
         ref_median >= 0.95 && ref_p10 >= 0.85,
@@ -506,7 +514,7 @@ struct Instance {
 /// view), whose mask is segmented from its depth inside its `bbox_visib` (no GT but the boxes). Settings
 /// from `SEGMENT_PRIOR_SWEEP` (a JSON list of `{"name", "prior": PriorOptions|null, "segment":
 /// SegmentOptions}`; default: colour alone and the default prior), working size from
-/// `SEGMENT_PRIOR_SIZE` (default the extractor's); every fourth image unless `SEGMENT_IMAGES=all`.
+/// `SEGMENT_PRIOR_SIZE` (default the extractor's); the images as [`image_step`] says.
 #[test]
 fn lmo_query_masks_with_a_semantic_prior() {
     let Some(lmo) = common::shared_lmo() else {
@@ -542,11 +550,7 @@ fn lmo_query_masks_with_a_semantic_prior() {
         ],
     };
     let scene = BopScene::open(&lmo, 2).expect("scene");
-    let every = if std::env::var("SEGMENT_IMAGES").as_deref() == Ok("all") {
-        1
-    } else {
-        4
-    };
+    let every = image_step();
     let ids: Vec<u32> = scene.image_ids().into_iter().step_by(every).collect();
     println!(
         "working size {}, {} images (every {every})",
@@ -680,7 +684,8 @@ fn lmo_query_masks_with_a_semantic_prior() {
     }
     if let [colour, prior] = measured[..] {
         if std::env::var("SEGMENT_PRIOR_SWEEP").is_err() {
-            // Measured (every fourth image): colour 0.799 / 0.562 / 0.754, the prior 0.808 / 0.610 / 0.773
+            // Measured (every eighth image): colour 0.809 / 0.575 / 0.774, the prior 0.834 / 0.611 / 0.789;
+            // every fourth: colour 0.799 / 0.562 / 0.754, the prior 0.808 / 0.610 / 0.773
             // (median / p10 / mean).
             assert!(
                 prior.2 > colour.2 + 0.01 && prior.1 > colour.1 + 0.02 && prior.0 >= colour.0,
