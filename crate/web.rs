@@ -646,7 +646,7 @@ impl Tracker {
         let (rgb, k) = video_frame(rgba, width, height, k)?;
         let step = finished(self.0.step(Backend::Cpu, rgb, &k))?.map_err(js_error)?;
         let pose = self.0.pose();
-        let axes = axes(&k, &pose, 0.8 * self.0.radius());
+        let axes = axes(&k, &pose, self.0.radius());
         let out = serde_json::json!({
             "state": step.state, "loss": step.loss, "reference_loss": step.reference_loss,
             "inside": step.inside, "seconds": step.seconds, "evaluations": step.evaluations,

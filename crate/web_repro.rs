@@ -91,6 +91,13 @@ impl ReproBundle {
         json(&self.0.expected())
     }
 
+    /// Whether its recorded result is the one a link states (the JSON of `{relative_rotation, loss,
+    /// backend}`), number for number.
+    pub fn records(&self, expected: &str) -> Result<bool, JsValue> {
+        let expected: Expected = serde_json::from_str(expected).map_err(js_error)?;
+        Ok(self.0.expected() == expected)
+    }
+
     /// A session of its pair, prepared again from its frames.
     pub fn session(&self) -> Result<Session, JsValue> {
         let pair = self.0.pair().map_err(js_error)?;

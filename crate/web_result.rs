@@ -20,9 +20,10 @@ pub(crate) fn rgba_render(
     img.rgb.iter().flat_map(|p| p.map(byte)).collect()
 }
 
-/// The object's axes `length` metres long from the mesh frame's origin (the object's centre), projected:
-/// the origin, then the x, y and z ends, pixels.
-pub(crate) fn axes(k: &Intrinsics, pose: &Pose, length: f64) -> Vec<[f64; 2]> {
+/// The object's axes from the mesh frame's origin (the object's centre), 0.8 of the mesh's `radius` long,
+/// projected: the origin, then the x, y and z ends, pixels.
+pub(crate) fn axes(k: &Intrinsics, pose: &Pose, radius: f64) -> Vec<[f64; 2]> {
+    let length = 0.8 * radius;
     [DVec3::ZERO, DVec3::X, DVec3::Y, DVec3::Z]
         .iter()
         .map(|a| k.project(pose.apply(*a * length)).to_array())
@@ -88,13 +89,12 @@ impl Session {
         Ok(rgba_render(&self.pair.mesh, &self.query.k, &pose, culling))
     }
 
-    /// The object's axes at a mesh pose in the whole query picture: origin, x, y and z ends (8 numbers,
-    /// pixels), 0.8 of the mesh's radius long.
+    /// The object's axes at a mesh pose in the whole query picture ([`axes`]): origin, x, y and z ends
+    /// (8 numbers, pixels).
     #[wasm_bindgen(js_name = queryAxes)]
     pub fn query_axes(&self, rotation: &[f64], translation: &[f64]) -> Result<Vec<f64>, JsValue> {
         let pose = pose_of(rotation, translation)?;
-        let length = 0.8 * self.pair.mesh.radius();
-        Ok(axes(&self.query.k, &pose, length).concat())
+        Ok(axes(&self.query.k, &pose, self.pair.mesh.radius()).concat())
     }
 
     /// RGBA of the query's whole picture: [width, height] from `querySize`.

@@ -18,6 +18,15 @@ fn refpose(args: &[&str]) -> std::process::Output {
         .expect("refpose runs")
 }
 
+/// `refpose track` of the sample's object from its reference image 1107 through `video`, with `more`.
+fn track_sample(video: &str, more: &[&str]) -> std::process::Output {
+    let sample = common::sample().display().to_string();
+    let args = [
+        "track", "--bop", &sample, "--obj", "5", "--ref", "1107", "--video", video,
+    ];
+    refpose(&[&args[..], more].concat())
+}
+
 fn tmp(name: &str) -> String {
     PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join(name)
@@ -58,32 +67,25 @@ fn the_sample_object_is_tracked_along_a_rendered_path_lost_and_found_again() {
         "{}",
         String::from_utf8_lossy(&made.stderr)
     );
-    let sample = common::sample().display().to_string();
-    let run = refpose(&[
-        "track",
-        "--bop",
-        &sample,
-        "--obj",
-        "5",
-        "--ref",
-        "1107",
-        "--depth-dir",
-        "depth_render",
-        "--ref-box",
-        "108,86,72,117",
-        "--video",
+    let run = track_sample(
         &video,
-        "--truth",
-        &truth,
-        "--device",
-        "cpu",
-        "--every",
-        "2",
-        "--loops",
-        "2",
-        "--json",
-        &summary,
-    ]);
+        &[
+            "--depth-dir",
+            "depth_render",
+            "--ref-box",
+            "108,86,72,117",
+            "--truth",
+            &truth,
+            "--device",
+            "cpu",
+            "--every",
+            "2",
+            "--loops",
+            "2",
+            "--json",
+            &summary,
+        ],
+    );
     let out = String::from_utf8_lossy(&run.stdout);
     assert!(
         run.status.success(),
@@ -133,20 +135,7 @@ fn a_video_k_that_is_not_a_camera_is_refused_with_the_reason() {
         32, 24,
     )));
     std::fs::write(&video, bytes).expect("video");
-    let sample = common::sample().display().to_string();
-    let out = refpose(&[
-        "track",
-        "--bop",
-        &sample,
-        "--obj",
-        "5",
-        "--ref",
-        "1107",
-        "--video",
-        &video,
-        "--video-k",
-        "0,500,16,12",
-    ]);
+    let out = track_sample(&video, &["--video-k", "0,500,16,12"]);
     assert!(!out.status.success(), "a zero focal length is accepted");
     let err = String::from_utf8_lossy(&out.stderr);
     common::refused(

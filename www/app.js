@@ -6,7 +6,7 @@ import { onPhoneMessage, onWorkerReset as phoneReset, setupPhone } from './phone
 import { onEstimate, onTracked, setupLive } from './live/page.js';
 import { askThrough, onAnswer, onWorkerReset as askReset } from './ask.js';
 import { openLink, setupRepro, showLinks, showReproduction } from './repro/page.js';
-import { setupDrawn, showDrawn } from './result/drawn.js';
+import { overlay, setupDrawn, showDrawn } from './result/drawn.js';
 
 const $ = (id) => document.getElementById(id);
 const SAMPLE = { dir: 'sample/test/000002', obj: 5, reference: 1107, query: 79 };
@@ -676,17 +676,6 @@ function draw(id, pic) {
   c.width = pic.width;
   c.height = pic.height;
   c.getContext('2d').putImageData(new ImageData(new Uint8ClampedArray(pic.rgba), pic.width, pic.height), 0, 0);
-}
-
-/** The render blended over the query where it covers it. */
-function overlay(query, render) {
-  const out = new Uint8Array(query.rgba);
-  for (let i = 0; i < out.length; i += 4) {
-    if (render.rgba[i + 3] > 0) {
-      for (let c = 0; c < 3; c++) out[i + c] = Math.round(0.4 * query.rgba[i + c] + 0.6 * render.rgba[i + c]);
-    }
-  }
-  return { ...query, rgba: out };
 }
 
 function showResult({ summary, pictures, mesh, times, kHow }) {

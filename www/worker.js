@@ -287,9 +287,24 @@ const picture = (session, which, size) => ({ width: size[0], height: size[1], rg
 
 /** The last estimate's session: its bundle and its result, until the next run. */
 let lastSession = null;
+/** That session's reproduction bundle, once asked for (it is written once however often asked). */
+let lastBundle = null;
 function keepSession(session) {
   if (lastSession) lastSession.free();
   lastSession = session;
+  lastBundle = null;
+}
+
+/** The last estimate's session, or why there is none. */
+function estimated() {
+  if (!lastSession) throw new Error('no estimate yet: run one first');
+  return lastSession;
+}
+
+/** The last estimate's reproduction bundle. */
+function bundleOfLast() {
+  lastBundle ||= estimated().bundle(MODEL_FILE);
+  return lastBundle;
 }
 
 /** Searches and refines a prepared session (the semantic maps added with `ex` when given) and draws it. */
@@ -380,7 +395,7 @@ async function reproduce({ bytes, name, device, expect }) {
   try {
     const manifest = JSON.parse(bundle.manifest());
     const recorded = JSON.parse(bundle.expected());
-    if (expect && !sameResult(expect, recorded)) {
+    if (expect && !bundle.records(JSON.stringify(expect))) {
       throw new Error(`${name} records another result than the link that named it (loss ${recorded.loss} on ${recorded.backend}, the link: ${expect.loss} on ${expect.backend}): the file at that address was changed since the link was made`);
     }
     let ex = null;
@@ -406,27 +421,18 @@ async function reproduce({ bytes, name, device, expect }) {
   }
 }
 
-/** Whether two stated results are the same ({relative_rotation, loss, backend}; numbers exact). */
-const sameResult = (a, b) => a.backend === b.backend && a.loss === b.loss &&
-  a.relative_rotation.flat().every((v, i) => v === b.relative_rotation.flat()[i]);
-
 /** The page's questions about reproduction: a bundle of the last run, a link to one, a link read. */
 function ask({ op, args }) {
-  if (op === 'bundle') {
-    if (!lastSession) throw new Error('no estimate yet: run one first');
-    return lastSession.bundle(MODEL_FILE);
-  }
+  // A copy, as the answer's bytes are transferred to the page.
+  if (op === 'bundle') return bundleOfLast().slice();
   if (op === 'bundle-link') {
-    if (!lastSession) throw new Error('no estimate yet: run one first');
-    const bytes = lastSession.bundle(MODEL_FILE).length;
-    return linkOf(args.device, { kind: 'bundle', url: args.url, bytes }, lastSession);
+    return linkOf(args.device, { kind: 'bundle', url: args.url, bytes: bundleOfLast().length }, estimated());
   }
   if (op === 'read-link') return JSON.parse(readLink(args.hash, args.origin));
-  if (!lastSession && (op === 'draw' || op === 'orbit')) throw new Error('no estimate yet: run one first');
-  if (op === 'draw') return drawn(lastSession, args.pose);
+  if (op === 'draw') return drawn(estimated(), args.pose);
   if (op === 'orbit') {
     const [r, t] = [Float64Array.from(args.pose.rows.flat()), Float64Array.from(args.pose.translation)];
-    const view = lastSession.orbit(args.yaw, args.pitch, args.size, r, t);
+    const view = estimated().orbit(args.yaw, args.pitch, args.size, r, t);
     try {
       return { size: args.size, rgba: view.rgba(), marks: Array.from(view.marks()) };
     } finally {

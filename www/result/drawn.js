@@ -18,19 +18,25 @@ const view = {
   orbit: { yaw: 0, pitch: 0, drag: null, busy: false, again: false },
 };
 
+/** A render ({width, height, rgba}, alpha = coverage) blended over a picture of its size where it covers
+ * it, `weight` its share. */
+export function overlay(picture, render, weight = 0.6) {
+  const out = new Uint8ClampedArray(picture.rgba);
+  for (let i = 0; i < out.length; i += 4) {
+    if (render.rgba[i + 3] > 0) {
+      for (let c = 0; c < 3; c++) out[i + c] = Math.round((1 - weight) * picture.rgba[i + c] + weight * render.rgba[i + c]);
+    }
+  }
+  return { ...picture, rgba: out };
+}
+
 /** The query with the mesh blended over it where it covers it, and the object's axes. */
 function drawFull(d, label) {
   const c = $('c-full');
   c.width = d.width;
   c.height = d.height;
   const ctx = c.getContext('2d');
-  const out = new Uint8ClampedArray(view.full.rgba);
-  for (let i = 0; i < out.length; i += 4) {
-    if (d.rgba[i + 3] > 0) {
-      for (let k = 0; k < 3; k++) out[i + k] = Math.round(0.45 * out[i + k] + 0.55 * d.rgba[i + k]);
-    }
-  }
-  ctx.putImageData(new ImageData(out, d.width, d.height), 0, 0);
+  ctx.putImageData(new ImageData(overlay(view.full, d, 0.55).rgba, d.width, d.height), 0, 0);
   const [ox, oy] = d.axes;
   ctx.lineWidth = Math.max(2, d.width / 240);
   for (let a = 0; a < 3; a++) {
@@ -81,15 +87,10 @@ function drawThumbs(summary, pictures) {
   const box = $('thumbs');
   box.replaceChildren(...summary.top_k.map((hyp, i) => {
     const r = pictures.hypotheses[i];
-    const q = pictures.query;
     const c = document.createElement('canvas');
     c.width = r.width;
     c.height = r.height;
-    const out = new Uint8ClampedArray(q.rgba);
-    for (let p = 0; p < out.length; p += 4) {
-      if (r.rgba[p + 3] > 0) for (let k = 0; k < 3; k++) out[p + k] = Math.round(0.4 * out[p + k] + 0.6 * r.rgba[p + k]);
-    }
-    c.getContext('2d').putImageData(new ImageData(out, r.width, r.height), 0, 0);
+    c.getContext('2d').putImageData(new ImageData(overlay(pictures.query, r).rgba, r.width, r.height), 0, 0);
     const b = document.createElement('button');
     b.type = 'button';
     b.className = 'thumb';
