@@ -26,4 +26,7 @@ pub enum Error {
     /// GPU work.
     #[error(transparent)]
     Gpu(#[from] crate::gpu::GpuError),
+    /// A helper worker that scores shares of the search (the tab's workers).
+    #[error("a helper worker: {0}")]
+    Helper(String),
 }

@@ -33,6 +33,8 @@ pub mod web;
 #[cfg(target_arch = "wasm32")]
 pub mod web_phone;
 #[cfg(target_arch = "wasm32")]
+pub mod web_pool;
+#[cfg(target_arch = "wasm32")]
 pub mod web_repro;
 #[cfg(target_arch = "wasm32")]
 pub mod web_result;

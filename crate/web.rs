@@ -16,8 +16,10 @@ use crate::segment::semantic::SemanticPrior;
 use crate::segment::{segment_frame, BoxPx, Hints, PriorOptions, SegmentOptions};
 use crate::solve::estimate::{estimate_reporting, Backend};
 use crate::solve::progress::Progress;
+use crate::solve::share::Helpers;
 use crate::solve::summary::Summary;
 use crate::solve::SearchConfig;
+use crate::web_pool::{Pool, PoolHelpers};
 use crate::web_result::{axes, rgba_render};
 use glam::{DMat3, DVec3};
 use std::cell::RefCell;
@@ -451,15 +453,18 @@ impl Session {
     /// the CPU twins on a software one such as SwiftShader, where they are much faster, or without
     /// WebGPU). Resolves to the JSON of a [`Summary`], whose note says when the device differs from
     /// the one asked for. `progress` is called with the JSON of each [`Progress`] report (candidates of a
-    /// stage scored, refinement evaluations); what it throws is ignored.
+    /// stage scored, refinement evaluations); what it throws is ignored. With a `pool` of helper workers
+    /// the CPU twins share every search stage with them (the same result as alone).
     pub fn estimate(
         &self,
         config: String,
         device: String,
         progress: js_sys::Function,
+        pool: Option<Pool>,
     ) -> js_sys::Promise {
         let pair = Rc::clone(&self.pair);
         let last = Rc::clone(&self.last);
+        let helpers = pool.map(PoolHelpers).filter(|h| h.count() > 0);
         wasm_bindgen_futures::future_to_promise(async move {
             let cfg = SearchConfig::from_name_or_json(&config)
                 .map_err(js_error)?
@@ -476,11 +481,14 @@ impl Session {
                     )))
                 }
             };
-            let backend = match (device.as_str(), &ctx) {
-                ("gpu", Some(c)) => Backend::Gpu(c),
-                (_, ctx) => Backend::auto(ctx.as_ref()),
+            let backend = match (device.as_str(), &ctx, &helpers) {
+                ("gpu", Some(c), _) => Backend::Gpu(c),
+                (_, ctx, helpers) => match (Backend::auto(ctx.as_ref()), helpers) {
+                    (Backend::Cpu, Some(h)) => Backend::CpuShared(h),
+                    (b, _) => b,
+                },
             };
-            if let (Backend::Cpu, Some(c)) = (backend, &ctx) {
+            if let (Backend::Cpu | Backend::CpuShared(_), Some(c)) = (backend, &ctx) {
                 note = Some(format!(
                     "the WebGPU adapter is a software one ({}): the CPU twins are faster there",
                     c.describe()

@@ -25,6 +25,8 @@ const state = {
   presetBoxes: null, // {reference, query} boxes "x,y,w,h" a link gives the sample
 };
 const WHICH = ['reference', 'query'];
+/** The most CPU workers a search runs on (worker.js's bound too). */
+const MAX_WORKERS = 8;
 const NAME = { reference: 'reference', query: 'query' };
 
 // ---- WebGPU availability -------------------------------------------------------------------------------
@@ -549,7 +551,7 @@ function start(message) {
   $('result').hidden = true;
   $('stage').textContent = 'starting…';
   $('bar').value = 0;
-  state.worker.postMessage(message);
+  state.worker.postMessage({ ...message, workers: Number($('workers').value) || 1 });
 }
 
 /** The device a run asks for: the one chosen, or the CPU without WebGPU. */
@@ -678,7 +680,7 @@ function draw(id, pic) {
   c.getContext('2d').putImageData(new ImageData(new Uint8ClampedArray(pic.rgba), pic.width, pic.height), 0, 0);
 }
 
-function showResult({ summary, pictures, mesh, times, kHow }) {
+function showResult({ summary, pictures, mesh, times, kHow, workers }) {
   // A reproduction's pair is the bundle's, which has no ground truth here.
   const { gt, gtName } = state.scoredAgainst;
   const rot = summary.relative_rotation;
@@ -693,7 +695,8 @@ function showResult({ summary, pictures, mesh, times, kHow }) {
   $('matrix').innerHTML = rot.rows.map((r) => `<tr>${r.map((v) => `<td>${v.toFixed(4)}</td>`).join('')}</tr>`).join('');
   const stages = summary.stages.map((s) => `${s.stage} ${s.candidates} rotations ${s.seconds.toFixed(2)} s`).join('; ');
   $('details').textContent = `Rotation from the reference camera to the query camera (rows). Loss ${summary.loss.toFixed(4)} ` +
-    `(search ${summary.init.loss.toFixed(4)}); ${summary.config.name} search on ${summary.device}${summary.note ? ` (${summary.note})` : ''}; ` +
+    `(search ${summary.init.loss.toFixed(4)}); ${summary.config.name} search on ${summary.device}${summary.note ? ` (${summary.note})` : ''}` +
+    `${summary.device === 'cpu' ? ` on ${workers} worker${workers > 1 ? 's' : ''}` : ''}; ` +
     `mesh ${mesh}; ${stages}; refinement ${summary.refine_seconds.toFixed(2)} s. In this tab: ` +
     Object.entries(times).map(([k, v]) => `${k} ${v.toFixed(2)} s`).join(', ') + '.';
   $('topk').innerHTML = summary.top_k.map((h) => {
@@ -828,6 +831,8 @@ async function main() {
   // (repro/page.js) reruns a run and checks its result.
   if (params.get('config')) setConfig(params.get('config'));
   if (['auto', 'gpu', 'cpu'].includes(params.get('device'))) $('device').value = params.get('device');
+  $('workers').max = String(MAX_WORKERS);
+  $('workers').value = String(Math.min(Number(params.get('workers')) || navigator.hardwareConcurrency || 1, MAX_WORKERS));
   askThrough(state.worker);
   setupRepro({ busy: () => state.busy, start, openSample, device });
   setupDrawn();

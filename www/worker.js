@@ -4,11 +4,12 @@
 //   {type: 'segment', which, id, capture}: builds one capture (its mask uploaded, or found from its box and
 //     strokes) and keeps it for a run with the same id; out: {type: 'mask', ..., kHow} or
 //     {type: 'mask-error', ...} (kHow: how an approximate K was found, or undefined);
-//   {type: 'run', pair, ids, config, semantic, device, live, link, expect}: out: progress, then result
-//     ({summary, pictures, mesh, times, kHow, tracker, link, reproduction}) or error; with `live`, a tracker
+//   {type: 'run', pair, ids, config, semantic, device, workers, live, link, expect}: out: progress, then
+//     result ({summary, pictures, mesh, workers, times, kHow, tracker, link, reproduction}) or error; the
+//     CPU twins' search runs on `workers` (this one and helpers, pool/pool.js); with `live`, a tracker
 //     starts at the estimate (tracker: true); with `link` (a link state's inputs, the sample's), `link` is
 //     the hash that reruns it; with `expect` (a link's result), `reproduction` is {agreement, expected};
-//   {type: 'reproduce', bytes, name, device, expect}: reruns a reproduction bundle; out as for a run, with
+//   {type: 'reproduce', bytes, name, device, workers, expect}: reruns a reproduction bundle; out as for a run, with
 //     `reproduction` {agreement, expected (the bundle's record), rerun, bundle, refpose, modelNote, frames}; a link's
 //     `expect` must be the bundle's record;
 //   {type: 'ask', id, op, args}: out {type: 'answer', id, value} or {type: 'answer', id, error}; ops:
@@ -43,11 +44,14 @@
 import './pkg/version.js'; // self.REFPOSE_VERSION: {build, model}, written by tests/build_web.sh
 import init, { Extractor, Query, ReproBundle, Reference, Session, approximateK, makeLink, readLink } from './pkg/refpose.js';
 import { answer, frameCapture } from './phone/worker.js';
+import { Pool } from './pool/pool.js';
 
 const VERSION = self.REFPOSE_VERSION;
 const WASM_URL = `pkg/refpose_bg.wasm?v=${VERSION.build}`;
 const MODEL_FILE = 'efficientnet-lite0-dense.onnx';
 const MODEL_URL = `models/${MODEL_FILE}?v=${VERSION.model}`;
+/** The most workers a search runs on (this one and its helpers). */
+const MAX_WORKERS = 8;
 /** Least milliseconds between two download reports (the first and the last are always sent). */
 const REPORT_MS = 50;
 
@@ -84,12 +88,30 @@ async function download(what, url) {
   return new Response(body, { status: res.status, headers: res.headers });
 }
 
+/** The wasm compiled as it streams in (a server that does not call it application/wasm gets it read
+ * whole first): this worker's instance and its helpers' are made from it. */
+async function compile() {
+  const res = await download('wasm', WASM_URL);
+  if (res.headers.get('content-type')?.startsWith('application/wasm')) return WebAssembly.compileStreaming(res);
+  return WebAssembly.compile(await res.arrayBuffer());
+}
+
 const t0 = performance.now();
-const ready = init({ module_or_path: download('wasm', WASM_URL) });
+const wasmModule = compile();
+const ready = wasmModule.then((module) => init({ module_or_path: module }));
 ready.then(
   () => postMessage({ type: 'ready', seconds: (performance.now() - t0) / 1000 }),
   (err) => postMessage({ type: 'load-error', what: 'wasm', message: messageOf(err) }),
 );
+/** The helper workers that score shares of the search with this one (pool/pool.js). */
+let pool = null;
+/** The pool with `workers` - 1 helpers (the page's choice; at most MAX_WORKERS in all). */
+async function poolOf(workers) {
+  const module = await wasmModule;
+  pool ||= new Pool(module);
+  pool.resize(Math.max(0, Math.min(Math.floor(workers) || 1, MAX_WORKERS) - 1));
+  return pool;
+}
 let extractor = null;
 /** The live mode's tracker, made from the last run whose query was a frozen frame. */
 let tracker = null;
@@ -308,7 +330,7 @@ function bundleOfLast() {
 }
 
 /** Searches and refines a prepared session (the semantic maps added with `ex` when given) and draws it. */
-async function solve(session, { config, device, ex, times }) {
+async function solve(session, { config, device, ex, times, workers }) {
   const mesh = session.meshSize();
   if (ex) {
     progress('semantic maps of both crops (tract, on the CPU)', 0.15);
@@ -317,7 +339,8 @@ async function solve(session, { config, device, ex, times }) {
   const where = { gpu: 'WebGPU', cpu: 'the CPU', auto: 'the fastest device' }[device];
   progress(`searching rotations on ${where}`, 0.3);
   const report = stageProgress(where);
-  const summary = JSON.parse(await timed(times, 'estimate', () => session.estimate(config, device, report)));
+  const helpers = await poolOf(workers);
+  const summary = JSON.parse(await timed(times, 'estimate', () => session.estimate(config, device, report, helpers)));
   progress('drawing', 0.97);
   const loss = session.lossSize();
   const refSize = session.referenceSize();
@@ -338,7 +361,7 @@ async function solve(session, { config, device, ex, times }) {
   pictures.hypotheses = summary.top_k.map((h) => ({
     width: loss[0], height: loss[1], rgba: session.render(Float64Array.from(h.mesh_pose.rows.flat()), Float64Array.from(h.mesh_pose.translation)),
   }));
-  return { summary, pictures, mesh };
+  return { summary, pictures, mesh, workers: helpers.count + 1 };
 }
 
 /** The mesh at a mesh pose over the whole query picture, and the object's axes there. */
@@ -351,8 +374,9 @@ function drawn(session, pose) {
 /** The link state of a run ({device, inputs, expect}) as the hash that reruns it. */
 const linkOf = (device, inputs, session) => makeLink(JSON.stringify({ device, inputs, expect: JSON.parse(session.expected()) }));
 
-async function run({ pair, ids, config, semantic, device, live, link, expect }) {
+async function run({ pair, ids, config, semantic, device, workers, live, link, expect }) {
   await ready;
+  poolOf(workers); // the helpers start while the masks, the model and the mesh are made
   const times = {};
   const boxes = ['reference', 'query'].filter((w) => !pair[w].mask).length;
   progress(boxes ? `finding the mask${boxes > 1 ? 's' : ''} from the box${boxes > 1 ? 'es' : ''}` : 'decoding the captures', 0.02);
@@ -374,7 +398,7 @@ async function run({ pair, ids, config, semantic, device, live, link, expect }) 
   progress('cropping and building the 2.5D mesh', 0.1);
   const session = await timed(times, 'mesh', () => new Session(reference.capture, query.capture));
   keepSession(session);
-  const out = await solve(session, { config, device, ex, times });
+  const out = await solve(session, { config, device, ex, times, workers });
   const pose = out.summary.mesh_pose;
   if (tracker) tracker.free();
   tracker = live ? session.tracker(config, Float64Array.from(pose.rows.flat()), Float64Array.from(pose.translation)) : null;
@@ -387,7 +411,7 @@ async function run({ pair, ids, config, semantic, device, live, link, expect }) 
 
 /** Reruns a reproduction bundle's bytes (`expect`: the result a link says it holds, or null) and compares
  * the new result with the recorded one. */
-async function reproduce({ bytes, name, device, expect }) {
+async function reproduce({ bytes, name, device, workers, expect }) {
   await ready;
   const times = {};
   progress('reading the bundle', 0.02);
@@ -406,7 +430,7 @@ async function reproduce({ bytes, name, device, expect }) {
     progress('cropping and building the 2.5D mesh', 0.1);
     const session = await timed(times, 'mesh', () => bundle.session());
     keepSession(session);
-    const out = await solve(session, { config: bundle.config(), device, ex, times });
+    const out = await solve(session, { config: bundle.config(), device, ex, times, workers });
     return {
       ...out, times, kHow: null, tracker: false, link: null,
       reproduction: {

@@ -6,6 +6,7 @@ use super::progress::Report;
 use super::refine::{refine, RefineConfig, Refined};
 use super::score::{CpuScorer, GpuGradientScorer, GpuScorer, HybridScorer, ScoreSetup};
 use super::search::{search, Scorer, SearchResult, DEPTH_FACTORS};
+use super::share::{Helpers, SharedScorer};
 use super::target::LossTarget;
 use crate::clock::now_s;
 use crate::geometry::Pose;
@@ -26,6 +27,9 @@ pub enum Backend<'a> {
     Hybrid(&'a GpuContext),
     /// The CPU twins: the rasterizer and the MS-SSIM on the CPU cores.
     Cpu,
+    /// The CPU twins on this thread and on helper workers, which score shares of every search stage
+    /// (the tab's workers); the refinement runs here. The same results as [`Backend::Cpu`].
+    CpuShared(&'a dyn Helpers),
 }
 
 impl<'a> Backend<'a> {
@@ -44,7 +48,7 @@ impl<'a> Backend<'a> {
         match self {
             Backend::Gpu(c) => format!("gpu: {}", c.describe()),
             Backend::Hybrid(c) => format!("hybrid (render: {}; loss: CPU)", c.describe()),
-            Backend::Cpu => "cpu".into(),
+            Backend::Cpu | Backend::CpuShared(_) => "cpu".into(),
         }
     }
 }
@@ -65,6 +69,8 @@ pub enum AnyScorer<'a> {
     Hybrid(HybridScorer<'a>),
     /// The CPU twins.
     Cpu(CpuScorer<'a>),
+    /// The CPU twins here and on helper workers.
+    Shared(SharedScorer<'a>),
 }
 
 impl Scorer for AnyScorer<'_> {
@@ -73,6 +79,7 @@ impl Scorer for AnyScorer<'_> {
             AnyScorer::Gpu(s) => s.losses(poses).await,
             AnyScorer::Hybrid(s) => s.losses(poses).await,
             AnyScorer::Cpu(s) => s.losses(poses).await,
+            AnyScorer::Shared(s) => s.losses(poses).await,
         }
     }
 
@@ -81,6 +88,7 @@ impl Scorer for AnyScorer<'_> {
             AnyScorer::Gpu(s) => s.report_every(),
             AnyScorer::Hybrid(s) => s.report_every(),
             AnyScorer::Cpu(s) => s.report_every(),
+            AnyScorer::Shared(s) => s.report_every(),
         }
     }
 }
@@ -91,6 +99,7 @@ pub fn scorer<'a>(backend: Backend<'a>, setup: ScoreSetup<'a>) -> Result<AnyScor
         Backend::Gpu(ctx) => AnyScorer::Gpu(GpuScorer::new(ctx, setup)?),
         Backend::Hybrid(ctx) => AnyScorer::Hybrid(HybridScorer::new(ctx, setup)?),
         Backend::Cpu => AnyScorer::Cpu(CpuScorer::new(setup)?),
+        Backend::CpuShared(helpers) => AnyScorer::Shared(SharedScorer::new(helpers, setup)?),
     })
 }
 
@@ -165,7 +174,7 @@ pub async fn refine_in(
             let mut scorer = GpuGradientScorer::new(ctx, setup)?;
             refine(&mut scorer, start, refine_cfg, report).await
         }
-        Backend::Hybrid(_) | Backend::Cpu => {
+        Backend::Hybrid(_) | Backend::Cpu | Backend::CpuShared(_) => {
             refine(&mut CpuScorer::new(setup)?, start, refine_cfg, report).await
         }
     }

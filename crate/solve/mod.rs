@@ -7,6 +7,7 @@ pub mod progress;
 pub mod refine;
 pub mod score;
 pub mod search;
+pub mod share;
 pub mod summary;
 pub mod target;
 

@@ -15,7 +15,7 @@ use crate::gpu::raster_backward::{RasterBackward, TERMS};
 use crate::gpu::readback::read_f32;
 use crate::gpu::{GpuContext, GpuError};
 use crate::mesh::Mesh;
-use crate::render::{CameraUniform, PoseUniform, Rendered};
+use crate::render::{CameraUniform, PoseUniform};
 use crate::Error;
 
 /// Bytes of one atlas texture a batch may use: keeps a batch's render targets well inside what a browser
@@ -282,13 +282,13 @@ impl GradientScorer for GpuGradientScorer<'_> {
 }
 
 /// The loss of a rendered image on the CPU (the twin of the MS-SSIM kernels).
-struct CpuLoss {
+pub(crate) struct CpuLoss {
     rgb: Target,
     sem: Option<Target>,
 }
 
 impl CpuLoss {
-    fn new(setup: &ScoreSetup<'_>) -> Result<Self, Error> {
+    pub(crate) fn new(setup: &ScoreSetup<'_>) -> Result<Self, Error> {
         let (w, h) = (setup.target.width as usize, setup.target.height as usize);
         Ok(Self {
             rgb: Target::new(&setup.target.rgb, h, w)?,
@@ -406,15 +406,18 @@ impl<'a> CpuScorer<'a> {
             setup,
         })
     }
+}
 
-    fn render(&self, pose: &Pose) -> Rendered {
-        crate::cpu::raster::render_at(
-            self.setup.mesh,
-            &self.setup.k,
-            pose,
-            self.setup.config.culling,
-        )
-    }
+/// The CPU twins' losses of `poses` under `setup`, whose target's statistics `loss` holds.
+pub(crate) fn cpu_losses(
+    setup: &ScoreSetup<'_>,
+    loss: &CpuLoss,
+    poses: &[Pose],
+) -> Result<Vec<f32>, Error> {
+    crate::parallel::map(poses, |pose| {
+        let img = crate::cpu::raster::render_at(setup.mesh, &setup.k, pose, setup.config.culling);
+        loss.loss(setup, &[planar(&img.rgb), planar(&img.sem)])
+    })
 }
 
 impl GradientScorer for CpuScorer<'_> {
@@ -455,10 +458,6 @@ impl GradientScorer for CpuScorer<'_> {
 
 impl Scorer for CpuScorer<'_> {
     async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, Error> {
-        crate::parallel::map(poses, |pose| {
-            let img = self.render(pose);
-            self.loss
-                .loss(&self.setup, &[planar(&img.rgb), planar(&img.sem)])
-        })
+        cpu_losses(&self.setup, &self.loss, poses)
     }
 }

@@ -31,7 +31,8 @@
 // - result: a run reports progress inside its stages (candidates scored of the total, refinement steps
 //   with their loss), a Cancel stops it within CANCEL_MS, and the next run gives the right rotation, drawn:
 //   the estimate over the whole query with its axes, the loss curve, a thumbnail per hypothesis (a click
-//   draws it over the query) and the mesh turned by a drag;
+//   draws it over the query) and the mesh turned by a drag; the search on two workers gives the rotation
+//   and loss of one;
 // - live: the live mode on a fake camera playing a sequence that `refpose sequence` renders from the BOP
 //   model of the sample's object along a path through real frames' GT poses (needs ../shared; skipped
 //   with the reason otherwise): a frozen frame is estimated from a typed box, then tracked; the tracked
@@ -937,7 +938,7 @@ async function resultMode(base) {
         new MutationObserver(() => window.__stages.push(el.textContent)).observe(el, { childList: true, characterData: true, subtree: true });
       });
     });
-    await page.goto(`${base}/`);
+    await page.goto(`${base}/?workers=2`);
     await page.waitForFunction(() => !document.getElementById('run').disabled, null, { timeout: 120_000 });
     await page.waitForFunction(() => ['ok', 'error'].includes(document.getElementById('q-seg').dataset.state), null, { timeout: 60_000 });
     await page.locator('#run').click();
@@ -986,6 +987,16 @@ async function resultMode(base) {
     check(covered > 500, `[result] a drag turns the mesh 60 degrees (${covered} pixels of mesh in the orbit view)`);
     await mkdir('out/e2e', { recursive: true });
     await page.screenshot({ path: 'out/e2e/result.png', fullPage: true });
+
+    // The search shared among two workers gives what one worker alone gives.
+    const outcome = async () => `${await page.locator('#matrix').textContent()} ${/Loss [0-9.]+ \(search [0-9.]+\)/.exec(await page.locator('#details').textContent())[0]}`;
+    const shared = await outcome();
+    check(/on 2 workers/.test(await page.locator('#details').textContent()), '[workers] the run searched on 2 workers');
+    await page.fill('#workers', '1');
+    await page.locator('#run').click();
+    await page.waitForFunction(() => / on 1 worker;/.test(document.getElementById('details').textContent) && !document.getElementById('result').hidden, null, { timeout: 300_000 });
+    const alone = await outcome();
+    check(alone === shared, `[workers] one worker alone gives the same rotation and loss as two: ${alone}`);
     check(problems.length === 0, `[cancel] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
   } finally {
     await browser.close();
