@@ -207,6 +207,18 @@ fn cpu_matches_oracles() {
                 (value - forward_only).abs() < 1e-12,
                 "{value} vs {forward_only}"
             );
+            // The search's f32 path: within 1e-5 of the oracle and 1e-6 of the f64 twin (measured 2e-8).
+            let fast = target.ms_ssim_f32(&l.x, v).expect("valid image");
+            assert!(
+                (fast - want).abs() < 1e-5 && (fast - value).abs() < 1e-6,
+                "{} {v}: f32 {fast} vs oracle {want}, f64 {value}",
+                l.case.name
+            );
+            eprintln!(
+                "{} {v}: f32 value off the f64 one by {:.2e}",
+                l.case.name,
+                fast - value
+            );
             let err = rel_l2(&grad, &l.grad(v));
             assert!(
                 err <= 1e-3,
@@ -480,6 +492,13 @@ fn lit_window_forward_equals_the_whole_map() {
                 "{v} render {i}: CPU {lit} vs GPU {}",
                 gpu_values[i]
             );
+            let fast = target.ms_ssim_f32(x, v).expect("valid image");
+            assert!(
+                (fast - lit).abs() < 1e-6 && (fast - f64::from(gpu_values[i])).abs() < 1e-5,
+                "{v} render {i}: f32 {fast} vs f64 {lit}, GPU {}",
+                gpu_values[i]
+            );
+            eprintln!("{v} render {i}: f32 off f64 by {:.2e}", fast - lit);
             let (lit_value, lit_grad) = target.ms_ssim_grad_lit(x, v).expect("valid image");
             let (_, whole_grad) = target.ms_ssim_grad(x, v).expect("valid image");
             assert!((lit_value - whole).abs() < 1e-12);

@@ -18,6 +18,8 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+mod fast;
+
 /// Number of scales.
 pub const LEVELS: usize = 5;
 /// Gaussian window size (taps).
@@ -196,6 +198,9 @@ struct TargetLevel {
     mu_y: Vec<f64>,
     /// Blur of y² minus mu_y², `[3][hv][wv]`.
     sigma_yy: Vec<f64>,
+    /// mu_y and sigma_yy in f32, for [`Target::ms_ssim_f32`].
+    mu_y32: Vec<f32>,
+    sigma_yy32: Vec<f32>,
     /// Per channel, the summed-area table of this level's term (cs, or ssim at the last level)
     /// against a blank x (all zeros): where no window pixel of x is lit, the term is this.
     blank: Vec<Vec<f64>>,
@@ -209,6 +214,7 @@ struct TargetLevel {
 pub struct Target {
     dims: [LevelDims; LEVELS],
     gauss: [f64; WIN],
+    gauss32: [f32; WIN],
     levels: Vec<TargetLevel>,
 }
 
@@ -601,6 +607,15 @@ enum Extent {
     Lit,
 }
 
+/// What the lit windows' moments and terms are computed in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Precision {
+    /// f64: the oracle, and what gradients are taken in.
+    F64,
+    /// f32, vectorised (`fast.rs`).
+    F32,
+}
+
 /// A rendered image's pyramid and per-level means.
 struct Forward {
     /// Each level of x in the box that holds its lit pixels (the whole image for
@@ -654,8 +669,11 @@ impl Target {
                     sigma_yy.extend(sigma);
                     mu_y.extend(mu);
                 }
+                let f32s = |v: &[f64]| v.iter().map(|&v| v as f32).collect();
                 TargetLevel {
                     y,
+                    mu_y32: f32s(&mu_y),
+                    sigma_yy32: f32s(&sigma_yy),
                     mu_y,
                     sigma_yy,
                     blank,
@@ -665,13 +683,21 @@ impl Target {
         Ok(Self {
             dims,
             gauss,
+            gauss32: gauss.map(|g| g as f32),
             levels,
         })
     }
 
     /// MS-SSIM of a `[3][h][w]` rendered image against this target.
     pub fn ms_ssim(&self, x: &[f32], variant: Variant) -> Result<f64, MsSsimError> {
-        let fwd = self.forward(x, Extent::Lit)?;
+        let fwd = self.forward(x, Extent::Lit, Precision::F64)?;
+        Ok(combine(variant, &fwd.means).0)
+    }
+
+    /// [`Target::ms_ssim`] with the blurs and per-pixel terms in f32 (the search's scores; several
+    /// times faster, within 1e-6 of the f64 value: tests/msssim.rs measured 2e-8 at most).
+    pub fn ms_ssim_f32(&self, x: &[f32], variant: Variant) -> Result<f64, MsSsimError> {
+        let fwd = self.forward(x, Extent::Lit, Precision::F32)?;
         Ok(combine(variant, &fwd.means).0)
     }
 
@@ -726,7 +752,7 @@ impl Target {
         variant: Variant,
         extent: Extent,
     ) -> Result<(f64, Vec<f64>), MsSsimError> {
-        let fwd = self.forward(x, extent)?;
+        let fwd = self.forward(x, extent, Precision::F64)?;
         let (value, coef) = combine(variant, &fwd.means);
         // From the coarsest level down: each level adds its own term to the unpooled gradient of
         // the level below it (kernels `level_grad` then `grad`, level 4 first). Every window that
@@ -784,7 +810,12 @@ impl Target {
         out
     }
 
-    fn forward(&self, x: &[f32], extent: Extent) -> Result<Forward, MsSsimError> {
+    fn forward(
+        &self,
+        x: &[f32],
+        extent: Extent,
+        precision: Precision,
+    ) -> Result<Forward, MsSsimError> {
         let d0 = self.dims[0];
         check_len(x, d0.h, d0.w)?;
         let lit = match extent {
@@ -806,9 +837,22 @@ impl Target {
                 let mut sum = window_sum(blank, d, Window::valid(d));
                 if let Some((bx, v)) = touched {
                     sum -= window_sum(blank, d, v);
-                    self.window_moments(l, c, bx, v, |_, [mu_x, e_xx, e_xy, mu_y, sigma_yy]| {
-                        sum += level_term(l, mu_x, e_xx, e_xy, mu_y, sigma_yy);
-                    });
+                    match precision {
+                        Precision::F64 => {
+                            self.window_moments(
+                                l,
+                                c,
+                                bx,
+                                v,
+                                |_, [mu_x, e_xx, e_xy, mu_y, s_yy]| {
+                                    sum += level_term(l, mu_x, e_xx, e_xy, mu_y, s_yy);
+                                },
+                            );
+                        }
+                        Precision::F32 => {
+                            sum += self.lit_sum_f32(l, c, bx, v);
+                        }
+                    }
                 }
                 *mean = sum / vplane as f64;
             }

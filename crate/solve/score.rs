@@ -305,7 +305,7 @@ impl CpuLoss {
     fn loss(&self, setup: &ScoreSetup<'_>, [rgb, sem]: &[Vec<f32>; 2]) -> Result<f32, Error> {
         let variant = setup.config.variant;
         let ms =
-            |t: &Target, x: &[f32]| -> Result<f32, Error> { Ok(t.ms_ssim(x, variant)? as f32) };
+            |t: &Target, x: &[f32]| -> Result<f32, Error> { Ok(t.ms_ssim_f32(x, variant)? as f32) };
         let ms_rgb = ms(&self.rgb, rgb)?;
         let ms_sem = self.sem.as_ref().map(|t| ms(t, sem)).transpose()?;
         Ok(setup.loss(ms_rgb, ms_sem))

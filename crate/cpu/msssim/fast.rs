@@ -1,0 +1,162 @@
+//! The search's MS-SSIM in f32, the precision of the WGSL kernels: the lit windows' moments and
+//! per-pixel terms of [`Target::ms_ssim`] computed with the three blurs of a channel fused into one pass
+//! over its rows, then one down its columns, in loops the compiler vectorises (SSE2 on x86_64, SIMD128 in
+//! the browser build). Every sum keeps the order of the f64 twin and no multiply-add is fused, so the
+//! value does not depend on the vector width. The f64 path stays the
+//! oracle (tests/msssim.rs bounds the difference) and gives the refinement's gradients.
+
+use super::{Boxed, Target, Window, C1, C2, LEVELS, WIN};
+
+/// One channel's crops and the target statistics of its valid pixels, at one level.
+struct Lit<'a> {
+    /// x and y over the window the valid pixels read, `[rows + WIN - 1][cols + WIN - 1]`.
+    x: &'a [f32],
+    y: &'a [f32],
+    /// The valid pixels' rows and columns.
+    rows: usize,
+    cols: usize,
+    /// mu_y and sigma_yy of the valid pixels, `[rows][cols]`.
+    mu_y: &'a [f32],
+    sigma_yy: &'a [f32],
+    /// Whether this is the last level, whose term is ssim (cs elsewhere).
+    last: bool,
+}
+
+impl Boxed {
+    /// [`Boxed::crop`] in f32.
+    fn crop_f32(&self, c: usize, read: Window) -> Vec<f32> {
+        let w = self.win;
+        let mut out = vec![0.0; read.rows() * read.cols()];
+        let (c0, c1) = (read.c0.max(w.c0), read.c1.min(w.c1));
+        if c0 < c1 {
+            for row in read.r0.max(w.r0)..read.r1.min(w.r1) {
+                let src = (c * w.rows() + row - w.r0) * w.cols();
+                let dst = (row - read.r0) * read.cols();
+                for (o, v) in out[dst + c0 - read.c0..dst + c1 - read.c0]
+                    .iter_mut()
+                    .zip(&self.data[src + c0 - w.c0..src + c1 - w.c0])
+                {
+                    *o = *v as f32;
+                }
+            }
+        }
+        out
+    }
+}
+
+impl Target {
+    /// The sum of level `l`'s term (cs, or ssim at the last level) of channel `c` over the valid pixels
+    /// `v`, whose windows read x's box `bx`: the f32 twin of the f64 sum in `forward`.
+    pub(super) fn lit_sum_f32(&self, l: usize, c: usize, bx: &Boxed, v: Window) -> f64 {
+        let (d, t) = (self.dims[l], &self.levels[l]);
+        let read = v.read();
+        let (x, y) = (bx.crop_f32(c, read), t.y.crop_f32(c, read));
+        // The target's statistics of `v`, row after row.
+        let (mut mu_y, mut sigma_yy) = (Vec::with_capacity(v.rows() * v.cols()), Vec::new());
+        for row in v.r0..v.r1 {
+            let at = (c * d.hv() + row) * d.wv();
+            mu_y.extend_from_slice(&t.mu_y32[at + v.c0..at + v.c1]);
+            sigma_yy.extend_from_slice(&t.sigma_yy32[at + v.c0..at + v.c1]);
+        }
+        let lit = Lit {
+            x: &x,
+            y: &y,
+            rows: v.rows(),
+            cols: v.cols(),
+            mu_y: &mu_y,
+            sigma_yy: &sigma_yy,
+            last: l == LEVELS - 1,
+        };
+        term_sum(&lit, &self.gauss32)
+    }
+}
+
+/// Columns blurred at once: the accumulators stay in vector registers through the 11 taps.
+const CHUNK: usize = 8;
+
+/// `out[i] = sum_k g[k] src[i + k]`, k = 0..WIN in order: the valid blur along a row.
+fn blur_row(out: &mut [f32], src: &[f32], g: &[f32; WIN]) {
+    blur_taps(out, |k| &src[k..], g);
+}
+
+/// `out[i] = sum_k g[k] rows[k * stride + i]`, k = 0..WIN in order: the valid blur down columns.
+fn blur_down(out: &mut [f32], rows: &[f32], stride: usize, g: &[f32; WIN]) {
+    blur_taps(out, |k| &rows[k * stride..], g);
+}
+
+/// `out[i] = sum_k g[k] tap(k)[i]`, k = 0..WIN in order, CHUNK outputs at a time.
+#[inline(always)]
+fn blur_taps<'a>(out: &mut [f32], tap: impl Fn(usize) -> &'a [f32], g: &[f32; WIN]) {
+    let n = out.len();
+    let whole = n - n % CHUNK;
+    for (i, chunk) in out[..whole].chunks_exact_mut(CHUNK).enumerate() {
+        let mut acc = [0.0f32; CHUNK];
+        for (k, &gk) in g.iter().enumerate() {
+            let s: &[f32; CHUNK] = tap(k)[i * CHUNK..(i + 1) * CHUNK]
+                .try_into()
+                .expect("CHUNK values");
+            for (a, v) in acc.iter_mut().zip(s) {
+                *a += gk * *v;
+            }
+        }
+        chunk.copy_from_slice(&acc);
+    }
+    for (i, o) in out.iter_mut().enumerate().skip(whole) {
+        let mut acc = 0.0f32;
+        for (k, &gk) in g.iter().enumerate() {
+            acc += gk * tap(k)[i];
+        }
+        *o = acc;
+    }
+}
+
+/// The blurred moments of x at the valid pixels and the sum of their terms. Horizontal pass: each row
+/// of the read window gives its three moments (x, x², xy) at the valid columns; vertical pass: each
+/// valid row sums 11 of those rows, then its terms are summed (in f64, left to right).
+fn term_sum(lit: &Lit<'_>, gauss: &[f32; WIN]) -> f64 {
+    let (rows, cols) = (lit.rows, lit.cols);
+    let (read_rows, read_cols) = (rows + WIN - 1, cols + WIN - 1);
+    let plane = read_rows * cols;
+    // [mu_x | e_xx | e_xy] of each read row, blurred along the row.
+    let mut h = vec![0.0f32; 3 * plane];
+    let (mut xx, mut xy) = (vec![0.0f32; read_cols], vec![0.0f32; read_cols]);
+    for r in 0..read_rows {
+        let xr = &lit.x[r * read_cols..(r + 1) * read_cols];
+        let yr = &lit.y[r * read_cols..(r + 1) * read_cols];
+        for ((a, b), (&p, &q)) in xx.iter_mut().zip(xy.iter_mut()).zip(xr.iter().zip(yr)) {
+            *a = p * p;
+            *b = p * q;
+        }
+        let span = r * cols..(r + 1) * cols;
+        blur_row(&mut h[span.clone()], xr, gauss);
+        blur_row(&mut h[plane..][span.clone()], &xx, gauss);
+        blur_row(&mut h[2 * plane..][span], &xy, gauss);
+    }
+    let (hx, rest) = h.split_at(plane);
+    let (hxx, hxy) = rest.split_at(plane);
+    let [mut mu_x, mut e_xx, mut e_xy, mut term] = [0; 4].map(|_| vec![0.0f32; cols]);
+    let mut total = 0.0f64;
+    for r in 0..rows {
+        blur_down(&mut mu_x, &hx[r * cols..], cols, gauss);
+        blur_down(&mut e_xx, &hxx[r * cols..], cols, gauss);
+        blur_down(&mut e_xy, &hxy[r * cols..], cols, gauss);
+        let mu_y = &lit.mu_y[r * cols..(r + 1) * cols];
+        let sigma_yy = &lit.sigma_yy[r * cols..(r + 1) * cols];
+        let (c1, c2, last) = (C1 as f32, C2 as f32, lit.last);
+        let moments = mu_x.iter().zip(&e_xx).zip(&e_xy);
+        for (t, (((&mx, &exx), &exy), (&my, &syy))) in
+            term.iter_mut().zip(moments.zip(mu_y.iter().zip(sigma_yy)))
+        {
+            let sigma_xx = exx - mx * mx;
+            let sigma_xy = exy - mx * my;
+            let cs = (2.0 * sigma_xy + c2) / (sigma_xx + syy + c2);
+            *t = if last {
+                cs * (2.0 * mx * my + c1) / (mx * mx + my * my + c1)
+            } else {
+                cs
+            };
+        }
+        total += term.iter().map(|&t| f64::from(t)).sum::<f64>();
+    }
+    total
+}
