@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 mod fast;
+mod fir;
 
 /// Number of scales.
 pub const LEVELS: usize = 5;
@@ -408,57 +409,31 @@ fn window_sum(sat: &[f64], d: LevelDims, win: Window) -> f64 {
 fn blur_valid(src: &[f64], d: LevelDims, gauss: &[f64; WIN]) -> Vec<f64> {
     let (w, hv, wv) = (d.w, d.hv(), d.wv());
     let mut hb = vec![0.0; d.h * wv];
-    for row in 0..d.h {
-        for col in 0..wv {
-            let mut acc = 0.0;
-            for k in 0..WIN {
-                acc += gauss[k] * src[row * w + col + k];
-            }
-            hb[row * wv + col] = acc;
-        }
+    for (row, out) in hb.chunks_exact_mut(wv).enumerate() {
+        fir::blur_row(out, &src[row * w..(row + 1) * w], gauss);
     }
     let mut out = vec![0.0; hv * wv];
-    for row in 0..hv {
-        for col in 0..wv {
-            let mut acc = 0.0;
-            for k in 0..WIN {
-                acc += gauss[k] * hb[(row + k) * wv + col];
-            }
-            out[row * wv + col] = acc;
-        }
+    for (row, o) in out.chunks_exact_mut(wv).enumerate() {
+        fir::blur_down(o, &hb[row * wv..], wv, gauss);
     }
     out
 }
 
 /// The transpose of [`blur_valid`]: spreads a `[hv][wv]` map back onto the `[h][w]` plane,
-/// out[p] = sum_k g[k] map[p - k] (kernel `msssim_grad.wgsl`).
+/// out[p] = sum_k g[k] map[p - k] (kernel `msssim_grad.wgsl`). That is the valid blur of the map with
+/// WIN - 1 zeros around it and the taps reversed, which are the same taps: the window is symmetric.
 fn blur_transposed(map: &[f64], d: LevelDims, gauss: &[f64; WIN]) -> Vec<f64> {
-    let (h, w, hv, wv) = (d.h, d.w, d.hv(), d.wv());
-    let mut vt = vec![0.0; h * wv];
-    for row in 0..h {
-        for col in 0..wv {
-            let mut acc = 0.0;
-            for k in 0..WIN {
-                if row >= k && row - k < hv {
-                    acc += gauss[k] * map[(row - k) * wv + col];
-                }
-            }
-            vt[row * wv + col] = acc;
-        }
+    let (hv, wv, pad) = (d.hv(), d.wv(), WIN - 1);
+    let padded_dims = LevelDims {
+        h: d.h + pad,
+        w: d.w + pad,
+    };
+    let mut padded = vec![0.0; padded_dims.h * padded_dims.w];
+    for (row, line) in map.chunks_exact(wv).take(hv).enumerate() {
+        let at = (row + pad) * padded_dims.w + pad;
+        padded[at..at + wv].copy_from_slice(line);
     }
-    let mut out = vec![0.0; h * w];
-    for row in 0..h {
-        for col in 0..w {
-            let mut acc = 0.0;
-            for k in 0..WIN {
-                if col >= k && col - k < wv {
-                    acc += gauss[k] * vt[row * wv + col - k];
-                }
-            }
-            out[row * w + col] = acc;
-        }
-    }
-    out
+    blur_valid(&padded, padded_dims, gauss)
 }
 
 /// One level of an image that is zero outside a window: the window's pixels, `[3][rows][cols]`.

@@ -5,6 +5,7 @@
 //! value does not depend on the vector width. The f64 path stays the
 //! oracle (tests/msssim.rs bounds the difference) and gives the refinement's gradients.
 
+use super::fir::{blur_down, blur_row};
 use super::{Boxed, Target, Window, C1, C2, LEVELS, WIN};
 
 /// One channel's crops and the target statistics of its valid pixels, at one level.
@@ -68,45 +69,6 @@ impl Target {
             last: l == LEVELS - 1,
         };
         term_sum(&lit, &self.gauss32)
-    }
-}
-
-/// Columns blurred at once: the accumulators stay in vector registers through the 11 taps.
-const CHUNK: usize = 8;
-
-/// `out[i] = sum_k g[k] src[i + k]`, k = 0..WIN in order: the valid blur along a row.
-fn blur_row(out: &mut [f32], src: &[f32], g: &[f32; WIN]) {
-    blur_taps(out, |k| &src[k..], g);
-}
-
-/// `out[i] = sum_k g[k] rows[k * stride + i]`, k = 0..WIN in order: the valid blur down columns.
-fn blur_down(out: &mut [f32], rows: &[f32], stride: usize, g: &[f32; WIN]) {
-    blur_taps(out, |k| &rows[k * stride..], g);
-}
-
-/// `out[i] = sum_k g[k] tap(k)[i]`, k = 0..WIN in order, CHUNK outputs at a time.
-#[inline(always)]
-fn blur_taps<'a>(out: &mut [f32], tap: impl Fn(usize) -> &'a [f32], g: &[f32; WIN]) {
-    let n = out.len();
-    let whole = n - n % CHUNK;
-    for (i, chunk) in out[..whole].chunks_exact_mut(CHUNK).enumerate() {
-        let mut acc = [0.0f32; CHUNK];
-        for (k, &gk) in g.iter().enumerate() {
-            let s: &[f32; CHUNK] = tap(k)[i * CHUNK..(i + 1) * CHUNK]
-                .try_into()
-                .expect("CHUNK values");
-            for (a, v) in acc.iter_mut().zip(s) {
-                *a += gk * *v;
-            }
-        }
-        chunk.copy_from_slice(&acc);
-    }
-    for (i, o) in out.iter_mut().enumerate().skip(whole) {
-        let mut acc = 0.0f32;
-        for (k, &gk) in g.iter().enumerate() {
-            acc += gk * tap(k)[i];
-        }
-        *o = acc;
     }
 }
 
