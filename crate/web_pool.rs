@@ -18,6 +18,9 @@ extern "C" {
     /// Resolves to a Float32Array of the share's losses.
     #[wasm_bindgen(method)]
     fn score(this: &Pool, handle: u32, helper: u32, poses: &[f64]) -> js_sys::Promise;
+    /// Resolves to a Float32Array: the semantic group's MS-SSIM, then its gradient.
+    #[wasm_bindgen(method)]
+    fn gradient(this: &Pool, handle: u32, helper: u32, pose: &[f64]) -> js_sys::Promise;
     #[wasm_bindgen(method)]
     fn close(this: &Pool, handle: u32);
 }
@@ -28,6 +31,15 @@ fn message(v: JsValue) -> String {
         .map(|e| String::from(e.message()))
         .or_else(|| v.as_string())
         .unwrap_or_else(|| format!("{v:?}"))
+}
+
+/// The numbers a helper's promise resolves to (a Float32Array).
+fn numbers<'a>(reply: js_sys::Promise) -> Losses<'a> {
+    let reply = JsFuture::from(reply);
+    Box::pin(async move {
+        let v = reply.await.map_err(|e| Error::Helper(message(e)))?;
+        Ok(js_sys::Float32Array::from(v).to_vec())
+    })
 }
 
 /// A pool as the search's helpers.
@@ -49,11 +61,11 @@ impl Helpers for PoolHelpers {
     }
 
     fn score(&self, handle: u32, helper: usize, poses: Vec<f64>) -> Losses<'_> {
-        let reply = JsFuture::from(self.0.score(handle, helper as u32, &poses));
-        Box::pin(async move {
-            let losses = reply.await.map_err(|e| Error::Helper(message(e)))?;
-            Ok(js_sys::Float32Array::from(losses).to_vec())
-        })
+        numbers(self.0.score(handle, helper as u32, &poses))
+    }
+
+    fn semantic_gradient(&self, handle: u32, helper: usize, pose: Vec<f64>) -> Losses<'_> {
+        numbers(self.0.gradient(handle, helper as u32, &pose))
     }
 
     fn close(&self, handle: u32) {
@@ -76,5 +88,11 @@ impl WebHelperScorer {
     /// Losses of poses, 12 numbers each (the rotation's rows, then the translation).
     pub fn losses(&self, poses: &[f64]) -> Result<Vec<f32>, JsValue> {
         self.0.losses(poses).map_err(js_error)
+    }
+
+    /// At one pose (12 numbers): the semantic group's MS-SSIM, then its gradient.
+    #[wasm_bindgen(js_name = semanticGradient)]
+    pub fn semantic_gradient(&self, pose: &[f64]) -> Result<Vec<f32>, JsValue> {
+        self.0.semantic_gradient(pose).map_err(js_error)
     }
 }

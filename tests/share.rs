@@ -1,6 +1,7 @@
 //! Scoring on several workers (the tab's helpers, each its own wasm instance): the setup a helper
-//! rebuilds from bytes is the one it was made from, and an estimate whose search stages are shared among
-//! 1, 2 or 3 helpers is bit for bit the estimate of one worker alone.
+//! rebuilds from bytes is the one it was made from, and an estimate whose search stages (and refinement
+//! evaluations' semantic groups) are shared among 1, 2 or 3 helpers is bit for bit the estimate of one
+//! worker alone.
 
 mod common;
 
@@ -44,6 +45,8 @@ struct InProcess {
     setups: RefCell<HashMap<u32, Vec<HelperScorer>>>,
     /// Poses each helper scored.
     scored: RefCell<Vec<usize>>,
+    /// Refinement evaluations whose semantic group a helper computed.
+    gradients: RefCell<usize>,
 }
 
 impl std::fmt::Debug for InProcess {
@@ -80,6 +83,12 @@ impl Helpers for InProcess {
     fn score(&self, handle: u32, helper: usize, poses: Vec<f64>) -> Losses<'_> {
         let out = self.setups.borrow()[&handle][helper].losses(&poses);
         self.scored.borrow_mut()[helper] += poses.len() / 12;
+        Box::pin(std::future::ready(out))
+    }
+
+    fn semantic_gradient(&self, handle: u32, helper: usize, pose: Vec<f64>) -> Losses<'_> {
+        let out = self.setups.borrow()[&handle][helper].semantic_gradient(&pose);
+        *self.gradients.borrow_mut() += 1;
         Box::pin(std::future::ready(out))
     }
 
@@ -154,6 +163,12 @@ fn the_estimate_does_not_depend_on_how_many_workers_score_it() {
         assert!(
             scored.iter().all(|&n| n > 0),
             "{count} helpers scored {scored:?}"
+        );
+        let evaluations = shared.refined.as_ref().map_or(0, |r| r.history.len());
+        assert_eq!(
+            *helpers.gradients.borrow(),
+            evaluations,
+            "semantic groups on a helper"
         );
         assert!(helpers.setups.borrow().is_empty(), "setups left open");
         println!("{count} helpers besides this thread scored {scored:?} poses");

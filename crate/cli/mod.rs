@@ -1,5 +1,6 @@
 //! Subcommands. Each lives in its own file; this one only parses and dispatches.
 
+mod bench_estimate;
 mod bench_features;
 mod bench_msssim;
 mod bench_refine;
@@ -86,6 +87,8 @@ enum BenchTarget {
     Refine(bench_refine::BenchRefineArgs),
     /// Milliseconds per image of the feature extractor and the PCA, at several working sizes.
     Features(bench_features::BenchFeaturesArgs),
+    /// Seconds of each stage of whole estimates: the bundled sample and held-in pairs.
+    Estimate(bench_estimate::BenchEstimateArgs),
 }
 
 pub(crate) fn run(cli: Cli) -> CliResult {
@@ -108,6 +111,7 @@ pub(crate) fn run(cli: Cli) -> CliResult {
             BenchTarget::Msssim(args) => bench_msssim::run(args),
             BenchTarget::Features(a) => bench_features::run(a),
             BenchTarget::Refine(a) => bench_refine::run(a),
+            BenchTarget::Estimate(a) => bench_estimate::run(a),
         },
     }
 }

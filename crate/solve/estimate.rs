@@ -27,8 +27,9 @@ pub enum Backend<'a> {
     Hybrid(&'a GpuContext),
     /// The CPU twins: the rasterizer and the MS-SSIM on the CPU cores.
     Cpu,
-    /// The CPU twins on this thread and on helper workers, which score shares of every search stage
-    /// (the tab's workers); the refinement runs here. The same results as [`Backend::Cpu`].
+    /// The CPU twins on this thread and on helper workers, which score shares of every search stage and
+    /// the semantic group of every refinement evaluation (the tab's workers). The same results as
+    /// [`Backend::Cpu`].
     CpuShared(&'a dyn Helpers),
 }
 
@@ -174,8 +175,12 @@ pub async fn refine_in(
             let mut scorer = GpuGradientScorer::new(ctx, setup)?;
             refine(&mut scorer, start, refine_cfg, report).await
         }
-        Backend::Hybrid(_) | Backend::Cpu | Backend::CpuShared(_) => {
+        Backend::Hybrid(_) | Backend::Cpu => {
             refine(&mut CpuScorer::new(setup)?, start, refine_cfg, report).await
+        }
+        Backend::CpuShared(helpers) => {
+            let mut scorer = SharedScorer::new(helpers, setup)?;
+            refine(&mut scorer, start, refine_cfg, report).await
         }
     }
 }

@@ -17,6 +17,8 @@ use crate::gpu::{GpuContext, GpuError};
 use crate::mesh::Mesh;
 use crate::render::{CameraUniform, PoseUniform};
 use crate::Error;
+use std::future::Future;
+use std::pin::Pin;
 
 /// Bytes of one atlas texture a batch may use: keeps a batch's render targets well inside what a browser
 /// tab (and lavapipe) can allocate.
@@ -420,39 +422,99 @@ pub(crate) fn cpu_losses(
     })
 }
 
-impl GradientScorer for CpuScorer<'_> {
-    async fn loss_and_gradient(&mut self, pose: &Pose) -> Result<(f32, PoseGradient), Error> {
-        let culling = self.setup.config.culling;
-        let camera = CameraUniform::new(&self.setup.k, culling);
+/// One group's MS-SSIM of a render (RGB or semantic, interleaved with coverage) and the loss's
+/// gradient with respect to its pixels, `[3][h][w]`, `weight` the group's loss weight. Only covered
+/// pixels carry a pose gradient, and the lit box holds all of them but covered pixels of pure black at
+/// its edge, whose triangles (black corners) have none.
+fn group_gradient(
+    target: &Target,
+    weight: f32,
+    image: &[[f32; 4]],
+    variant: crate::cpu::msssim::Variant,
+) -> Result<(f32, Vec<f32>), Error> {
+    let (m, g) = target.ms_ssim_grad_lit(&planar(image), variant)?;
+    Ok((m as f32, g.iter().map(|g| -weight * *g as f32).collect()))
+}
+
+/// A group's MS-SSIM and gradient computed elsewhere (a helper worker's semantic group).
+pub type GroupGradient<'a> = Pin<Box<dyn Future<Output = Result<(f32, Vec<f32>), Error>> + 'a>>;
+
+impl CpuLoss {
+    /// The semantic group's [`group_gradient`] of a render, when the loss has one.
+    pub(crate) fn semantic_gradient(
+        &self,
+        setup: &ScoreSetup<'_>,
+        image: &crate::render::Rendered,
+    ) -> Result<Option<(f32, Vec<f32>)>, Error> {
+        let (_, w_sem) = setup.weights();
+        self.sem
+            .as_ref()
+            .zip(w_sem)
+            .map(|(t, w)| group_gradient(t, w, &image.sem, setup.config.variant))
+            .transpose()
+    }
+}
+
+impl CpuScorer<'_> {
+    /// Whether the loss has a semantic group.
+    pub(crate) fn has_semantic(&self) -> bool {
+        self.loss.sem.is_some() && self.setup.weights().1.is_some()
+    }
+
+    /// The loss and its pose gradient at `pose`; the semantic group's part from `semantic` when given
+    /// (computed elsewhere meanwhile), else here, beside the RGB group on a second core.
+    pub(crate) async fn gradient_sharing(
+        &self,
+        pose: &Pose,
+        semantic: Option<GroupGradient<'_>>,
+    ) -> Result<(f32, PoseGradient), Error> {
+        let setup = &self.setup;
+        let culling = setup.config.culling;
+        let camera = CameraUniform::new(&setup.k, culling);
         let pose_u = PoseUniform::from(pose);
-        let (img, ids) =
-            crate::cpu::raster::render_with_ids(self.setup.mesh, &camera, &pose_u, culling);
-        let variant = self.setup.config.variant;
-        let (w_rgb, w_sem) = self.setup.weights();
+        let (img, ids) = crate::cpu::raster::render_with_ids(setup.mesh, &camera, &pose_u, culling);
+        let (variant, (w_rgb, _)) = (setup.config.variant, setup.weights());
+        let rgb = || group_gradient(&self.loss.rgb, w_rgb, &img.rgb, variant);
+        let groups = match semantic {
+            Some(sem) => {
+                let rgb = rgb()?;
+                vec![rgb, sem.await?]
+            }
+            None => {
+                let jobs = [true, false];
+                let out = crate::parallel::map(&jobs, |&is_rgb| {
+                    if is_rgb {
+                        rgb().map(Some)
+                    } else {
+                        self.loss.semantic_gradient(setup, &img)
+                    }
+                })?;
+                out.into_iter().flatten().collect()
+            }
+        };
         let plane = img.rgb.len();
         let mut d_attr = vec![0.0f32; 6 * plane];
-        // Only covered pixels carry a pose gradient, and the lit box holds all of them but
-        // covered pixels of pure black at its edge, whose triangles (black corners) have none.
-        let (ms_rgb, g_rgb) = self.loss.rgb.ms_ssim_grad_lit(&planar(&img.rgb), variant)?;
-        for (d, g) in d_attr[..3 * plane].iter_mut().zip(&g_rgb) {
-            *d = -w_rgb * *g as f32;
-        }
-        let mut ms_sem = None;
-        if let (Some(t), Some(w)) = (&self.loss.sem, w_sem) {
-            let (m, g) = t.ms_ssim_grad_lit(&planar(&img.sem), variant)?;
-            for (d, g) in d_attr[3 * plane..].iter_mut().zip(&g) {
-                *d = -w * *g as f32;
+        for ((_, d), out) in groups.iter().zip(d_attr.chunks_exact_mut(3 * plane)) {
+            if d.len() != out.len() {
+                return Err(Error::Helper(format!(
+                    "a gradient of {} values for {} pixels",
+                    d.len(),
+                    plane
+                )));
             }
-            ms_sem = Some(m as f32);
+            out.copy_from_slice(d);
         }
-        let grad = crate::cpu::raster_backward::pose_gradient(
-            &camera,
-            &pose_u,
-            self.setup.mesh,
-            &ids,
-            &d_attr,
-        );
-        Ok((self.setup.loss(ms_rgb as f32, ms_sem), grad))
+        let ms_rgb = groups[0].0;
+        let ms_sem = groups.get(1).map(|g| g.0);
+        let grad =
+            crate::cpu::raster_backward::pose_gradient(&camera, &pose_u, setup.mesh, &ids, &d_attr);
+        Ok((setup.loss(ms_rgb, ms_sem), grad))
+    }
+}
+
+impl GradientScorer for CpuScorer<'_> {
+    async fn loss_and_gradient(&mut self, pose: &Pose) -> Result<(f32, PoseGradient), Error> {
+        self.gradient_sharing(pose, None).await
     }
 }
 

@@ -1,13 +1,16 @@
 //! Scoring on several workers (the tab's helper workers, each its own wasm instance): a stage's scoring
-//! setup as bytes that a helper rebuilds bit for bit, and each worker's share of the poses a stage scores.
-//! The losses do not depend on how many workers score them: every pose is scored on its own, by the same
-//! code on the same data, and the shares are put back in order.
+//! setup as bytes that a helper rebuilds bit for bit, each worker's share of the poses a stage scores, and
+//! in the refinement the semantic group's part of each evaluation on a helper. The results do not depend
+//! on how many workers there are: every pose and group is computed on its own, by the same code on the
+//! same data, and put back in order.
 
 use super::config::SearchConfig;
 use super::progress::REPORT_EVERY;
-use super::score::{cpu_losses, CpuLoss, CpuScorer, ScoreSetup};
+use super::refine::GradientScorer;
+use super::score::{cpu_losses, CpuLoss, CpuScorer, GroupGradient, ScoreSetup};
 use super::search::Scorer;
 use super::target::LossTarget;
+use crate::cpu::raster_backward::PoseGradient;
 use crate::geometry::{Intrinsics, Pose};
 use crate::mesh::{Mesh, ATTRIBUTES};
 use crate::Error;
@@ -28,6 +31,10 @@ pub trait Helpers: std::fmt::Debug {
     /// Helper `helper`'s losses of `poses` ([`pose_numbers`]) under the setup `handle`. The work starts
     /// when this is called; the future only waits for it.
     fn score(&self, handle: u32, helper: usize, poses: Vec<f64>) -> Losses<'_>;
+    /// Helper `helper`'s part of a refinement evaluation at one pose ([`pose_numbers`]) under the setup
+    /// `handle`: the semantic group's MS-SSIM, then its gradient ([`HelperScorer::semantic_gradient`]).
+    /// The work starts when this is called.
+    fn semantic_gradient(&self, handle: u32, helper: usize, pose: Vec<f64>) -> Losses<'_>;
     /// The setup `handle` is no longer needed.
     fn close(&self, handle: u32);
 }
@@ -277,6 +284,24 @@ impl HelperScorer {
     pub fn losses(&self, numbers: &[f64]) -> Result<Vec<f32>, Error> {
         cpu_losses(&self.setup.setup(), &self.loss, &poses_of(numbers)?)
     }
+
+    /// The semantic group's share of a refinement evaluation at one pose ([`pose_numbers`]): its
+    /// MS-SSIM, then the loss's gradient with respect to the render's semantic pixels, `[3][h][w]`.
+    pub fn semantic_gradient(&self, numbers: &[f64]) -> Result<Vec<f32>, Error> {
+        let setup = self.setup.setup();
+        let [pose] = poses_of(numbers)?[..] else {
+            return Err(Error::Helper(format!(
+                "{} numbers are not one pose",
+                numbers.len()
+            )));
+        };
+        let img = crate::cpu::raster::render_at(setup.mesh, &setup.k, &pose, setup.config.culling);
+        let (ms, d) = self
+            .loss
+            .semantic_gradient(&setup, &img)?
+            .ok_or_else(|| Error::Helper("the setup has no semantic group".into()))?;
+        Ok(std::iter::once(ms).chain(d).collect())
+    }
 }
 
 /// The CPU twins on this thread and on the helpers, each scoring one share of every batch.
@@ -333,6 +358,27 @@ impl Scorer for SharedScorer<'_> {
 
     fn report_every(&self) -> usize {
         REPORT_EVERY * (self.helpers.count() + 1)
+    }
+}
+
+impl GradientScorer for SharedScorer<'_> {
+    /// The RGB group here, the semantic group on the first helper meanwhile.
+    async fn loss_and_gradient(&mut self, pose: &Pose) -> Result<(f32, PoseGradient), Error> {
+        if self.helpers.count() == 0 || !self.local.has_semantic() {
+            return self.local.gradient_sharing(pose, None).await;
+        }
+        let reply = self
+            .helpers
+            .semantic_gradient(self.handle, 0, pose_numbers(&[*pose]));
+        let semantic: GroupGradient<'_> = Box::pin(async move {
+            let mut v = reply.await?;
+            if v.is_empty() {
+                return Err(Error::Helper("an empty semantic gradient".into()));
+            }
+            let ms = v.remove(0);
+            Ok((ms, v))
+        });
+        self.local.gradient_sharing(pose, Some(semantic)).await
     }
 }
 

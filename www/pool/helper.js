@@ -1,5 +1,6 @@
 // A helper worker of pool.js: its own instance of the module the estimating worker compiled, the scoring
-// setups it was given, and the losses of the shares it is asked for, in the order asked.
+// setups it was given, and the losses of the shares it is asked for (or the semantic group's part of a
+// refinement evaluation), in the order asked.
 import init, { HelperScorer } from '../pkg/refpose.js';
 
 let ready = null;
@@ -19,11 +20,11 @@ function handle(m) {
     const s = setups.get(m.handle);
     if (s instanceof HelperScorer) s.free();
     setups.delete(m.handle);
-  } else if (m.type === 'score') {
+  } else if (m.type === 'score' || m.type === 'gradient') {
     const s = setups.get(m.handle);
     try {
       if (!(s instanceof HelperScorer)) throw new Error(s || `no setup ${m.handle}`);
-      const losses = s.losses(m.poses);
+      const losses = m.type === 'score' ? s.losses(m.poses) : s.semanticGradient(m.poses);
       postMessage({ id: m.id, losses }, [losses.buffer]);
     } catch (err) {
       postMessage({ id: m.id, error: messageOf(err) });
@@ -39,6 +40,6 @@ onmessage = (e) => {
     return;
   }
   queue = queue.then(() => ready).then(() => handle(m), (err) => {
-    if (m.type === 'score') postMessage({ id: m.id, error: `its wasm did not start: ${messageOf(err)}` });
+    if (m.id) postMessage({ id: m.id, error: `its wasm did not start: ${messageOf(err)}` });
   });
 };

@@ -5,6 +5,8 @@
 //   open(setup): gives each helper a copy of a scoring setup's bytes; returns the handle that names it;
 //   score(handle, helper, poses): one helper's losses of poses (12 numbers each), a Promise of a
 //     Float32Array;
+//   gradient(handle, helper, pose): one helper's part of a refinement evaluation at a pose, a Promise of a
+//     Float32Array (the semantic group's MS-SSIM, then its gradient);
 //   close(handle): the helpers drop that setup.
 // The helpers answer in the order asked; a helper that fails rejects what it was asked and is replaced.
 
@@ -82,6 +84,15 @@ export class Pool {
   }
 
   score(handle, helper, poses) {
+    return this.ask('score', handle, helper, poses);
+  }
+
+  gradient(handle, helper, pose) {
+    return this.ask('gradient', handle, helper, pose);
+  }
+
+  /** Asks helper `helper` for the numbers of `type` at `poses` under setup `handle`. */
+  ask(type, handle, helper, poses) {
     const id = ++this.asked;
     const h = this.helpers[helper];
     const numbers = poses.slice();
@@ -92,7 +103,7 @@ export class Pool {
       }
       this.pending.set(id, { resolve, reject });
       h.asked.add(id);
-      h.worker.postMessage({ type: 'score', handle, id, poses: numbers }, [numbers.buffer]);
+      h.worker.postMessage({ type, handle, id, poses: numbers }, [numbers.buffer]);
     });
   }
 
