@@ -1,6 +1,7 @@
 //! Reproduction links: a run's state in a URL's hash, `#r1.` and the base64url of its deflated JSON. A
-//! link reruns the bundled sample with its config, device and boxes, or a reproduction bundle at an https
-//! address, and carries the result the run gave, so the page that opens it can say whether it matches.
+//! link reruns the bundled sample with its config, device and boxes, a reproduction bundle at an https
+//! address, or a user's own files at https addresses (RGB, depth, K, masks or boxes), and carries the
+//! result the run gave, so the page that opens it can say whether it matches.
 //! Links come from strangers: the state is read strictly (a known version, sizes capped before they are
 //! inflated or allocated, every field typed, no unknown fields), and an address is only ever an https
 //! one or one of the page's own origin, without user names (`https://trusted@evil` is refused).
@@ -43,7 +44,75 @@ pub enum LinkInputs {
         /// Its size, shown before anything is fetched; a longer download is stopped.
         bytes: u64,
     },
+    /// A user's own files at addresses, as the page's "your own captures" takes them.
+    Files {
+        /// A built-in configuration's name or a configuration's JSON object.
+        config: serde_json::Value,
+        /// Whether the semantic maps are on.
+        semantic: bool,
+        /// The RGB-D reference.
+        reference: LinkReference,
+        /// The RGB query.
+        query: LinkQuery,
+    },
 }
+
+/// A file at an address.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkFile {
+    /// Where it is: https, or the page's own origin.
+    pub url: String,
+    /// Its size, shown before anything is fetched; another size is refused.
+    pub bytes: u64,
+}
+
+/// The reference's files.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkReference {
+    /// Its RGB picture.
+    pub rgb: LinkFile,
+    /// Its 16-bit depth PNG.
+    pub depth: LinkFile,
+    /// Metres per raw depth value.
+    pub unit: f64,
+    /// fx, fy, cx, cy of its RGB picture, in pixels.
+    pub k: [f64; 4],
+    /// Where the object is.
+    pub object: LinkObject,
+}
+
+/// The query's files.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkQuery {
+    /// Its RGB picture.
+    pub rgb: LinkFile,
+    /// fx, fy, cx, cy of its picture; none: an approximate K from its EXIF.
+    pub k: Option<[f64; 4]>,
+    /// Where the object is.
+    pub object: LinkObject,
+}
+
+/// Where the object is in a picture of a files link.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum LinkObject {
+    /// A mask file (white = object).
+    Mask {
+        /// The mask.
+        file: LinkFile,
+    },
+    /// A box to find it in, `[x, y, w, h]` in image pixels.
+    Box {
+        /// The box.
+        rect: [u32; 4],
+    },
+}
+
+/// Largest file a files link may name (the page's limit on an uploaded picture).
+pub const MAX_FILE_BYTES: u64 = 64 * 1024 * 1024;
 
 /// The sample's masks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -154,9 +223,10 @@ impl LinkState {
         Ok(state)
     }
 
-    /// The search configuration of a sample link.
+    /// The search configuration of a sample or a files link.
     pub fn config(&self) -> Result<Option<SearchConfig>, LinkError> {
-        let LinkInputs::Sample { config, .. } = &self.inputs else {
+        let (LinkInputs::Sample { config, .. } | LinkInputs::Files { config, .. }) = &self.inputs
+        else {
             return Ok(None);
         };
         let cfg = match config {
@@ -170,27 +240,99 @@ impl LinkState {
         Ok(Some(cfg))
     }
 
+    /// The files a link fetches, with what each is ("bundle", "reference RGB", ...), in order.
+    pub fn fetches(&self) -> Vec<(&'static str, LinkFile)> {
+        match &self.inputs {
+            LinkInputs::Sample { .. } => Vec::new(),
+            LinkInputs::Bundle { url, bytes } => vec![(
+                "bundle",
+                LinkFile {
+                    url: url.clone(),
+                    bytes: *bytes,
+                },
+            )],
+            LinkInputs::Files {
+                reference, query, ..
+            } => {
+                let mut out = vec![
+                    ("reference RGB", reference.rgb.clone()),
+                    ("reference depth", reference.depth.clone()),
+                ];
+                if let LinkObject::Mask { file } = &reference.object {
+                    out.push(("reference mask", file.clone()));
+                }
+                out.push(("query RGB", query.rgb.clone()));
+                if let LinkObject::Mask { file } = &query.object {
+                    out.push(("query mask", file.clone()));
+                }
+                out
+            }
+        }
+    }
+
     /// Every field within its bounds; `origin` as for [`host`].
     fn check(&self, origin: Option<&str>) -> Result<(), LinkError> {
         self.config()?;
-        if let LinkInputs::Sample {
-            masks: SampleMasks::Boxes { reference, query },
-            ..
-        } = &self.inputs
-        {
-            for (what, b) in [("reference", reference), ("query", query)] {
-                if b[2] == 0 || b[3] == 0 || b.iter().any(|&v| v > 100_000) {
-                    return Err(bad(format!("its {what} box {b:?} is no box")));
-                }
+        let boxes: Vec<(&str, &[u32; 4])> = match &self.inputs {
+            LinkInputs::Sample {
+                masks: SampleMasks::Boxes { reference, query },
+                ..
+            } => vec![("reference", reference), ("query", query)],
+            LinkInputs::Files {
+                reference, query, ..
+            } => [("reference", &reference.object), ("query", &query.object)]
+                .into_iter()
+                .filter_map(|(what, o)| match o {
+                    LinkObject::Box { rect } => Some((what, rect)),
+                    LinkObject::Mask { .. } => None,
+                })
+                .collect(),
+            _ => Vec::new(),
+        };
+        for (what, b) in boxes {
+            if b[2] == 0 || b[3] == 0 || b.iter().any(|&v| v > 100_000) {
+                return Err(bad(format!("its {what} box {b:?} is no box")));
             }
         }
-        if let LinkInputs::Bundle { url, bytes } = &self.inputs {
-            host(url, origin)?;
-            if *bytes == 0 || *bytes > MAX_BUNDLE_BYTES {
+        for (what, file) in self.fetches() {
+            host(&file.url, origin)?;
+            let most = if what == "bundle" {
+                MAX_BUNDLE_BYTES
+            } else {
+                MAX_FILE_BYTES
+            };
+            if file.bytes == 0 || file.bytes > most {
                 return Err(bad(format!(
-                    "its bundle is said to be {bytes} bytes; a bundle is 1 byte to {} MB",
-                    MAX_BUNDLE_BYTES >> 20
+                    "its {what} is said to be {} bytes; it must be 1 byte to {} MB",
+                    file.bytes,
+                    most >> 20
                 )));
+            }
+        }
+        if let LinkInputs::Files {
+            reference, query, ..
+        } = &self.inputs
+        {
+            if !(reference.unit.is_finite() && reference.unit > 0.0 && reference.unit <= 1.0) {
+                return Err(bad(format!(
+                    "its reference depth unit is {}; it must be metres per raw value in (0, 1]",
+                    reference.unit
+                )));
+            }
+            for (what, k) in [
+                ("reference", Some(&reference.k)),
+                ("query", query.k.as_ref()),
+            ] {
+                let plausible = |k: &[f64; 4]| {
+                    k.iter().all(|v| v.is_finite() && (0.0..=1e6).contains(v))
+                        && k[0] > 0.0
+                        && k[1] > 0.0
+                };
+                if k.is_some_and(|k| !plausible(k)) {
+                    return Err(bad(format!(
+                        "its {what} K {k:?} is not fx, fy, cx, cy in pixels"
+                    )));
+                }
             }
         }
         if let Some(e) = &self.expect {
@@ -307,6 +449,79 @@ mod tests {
                 backend: "cpu".into(),
             }),
         }
+    }
+
+    fn files() -> LinkState {
+        let file = |name: &str, bytes| LinkFile {
+            url: format!("https://example.org/run/{name}"),
+            bytes,
+        };
+        LinkState {
+            inputs: LinkInputs::Files {
+                config: "fast".into(),
+                semantic: true,
+                reference: LinkReference {
+                    rgb: file("ref.png", 200_000),
+                    depth: file("ref_depth.png", 90_000),
+                    unit: 0.001,
+                    k: [572.4, 573.6, 325.3, 242.0],
+                    object: LinkObject::Box {
+                        rect: [100, 80, 70, 110],
+                    },
+                },
+                query: LinkQuery {
+                    rgb: file("query.jpg", 150_000),
+                    k: None,
+                    object: LinkObject::Mask {
+                        file: file("query_mask.png", 3_000),
+                    },
+                },
+            },
+            ..sample()
+        }
+    }
+
+    #[test]
+    fn a_files_link_names_each_file_and_checks_it() {
+        let s = files();
+        let hash = s.encode().expect("works");
+        assert_eq!(LinkState::decode(&hash, "").expect("works"), s);
+        let what: Vec<&str> = s.fetches().iter().map(|f| f.0).collect();
+        assert_eq!(
+            what,
+            [
+                "reference RGB",
+                "reference depth",
+                "query RGB",
+                "query mask"
+            ]
+        );
+        let edit = |f: &dyn Fn(&mut LinkReference, &mut LinkQuery)| {
+            let mut s = files();
+            if let LinkInputs::Files {
+                reference, query, ..
+            } = &mut s.inputs
+            {
+                f(reference, query);
+            }
+            // Written, a link may name http addresses (the page's origin is not known); read, not.
+            match s.encode() {
+                Ok(hash) => LinkState::decode(&hash, "https://refpose.example")
+                    .expect_err("refused")
+                    .to_string(),
+                Err(e) => e.to_string(),
+            }
+        };
+        let e = edit(&|r, _| r.depth.url = "http://example.org/d.png".into());
+        assert!(e.contains("neither https"), "{e}");
+        let e = edit(&|r, _| r.unit = 1000.0);
+        assert!(e.contains("depth unit"), "{e}");
+        let e = edit(&|_, q| q.k = Some([f64::NAN, 1.0, 1.0, 1.0]));
+        assert!(e.contains("query K"), "{e}");
+        let e = edit(&|_, q| q.rgb.bytes = MAX_FILE_BYTES + 1);
+        assert!(e.contains("query RGB is said to be"), "{e}");
+        let e = edit(&|r, _| r.object = LinkObject::Box { rect: [0, 0, 0, 5] });
+        assert!(e.contains("reference box"), "{e}");
     }
 
     #[test]

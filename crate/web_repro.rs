@@ -3,7 +3,7 @@
 //! stranger meets the same strict reading as in the native tests).
 
 use crate::bundle::{backend_id, Agreement, Bundle, Expected};
-use crate::link::{host, LinkInputs, LinkState};
+use crate::link::{host, LinkState};
 use crate::web::{js_error, Run, Session};
 use std::cell::Ref;
 use wasm_bindgen::prelude::*;
@@ -119,22 +119,37 @@ impl ReproBundle {
 #[wasm_bindgen(js_name = readLink)]
 pub fn read_link(hash: &str, origin: &str) -> Result<String, JsValue> {
     let state = LinkState::decode(hash, origin).map_err(js_error)?;
-    let host = match &state.inputs {
-        LinkInputs::Bundle { url, .. } => {
-            Some(host(url, Some(origin)).map_err(js_error)?.to_owned())
-        }
-        LinkInputs::Sample { .. } => None,
-    };
+    /// A file the link fetches, as the page shows it before asking.
+    #[derive(serde::Serialize)]
+    struct Fetch {
+        what: &'static str,
+        url: String,
+        bytes: u64,
+        host: String,
+    }
+    let fetches = state
+        .fetches()
+        .into_iter()
+        .map(|(what, f)| {
+            let host = host(&f.url, Some(origin)).map_err(js_error)?.to_owned();
+            Ok(Fetch {
+                what,
+                url: f.url,
+                bytes: f.bytes,
+                host,
+            })
+        })
+        .collect::<Result<Vec<_>, JsValue>>()?;
     // Serialized as a struct, not through a JSON value, so that the expected loss (an f32) reads back as
     // the number a bundle's record states, not its widening to f64.
     #[derive(serde::Serialize)]
     struct Read<'a> {
         state: &'a LinkState,
-        host: Option<String>,
+        fetches: Vec<Fetch>,
     }
     json(&Read {
         state: &state,
-        host,
+        fetches,
     })
 }
 

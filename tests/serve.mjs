@@ -15,14 +15,16 @@ const TYPES = {
 /** Bytes written at a time when the responses are paced. */
 const CHUNK = 64 * 1024;
 
-/** Serves www/ and resolves to the listening server; `server.requests` lists the paths asked for, in order.
+/** Serves www/ and resolves to the listening server; `server.requests` lists the paths asked for (with
+ * their query), in order.
  * Options (for the end-to-end test): `bytesPerSecond` paces every response's body as a connection of that
  * speed would (0: as fast as it goes); `files` maps a path to the bytes served instead of the file's. */
 export function serve(port = 8080, { bytesPerSecond = 0, files = {} } = {}) {
   const requests = [];
   const server = createServer(async (req, res) => {
-    const path = decodeURIComponent(new URL(req.url, 'http://127.0.0.1').pathname);
-    requests.push(path);
+    const url = new URL(req.url, 'http://127.0.0.1');
+    const path = decodeURIComponent(url.pathname);
+    requests.push(path + url.search);
     const file = normalize(join(ROOT, path.endsWith('/') ? `${path}index.html` : path));
     if (!file.startsWith(ROOT)) {
       res.writeHead(403).end('outside www/');

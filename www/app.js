@@ -12,7 +12,7 @@ const $ = (id) => document.getElementById(id);
 const SAMPLE = { dir: 'sample/test/000002', obj: 5, reference: 1107, query: 79 };
 
 const state = {
-  pair: null, gt: null, gtName: null, isSample: false, useGpu: false, timer: null, busy: false,
+  pair: null, gt: null, gtName: null, isSample: false, source: null, useGpu: false, timer: null, busy: false,
   wasmReady: false, // the worker has its wasm running
   // The worker, behind a handle the page's modules keep: a cancel replaces the worker inside.
   worker: { current: null, postMessage(m, transfer) { if (transfer) this.current.postMessage(m, transfer); else this.current.postMessage(m); } },
@@ -178,11 +178,24 @@ async function optionalFileBytes(id, what) {
   return $(id).files[0] ? fileBytes(id, what) : null;
 }
 
+/** The name and size of the file chosen in field `id` (null for none). */
+function fileMeta(id) {
+  const f = $(id).files[0];
+  return f ? { name: f.name, bytes: f.size } : null;
+}
+
 async function loadOwn() {
   const k = kFrom('ref', 'reference');
   const unit = Number.parseFloat($('ref-unit').value);
   if (!(unit > 0)) throw new Error('give the depth unit in metres per raw value (0.001 for millimetres)');
+  const queryKGiven = $('q-same-k').checked ? k : queryK();
   return {
+    // What a link to these files once published needs besides their addresses.
+    source: {
+      kind: 'own',
+      reference: { rgb: fileMeta('ref-rgb'), depth: fileMeta('ref-depth'), mask: fileMeta('ref-mask'), unit, k },
+      query: { rgb: fileMeta('q-rgb'), mask: fileMeta('q-mask'), k: queryKGiven },
+    },
     pair: {
       reference: {
         rgb: await fileBytes('ref-rgb', 'reference RGB image'),
@@ -194,7 +207,7 @@ async function loadOwn() {
       query: {
         rgb: await fileBytes('q-rgb', 'query RGB image'),
         mask: await optionalFileBytes('q-mask', 'query mask'),
-        k: $('q-same-k').checked ? k : queryK(),
+        k: queryKGiven,
       },
     },
     boxes: { reference: { box: '', note: '' }, query: { box: '', note: '' } },
@@ -207,12 +220,14 @@ async function choosePair(loader) {
   showError(null);
   state.liveQuery = false;
   try {
-    const { pair, gt, gtName, label, boxes } = await loader();
+    const { pair, gt, gtName, label, boxes, source } = await loader();
     // Names this loading of the files: the worker decodes them once and segments them for each box.
     const files = ++state.seq;
     for (const w of WHICH) pair[w].files = files;
     // gt: the rotation the estimate is scored against, where the pair has one; gtName: {long, short} names it.
-    Object.assign(state, { pair, gt, gtName: gt ? gtName : null, isSample: loader === loadSample });
+    // source: where the files came from, for links: {kind: 'own', ...names and sizes} or {kind: 'files',
+    // inputs} (a files link's), null for the sample, a phone capture or a frozen frame.
+    Object.assign(state, { pair, gt, gtName: gt ? gtName : null, isSample: loader === loadSample, source: source || null });
     if (!state.isSample) state.sampleMasks = null;
     $('editors').hidden = false;
     await Promise.all(WHICH.map((w) => showImage(w, pair[w].rgb, boxes[w])));
@@ -557,38 +572,61 @@ function start(message) {
 /** The device a run asks for: the one chosen, or the CPU without WebGPU. */
 const device = () => (state.useGpu ? $('device').value : 'cpu');
 
-/** The sample's inputs as a link states them, or null where a link would not rerun this run (its
- * strokes are not in links). */
-function sampleLink() {
-  if (!state.isSample || WHICH.some((w) => state.editors[w].strokes.length)) return null;
-  const boxOf = (w) => state.editors[w].box.split(',').map(Number);
+/** An image's object as a files link states it: its mask file (`file`, or null) or its box. */
+function objectOf(which, file) {
+  if (file) return { kind: 'mask', file };
+  return { kind: 'box', rect: state.editors[which].box.split(',').map(Number) };
+}
+
+/** The configuration as a link states it: a name or a configuration's JSON. */
+function linkConfig() {
   const value = $('config').value;
+  return value.trim().startsWith('{') ? JSON.parse(value) : value;
+}
+
+/** The inputs of this run as a link states them: the sample's, or a files link's (with the boxes as they
+ * are now); null where a link would not rerun this run (its strokes are not in links; a user's own
+ * files need their published addresses, filesLink). */
+function linkInputs() {
+  if (WHICH.some((w) => state.editors[w].strokes.length)) return null;
+  if (state.source && state.source.kind === 'files') {
+    const { reference, query } = state.source.inputs;
+    const object = (w, o) => (o.kind === 'mask' ? o : objectOf(w, null));
+    return {
+      kind: 'files', config: linkConfig(), semantic: $('semantic').checked,
+      reference: { ...reference, object: object('reference', reference.object) },
+      query: { ...query, object: object('query', query.object) },
+    };
+  }
+  if (!state.isSample) return null;
+  const boxOf = (w) => state.editors[w].box.split(',').map(Number);
   return {
     kind: 'sample',
-    config: value.trim().startsWith('{') ? JSON.parse(value) : value,
+    config: linkConfig(),
     semantic: $('semantic').checked,
     masks: $('sample-gt-masks').checked ? { kind: 'gt' } : { kind: 'boxes', reference: boxOf('reference'), query: boxOf('query') },
   };
 }
 
-/** Stops the run at once: the worker is dropped and a fresh one started (the wasm and the model come
- * from the browser's cache), which finds the masks again from the boxes the page still has. */
-function cancel() {
-  if (!state.busy) return;
-  const t0 = performance.now();
-  state.worker.current.terminate();
-  state.wasmReady = false;
-  startWorker();
-  phoneReset();
-  askReset();
-  onEstimate(false);
-  setBusy(false);
-  if (state.pair) for (const w of WHICH) requestMask(w);
-  if ($('semantic').checked) state.worker.postMessage({ type: 'model' });
-  $('cancelled').hidden = false;
-  $('cancelled').textContent = `Cancelled: the run was stopped in ${Math.round(performance.now() - t0)} ms. ` +
-    'The page is ready for the next run.';
-  $('cancelled').dataset.ms = String(performance.now() - t0);
+/** The inputs of a link to the user's own files of this run once they are published in the folder at
+ * `base` (each file at `base` + its name), or why there can be none. */
+function filesLink(base) {
+  const src = state.source;
+  if (!src || src.kind !== 'own') return { error: 'a link to files is made for a run on your own captures (section 1)' };
+  if (WHICH.some((w) => state.editors[w].strokes.length)) return { error: 'brush strokes are not in links: clear them and run again' };
+  const folder = base.endsWith('/') ? base : `${base}/`;
+  const at = (f) => f && { url: new URL(encodeURIComponent(f.name), folder).href, bytes: f.bytes };
+  const r = src.reference;
+  const q = src.query;
+  const names = [r.rgb, r.depth, r.mask, q.rgb, q.mask].filter(Boolean).map((f) => f.name);
+  if (new Set(names).size !== names.length) return { error: `the files need distinct names in one folder (${names.join(', ')})` };
+  return {
+    inputs: {
+      kind: 'files', config: linkConfig(), semantic: $('semantic').checked,
+      reference: { rgb: at(r.rgb), depth: at(r.depth), unit: r.unit, k: r.k, object: objectOf('reference', at(r.mask)) },
+      query: { rgb: at(q.rgb), k: q.k, object: objectOf('query', at(q.mask)) },
+    },
+  };
 }
 
 /** Estimates the loaded pair; `expect` is the result a link states, to compare the new one with. */
@@ -610,7 +648,7 @@ function run(expect = null) {
     semantic: $('semantic').checked,
     device: device(),
     live: state.liveQuery,
-    link: sampleLink(),
+    link: linkInputs(),
     expect,
   });
 }
@@ -625,6 +663,31 @@ async function openSample(link) {
   state.presetBoxes = masks.kind === 'boxes' ? { reference: masks.reference.join(','), query: masks.query.join(',') } : null;
   await choosePair(loadSample);
   state.presetBoxes = null;
+  if (state.pair) run(link.expect);
+}
+
+/** Sets the page as a files link's state says, loads the files fetched for it (`bytes`, by what each is)
+ * and runs them against its result. */
+async function openFiles(link, bytes) {
+  const { config, semantic, reference, query } = link.inputs;
+  setConfig(typeof config === 'string' ? config : JSON.stringify(config));
+  $('semantic').checked = semantic;
+  if (state.useGpu) $('device').value = link.device;
+  const boxOf = (o) => (o.kind === 'box' ? { box: o.rect.join(','), note: 'from the link' } : { box: '', note: '' });
+  const hosts = [...new Set(Object.values(bytes).map((f) => f.host))].join(', ');
+  await choosePair(async () => ({
+    pair: {
+      reference: {
+        rgb: bytes['reference RGB'].bytes, depth: bytes['reference depth'].bytes,
+        mask: bytes['reference mask'] ? bytes['reference mask'].bytes : null, unit: reference.unit, k: reference.k,
+      },
+      query: { rgb: bytes['query RGB'].bytes, mask: bytes['query mask'] ? bytes['query mask'].bytes : null, k: query.k },
+    },
+    boxes: { reference: boxOf(reference.object), query: boxOf(query.object) },
+    gt: null,
+    label: `the files the link names (from ${hosts})`,
+    source: { kind: 'files', inputs: link.inputs },
+  }));
   if (state.pair) run(link.expect);
 }
 
@@ -834,7 +897,7 @@ async function main() {
   $('workers').max = String(MAX_WORKERS);
   $('workers').value = String(Math.min(Number(params.get('workers')) || navigator.hardwareConcurrency || 1, MAX_WORKERS));
   askThrough(state.worker);
-  setupRepro({ busy: () => state.busy, start, openSample, device });
+  setupRepro({ busy: () => state.busy, start, openSample, openFiles, filesLink, device });
   setupDrawn();
   const linked = await openLink();
   if (!linked) await choosePair(loadSample);

@@ -14,7 +14,9 @@
 //     `expect` must be the bundle's record;
 //   {type: 'ask', id, op, args}: out {type: 'answer', id, value} or {type: 'answer', id, error}; ops:
 //     bundle -> the last run's reproduction bundle (bytes, transferred); bundle-link {url, device} -> the
-//     hash of a link to that bundle published at url; read-link {hash, origin} -> {state, host}; draw
+//     hash of a link to that bundle published at url; files-link {inputs, device} -> the hash of a link
+//     to the last run's files at the addresses `inputs` states; read-link {hash, origin} -> {state,
+//     fetches: [{what, url, bytes, host}] (the files the link would download)}; draw
 //     {pose} -> the mesh at a mesh pose over the whole query ({width, height, rgba, axes}); orbit {yaw, pitch,
 //     size, pose} -> the mesh from an orbiting camera ({size, rgba, marks: the query camera's u, v, depth, the
 //     centre's u, v});
@@ -452,6 +454,7 @@ function ask({ op, args }) {
   if (op === 'bundle-link') {
     return linkOf(args.device, { kind: 'bundle', url: args.url, bytes: bundleOfLast().length }, estimated());
   }
+  if (op === 'files-link') return linkOf(args.device, args.inputs, estimated());
   if (op === 'read-link') return JSON.parse(readLink(args.hash, args.origin));
   if (op === 'draw') return drawn(estimated(), args.pose);
   if (op === 'orbit') {

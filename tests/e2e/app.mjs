@@ -27,7 +27,8 @@
 //   worker's cache and runs with semantic maps; a new build (another pkg/version.js) replaces the cached one.
 // - repro: reproduction: the tab's bundle of a run is reproduced by the native CLI, the CLI's bundle (from its
 //   link, after the page shows the host and size) by the tab, the run's link reruns it to the identical
-//   result, an edited bundle does not reproduce, and malformed bundles and links are refused;
+//   result, a link to a user's files (after the page lists each) is estimated and its run's link reruns
+//   it identically, an edited bundle does not reproduce, and malformed bundles and links are refused;
 // - result: a run reports progress inside its stages (candidates scored of the total, refinement steps
 //   with their loss), a Cancel stops it within CANCEL_MS, and the next run gives the right rotation, drawn:
 //   the estimate over the whole query with its axes, the loss curve, a thumbnail per hypothesis (a click
@@ -306,6 +307,13 @@ try {
         await page.locator('#run').click();
       },
       after: async (page) => {
+        // A link to these files once published names each at the folder's address + its name, so they need
+        // distinct names (the sample's reference RGB and depth are both 001107.png).
+        await page.fill('#files-url', `${base}/mine/`);
+        await page.dispatchEvent('#files-url', 'change');
+        await page.waitForFunction(() => document.getElementById('files-link-note').textContent.length > 0);
+        const note = await page.locator('#files-link-note').textContent();
+        check(/distinct names/.test(note) && await page.locator('#files-link').isHidden(), `[upload] a link to the run's files asks for distinct names: "${note}"`);
         // The run loaded the feature model: a box drawn again on the query is cut with the prior at once.
         const [x, y, bw, bh] = (await page.inputValue('#q-box')).split(',').map(Number);
         await dragOn(page, 'query', [x, y], [x + bw - 1, y + bh - 1]);
@@ -835,6 +843,32 @@ async function linkLine(page, url) {
   return page.locator('#link-status').evaluate((e) => ({ state: e.dataset.state, text: e.textContent }));
 }
 
+/** A files link's state for the sample's pictures on this test's server (each address marked
+ * `from=link`), with the page's boxes and the K of each image. */
+async function sampleFilesState(base, boxes) {
+  const camera = JSON.parse(await readFile(sampleFile('scene_camera.json'), 'utf8'));
+  const file = async (p) => ({ url: `${base}/sample/test/000002/${p}?from=link`, bytes: (await stat(sampleFile(p))).size });
+  const k = (im) => { const c = camera[im].cam_K; return [c[0], c[4], c[2], c[5]]; };
+  return {
+    device: 'auto',
+    inputs: {
+      kind: 'files', config: 'fast', semantic: true,
+      reference: {
+        rgb: await file('rgb/001107.png'), depth: await file('depth_render/001107.png'), unit: camera['1107'].depth_scale / 1000,
+        k: k('1107'), object: { kind: 'box', rect: boxes.ref },
+      },
+      query: { rgb: await file('rgb/000079.png'), k: k('79'), object: { kind: 'box', rect: boxes.q } },
+    },
+    expect: null,
+  };
+}
+
+/** A files link's state with its reference's fields changed (`depth`: the depth file's). */
+function withReference(s, { depth = {}, ...fields }) {
+  const reference = { ...s.inputs.reference, ...fields, depth: { ...s.inputs.reference.depth, ...depth } };
+  return { ...s, inputs: { ...s.inputs, reference } };
+}
+
 async function reproMode() {
   const bin = await refposeBin();
   await mkdir('out/e2e', { recursive: true });
@@ -864,6 +898,7 @@ async function reproMode() {
     const native = execFileSync(bin, ['reproduce', tabBundle, '--device', 'cpu']).toString();
     console.log(native.trim());
     check(/\nreproduced\n?$/.test(native), '[repro] the native CLI reproduces the bundle the tab wrote');
+    const boxes = await presetBoxes(page);
     const sampleLink = await page.locator('#permalink').getAttribute('href');
     check(await page.locator('#permalink').isVisible() && /^\/#r1\./.test(sampleLink), `[repro] the run's link is offered (${sampleLink.length} characters)`);
     await page.fill('#bundle-url', 'http://elsewhere.example/run.refpose.zip');
@@ -888,6 +923,24 @@ async function reproMode() {
     const cliRerun = await verdict(page, 'the CLI bundle');
     check(cliRerun.state === 'match', `[repro] the tab reproduces the bundle the CLI wrote: "${cliRerun.text}"`);
 
+    // A link to a user's own files (here the sample's pictures, where this server serves them, with boxes
+    // and the K of each): every file's address and size are shown and nothing is fetched before the user
+    // agrees; the rerun offers its own link, with its result, which reruns to the identical result.
+    const filesState = await sampleFilesState(base, boxes);
+    const filesAsked = await linkLine(page, `${base}/#${hashOf(JSON.stringify(filesState))}`);
+    const listed = await page.locator('#link-consent-files li').allTextContents();
+    check(filesAsked.state === 'consent' && listed.length === 3 && listed.every((l) => /from=link.*MB\)$/.test(l)) &&
+      !server.requests.some((r) => r.includes('from=link')), `[repro] a files link lists each file's address and size first: ${listed.join('; ')}`);
+    await page.locator('#link-consent-yes').click();
+    await page.locator('#result').waitFor({ state: 'visible', timeout: 300_000 });
+    const filesLink = await page.locator('#permalink').getAttribute('href');
+    check(await page.locator('#permalink').isVisible() && server.requests.filter((r) => r.includes('from=link')).length === 3,
+      `[repro] the files are fetched once agreed, estimated, and the run's link offered (${filesLink.length} characters)`);
+    await linkLine(page, `${base}${filesLink}`);
+    await page.locator('#link-consent-yes').click();
+    const filesRerun = await verdict(page, 'the files link');
+    check(filesRerun.state === 'match' && /identical/.test(filesRerun.text), `[repro] the files link reruns to the identical result: "${filesRerun.text}"`);
+
     // An edited result does not reproduce.
     await page.setInputFiles('#bundle-file', 'out/e2e/tampered.refpose.zip');
     await page.locator('#result').waitFor({ state: 'hidden', timeout: 60_000 }); // the rerun has started
@@ -908,6 +961,8 @@ async function reproMode() {
       ['a link longer than 16 KiB', `#r1.${'A'.repeat(20_000)}`, /at most 16384/],
       ['a link with a script in a field', `#${hashOf(sampleState(',"html":"<img src=x onerror=window.__injected=1>"'))}`, /unknown field `html`/],
       ['a link to a bundle over plain http elsewhere', `#${hashOf('{"device":"auto","inputs":{"kind":"bundle","url":"http://example.org/a.refpose.zip","bytes":1000},"expect":null}')}`, /neither https nor this page's own address/],
+      ['a link to a depth file over plain http elsewhere', `#${hashOf(JSON.stringify(withReference(filesState, { depth: { url: 'http://example.org/depth.png' } })))}`, /neither https nor this page's own address/],
+      ['a link to files with a depth unit of 1000 m', `#${hashOf(JSON.stringify(withReference(filesState, { unit: 1000 })))}`, /depth unit is 1000/],
     ];
     for (const [what, h, pattern] of bad) {
       const shown = await linkLine(page, `${base}/${h}`);

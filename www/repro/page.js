@@ -1,14 +1,15 @@
-// Reproduction in the page: the last run's bundle downloaded, a link to it once it is published, bundles
-// opened (chosen or dropped) and rerun beside their recorded result, and links read when the page opens.
-// A link's state is read by the wasm (readLink: strict, capped); a bundle's address is fetched only after
-// the user has seen its host and size and agreed, only over https or from this page's origin, and never
-// past the size the link states. Everything a link or a bundle says reaches the page as text, never HTML.
+// Reproduction in the page: the last run's bundle downloaded, a link to it (or to the user's own files)
+// once it is published, bundles opened (chosen or dropped) and rerun beside their recorded result, and
+// links read when the page opens. A link's state is read by the wasm (readLink: strict, capped); the files
+// it names (a bundle, or a user's captures) are fetched only after the user has seen each address and size
+// and agreed, only over https or from this page's origin, and never past the size the link states. Everything a link or a bundle says reaches the page as text, never HTML.
 
 import { ask } from '../ask.js';
 
 const $ = (id) => document.getElementById(id);
 
-/** The app's hooks: {busy(), start(message), openSample(state), device()}. */
+/** The app's hooks: {busy(), start(message), openSample(state), openFiles(state, fetched), filesLink(base),
+ * device()}. */
 let app = null;
 
 const mb = (n) => (n / 1e6).toFixed(n < 1e6 ? 3 : 1);
@@ -33,8 +34,9 @@ function fetchable(url) {
   return !u.username && !u.password && (u.protocol === 'https:' || u.origin === location.origin);
 }
 
-/** Fetches a link's bundle, at most `bytes` bytes (the link's statement), showing the bytes as they come. */
-async function fetchBundle(url, bytes) {
+/** Fetches a file a link names (`what` it is, for messages), at most `bytes` bytes (the link's
+ * statement), showing the bytes as they come. */
+async function fetchFile({ what, url, bytes }) {
   if (!fetchable(url)) throw new Error(`refpose fetches only https addresses or this page's own, not ${url}`);
   const res = await fetch(url, { credentials: 'omit', cache: 'no-store' }).catch((err) => {
     throw new Error(`cannot fetch ${url} (${err.message}); the server may not allow this page (CORS), or you are offline`);
@@ -53,7 +55,7 @@ async function fetchBundle(url, bytes) {
       throw new Error(`${url} sends more than the ${bytes} bytes the link states: stopped (the file there is not the one the link was made for)`);
     }
     parts.push(value);
-    linkStatus(`Downloading the bundle: ${mb(got)} of ${mb(bytes)} MB…`, 'busy');
+    linkStatus(`Downloading the ${what}: ${mb(got)} of ${mb(bytes)} MB…`, 'busy');
   }
   if (got !== bytes) throw new Error(`${url} holds ${got} bytes, the link states ${bytes}: the file there is not the one the link was made for`);
   const out = new Uint8Array(got);
@@ -62,17 +64,24 @@ async function fetchBundle(url, bytes) {
   return out;
 }
 
-/** The name of a bundle at an address, for messages. */
+/** The name of a file at an address, for messages. */
 const fileName = (url) => decodeURIComponent(new URL(url).pathname.split('/').pop() || 'bundle');
 
-/** Asks before the link's bundle is fetched, then fetches and reruns it. */
-function askToFetch(state, host) {
-  const { url, bytes } = state.inputs;
+/** Asks before the link's files (a bundle, or a user's captures) are fetched, then fetches and reruns them. */
+function askToFetch(state, fetches) {
   const panel = $('link-consent');
-  $('link-consent-text').textContent = `This link reruns a reproduction bundle from ${host}: ${url} ` +
-    `(${mb(bytes)} MB). Nothing is downloaded until you agree.`;
+  const total = fetches.reduce((n, f) => n + f.bytes, 0);
+  const hosts = [...new Set(fetches.map((f) => f.host))].join(', ');
+  $('link-consent-text').textContent = state.inputs.kind === 'bundle'
+    ? `This link reruns a reproduction bundle from ${hosts}: ${fetches[0].url} (${mb(total)} MB). Nothing is downloaded until you agree.`
+    : `This link reruns an estimate on ${fetches.length} files from ${hosts} (${mb(total)} MB in all). Nothing is downloaded until you agree.`;
+  $('link-consent-files').replaceChildren(...fetches.map((f) => {
+    const li = document.createElement('li');
+    li.textContent = `${f.what}: ${f.url} (${mb(f.bytes)} MB)`;
+    return li;
+  }));
   panel.hidden = false;
-  linkStatus('The link asks to download a bundle: see below the pair.', 'consent');
+  linkStatus(`The link asks to download ${fetches.length > 1 ? `${fetches.length} files` : 'a bundle'}: see below the pair.`, 'consent');
   $('link-consent-no').onclick = () => {
     panel.hidden = true;
     linkStatus('Nothing was downloaded: the link was not followed.', 'declined');
@@ -80,9 +89,15 @@ function askToFetch(state, host) {
   $('link-consent-yes').onclick = async () => {
     panel.hidden = true;
     try {
-      const bundle = await fetchBundle(url, bytes);
-      linkStatus(`Rerunning the bundle from ${host}…`, 'busy');
-      app.start({ type: 'reproduce', bytes: bundle, name: fileName(url), device: state.device, expect: state.expect });
+      const got = {};
+      for (const f of fetches) got[f.what] = { bytes: await fetchFile(f), host: f.host };
+      if (state.inputs.kind === 'bundle') {
+        linkStatus(`Rerunning the bundle from ${hosts}…`, 'busy');
+        app.start({ type: 'reproduce', bytes: got.bundle.bytes, name: fileName(fetches[0].url), device: state.device, expect: state.expect });
+      } else {
+        linkStatus(`Rerunning the estimate on the files from ${hosts}…`, 'busy');
+        await app.openFiles(state, got);
+      }
     } catch (err) {
       linkStatus(`This link cannot be followed: ${err.message}`, 'error');
     }
@@ -99,9 +114,9 @@ export async function openLink() {
     linkStatus(err.message.replace(/^this link/, 'This link'), 'error');
     return false;
   }
-  const { state, host } = info;
-  if (state.inputs.kind === 'bundle') {
-    askToFetch(state, host);
+  const { state, fetches } = info;
+  if (fetches.length) {
+    askToFetch(state, fetches);
     return false;
   }
   linkStatus('The link reruns the bundled sample with its settings and compares the result with the one it states.', 'sample');
@@ -159,13 +174,38 @@ export function showReproduction(m) {
   linkStatus(verdict, a.reproduced ? 'match' : 'mismatch');
 }
 
-/** After each run: the link that reruns it (the sample's), and the bundle's own link once published. */
+/** After each run: the link that reruns it (the sample's, or a files link's), and the links to the
+ * bundle or to the user's own files once published. */
 export function showLinks(m) {
   $('permalink').hidden = !m.link;
   if (m.link) $('permalink').href = `${location.pathname}#${m.link}`;
-  $('bundle-link').hidden = true;
-  $('bundle-link-note').textContent = '';
-  $('bundle-url').value = '';
+  for (const id of ['bundle-link', 'files-link']) $(id).hidden = true;
+  for (const id of ['bundle-link-note', 'files-link-note']) $(id).textContent = '';
+  for (const id of ['bundle-url', 'files-url']) $(id).value = '';
+}
+
+/** A link to the run's own files once they are published in the folder the user gives. */
+async function makeFilesLink() {
+  const base = $('files-url').value.trim();
+  $('files-link').hidden = true;
+  if (!base) return;
+  if (!fetchable(base)) {
+    $('files-link-note').textContent = `${base} is not an https address (nor this page's own): a link may only name those`;
+    return;
+  }
+  const { inputs, error } = app.filesLink(base);
+  if (error) {
+    $('files-link-note').textContent = `No link: ${error}.`;
+    return;
+  }
+  try {
+    const hash = await ask('files-link', { inputs, device: app.device() });
+    $('files-link').href = `${location.origin}${location.pathname}#${hash}`;
+    $('files-link').hidden = false;
+    $('files-link-note').textContent = 'Anyone who opens it is shown each file\'s address and size, and reruns the estimate after agreeing.';
+  } catch (err) {
+    $('files-link-note').textContent = err.message;
+  }
 }
 
 async function makeBundleLink() {
@@ -214,6 +254,7 @@ export function setupRepro(hooks) {
   };
   $('bundle-download').onclick = downloadBundle;
   $('bundle-url').onchange = makeBundleLink;
+  $('files-url').onchange = makeFilesLink;
   // A bundle dropped anywhere on the page is rerun; other files are left to their own fields.
   document.addEventListener('dragover', (e) => {
     if (e.dataTransfer && [...e.dataTransfer.items].some((i) => i.kind === 'file')) e.preventDefault();
