@@ -453,6 +453,7 @@ pub(crate) fn all() -> Vec<(&'static str, Vec<(&'static str, Case)>)> {
             vec![
                 ("sample", link(sample_link())),
                 ("bundle", link(bundle_link())),
+                ("files", link(files_link())),
             ],
         ),
     ]
@@ -489,6 +490,38 @@ fn bundle_link() -> refpose::link::LinkState {
             bytes: 331_420,
         },
         expect: None,
+    }
+}
+
+/// A link to a user's files: a reference with a box, a query with a mask file and no K.
+fn files_link() -> refpose::link::LinkState {
+    use refpose::link::{LinkFile, LinkInputs, LinkObject, LinkQuery, LinkReference, LinkState};
+    let file = |name: &str, bytes| LinkFile {
+        url: format!("https://example.org/my-run/{name}"),
+        bytes,
+    };
+    LinkState {
+        inputs: LinkInputs::Files {
+            config: "fast".into(),
+            semantic: true,
+            reference: LinkReference {
+                rgb: file("reference.png", 151_020),
+                depth: file("reference_depth.png", 4_870),
+                unit: 0.001,
+                k: [572.41, 573.57, 325.26, 242.05],
+                object: LinkObject::Box {
+                    rect: [108, 86, 72, 117],
+                },
+            },
+            query: LinkQuery {
+                rgb: file("query.jpg", 97_300),
+                k: None,
+                object: LinkObject::Mask {
+                    file: file("query_mask.png", 2_100),
+                },
+            },
+        },
+        ..sample_link()
     }
 }
 
