@@ -25,6 +25,7 @@ pub const MAX_BUNDLE_BYTES: u64 = 200 * 1024 * 1024;
 const MAX_TEXT_CHARS: usize = 200;
 
 /// What the link reruns.
+#[allow(clippy::large_enum_variant)] // one per link, read once
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum LinkInputs {

@@ -2,9 +2,11 @@
 
 use super::align::{Align, Aligner};
 use super::config::SearchConfig;
+#[cfg(not(target_arch = "wasm32"))]
+use super::hybrid::HybridScorer;
 use super::progress::Report;
 use super::refine::{refine, RefineConfig, Refined};
-use super::score::{CpuScorer, GpuGradientScorer, GpuScorer, HybridScorer, ScoreSetup};
+use super::score::{CpuScorer, GpuGradientScorer, GpuScorer, ScoreSetup};
 use super::search::{search, Scorer, SearchResult, DEPTH_FACTORS};
 use super::share::{Helpers, SharedScorer};
 use super::target::LossTarget;
@@ -23,7 +25,9 @@ const ALIGN_STRIDE: u32 = 4;
 pub enum Backend<'a> {
     /// wgpu renders and scores.
     Gpu(&'a GpuContext),
-    /// wgpu renders, the CPU cores score (and refine).
+    /// wgpu renders, the CPU cores score (and refine). Native only: the browser takes the CPU twins on
+    /// a software adapter and the GPU kernels on a hardware one, so the wasm does not carry it.
+    #[cfg(not(target_arch = "wasm32"))]
     Hybrid(&'a GpuContext),
     /// The CPU twins: the rasterizer and the MS-SSIM on the CPU cores.
     Cpu,
@@ -48,6 +52,7 @@ impl<'a> Backend<'a> {
     pub fn name(&self) -> String {
         match self {
             Backend::Gpu(c) => format!("gpu: {}", c.describe()),
+            #[cfg(not(target_arch = "wasm32"))]
             Backend::Hybrid(c) => format!("hybrid (render: {}; loss: CPU)", c.describe()),
             Backend::Cpu | Backend::CpuShared(_) => "cpu".into(),
         }
@@ -67,6 +72,7 @@ pub enum AnyScorer<'a> {
     /// The GPU kernels.
     Gpu(GpuScorer<'a>),
     /// GPU renders, CPU losses.
+    #[cfg(not(target_arch = "wasm32"))]
     Hybrid(HybridScorer<'a>),
     /// The CPU twins.
     Cpu(CpuScorer<'a>),
@@ -78,6 +84,7 @@ impl Scorer for AnyScorer<'_> {
     async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, Error> {
         match self {
             AnyScorer::Gpu(s) => s.losses(poses).await,
+            #[cfg(not(target_arch = "wasm32"))]
             AnyScorer::Hybrid(s) => s.losses(poses).await,
             AnyScorer::Cpu(s) => s.losses(poses).await,
             AnyScorer::Shared(s) => s.losses(poses).await,
@@ -87,6 +94,7 @@ impl Scorer for AnyScorer<'_> {
     fn report_every(&self) -> usize {
         match self {
             AnyScorer::Gpu(s) => s.report_every(),
+            #[cfg(not(target_arch = "wasm32"))]
             AnyScorer::Hybrid(s) => s.report_every(),
             AnyScorer::Cpu(s) => s.report_every(),
             AnyScorer::Shared(s) => s.report_every(),
@@ -98,6 +106,7 @@ impl Scorer for AnyScorer<'_> {
 pub fn scorer<'a>(backend: Backend<'a>, setup: ScoreSetup<'a>) -> Result<AnyScorer<'a>, Error> {
     Ok(match backend {
         Backend::Gpu(ctx) => AnyScorer::Gpu(GpuScorer::new(ctx, setup)?),
+        #[cfg(not(target_arch = "wasm32"))]
         Backend::Hybrid(ctx) => AnyScorer::Hybrid(HybridScorer::new(ctx, setup)?),
         Backend::Cpu => AnyScorer::Cpu(CpuScorer::new(setup)?),
         Backend::CpuShared(helpers) => AnyScorer::Shared(SharedScorer::new(helpers, setup)?),
@@ -175,9 +184,9 @@ pub async fn refine_in(
             let mut scorer = GpuGradientScorer::new(ctx, setup)?;
             refine(&mut scorer, start, refine_cfg, report).await
         }
-        Backend::Hybrid(_) | Backend::Cpu => {
-            refine(&mut CpuScorer::new(setup)?, start, refine_cfg, report).await
-        }
+        #[cfg(not(target_arch = "wasm32"))]
+        Backend::Hybrid(_) => refine(&mut CpuScorer::new(setup)?, start, refine_cfg, report).await,
+        Backend::Cpu => refine(&mut CpuScorer::new(setup)?, start, refine_cfg, report).await,
         Backend::CpuShared(helpers) => {
             let mut scorer = SharedScorer::new(helpers, setup)?;
             refine(&mut scorer, start, refine_cfg, report).await

@@ -3,6 +3,8 @@
 pub mod align;
 pub mod config;
 pub mod estimate;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod hybrid;
 pub mod progress;
 pub mod refine;
 pub mod score;

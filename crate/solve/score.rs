@@ -10,7 +10,7 @@ use crate::cpu::msssim::Target;
 use crate::cpu::raster_backward::PoseGradient;
 use crate::geometry::{Intrinsics, Pose};
 use crate::gpu::msssim::{AtlasBatch, MsSsim, OutSlot};
-use crate::gpu::raster::{GpuMesh, Rasterizer, RenderTargets, TargetReaders};
+use crate::gpu::raster::{GpuMesh, Rasterizer, RenderTargets};
 use crate::gpu::raster_backward::{RasterBackward, TERMS};
 use crate::gpu::readback::read_f32;
 use crate::gpu::{GpuContext, GpuError};
@@ -23,10 +23,6 @@ use std::pin::Pin;
 /// Bytes of one atlas texture a batch may use: keeps a batch's render targets well inside what a browser
 /// tab (and lavapipe) can allocate.
 const ATLAS_BUDGET: u64 = 128 << 20;
-
-/// The same for the hybrid scorer, which copies every batch to the CPU: small enough that the copy
-/// stays in cache and the adapter renders the next batch while the cores score this one.
-const HYBRID_ATLAS_BUDGET: u64 = 8 << 20;
 
 /// What a scorer needs besides the device: mesh, camera, target and loss weights.
 #[derive(Debug, Clone)]
@@ -54,7 +50,7 @@ impl ScoreSetup<'_> {
 }
 
 /// Poses per batch: as many tiles as fit `budget` bytes of one atlas.
-fn batch_size(setup: &ScoreSetup<'_>, budget: u64) -> u32 {
+pub(super) fn batch_size(setup: &ScoreSetup<'_>, budget: u64) -> u32 {
     let pixels = u64::from(setup.target.width) * u64::from(setup.target.height);
     (budget / (pixels * 16)).clamp(1, 1024) as u32
 }
@@ -76,7 +72,7 @@ fn loss_groups(
     ))
 }
 
-fn check_size(setup: &ScoreSetup<'_>) -> Result<(), Error> {
+pub(super) fn check_size(setup: &ScoreSetup<'_>) -> Result<(), Error> {
     let (w, h) = (setup.target.width, setup.target.height);
     if (setup.k.width, setup.k.height) != (w, h) {
         return Err(Error::Config(format!(
@@ -304,93 +300,17 @@ impl CpuLoss {
     }
 
     /// The loss of a render given as planar `[3][h][w]` RGB and semantic images.
-    fn loss(&self, setup: &ScoreSetup<'_>, [rgb, sem]: &[Vec<f32>; 2]) -> Result<f32, Error> {
+    pub(super) fn loss(
+        &self,
+        setup: &ScoreSetup<'_>,
+        [rgb, sem]: &[Vec<f32>; 2],
+    ) -> Result<f32, Error> {
         let variant = setup.config.variant;
         let ms =
             |t: &Target, x: &[f32]| -> Result<f32, Error> { Ok(t.ms_ssim_f32(x, variant)? as f32) };
         let ms_rgb = ms(&self.rgb, rgb)?;
         let ms_sem = self.sem.as_ref().map(|t| ms(t, sem)).transpose()?;
         Ok(setup.loss(ms_rgb, ms_sem))
-    }
-}
-
-/// Renders on the GPU, reads the batch back and computes the loss on the CPU cores. On software
-/// adapters (lavapipe, SwiftShader), whose compute runs on one thread, this beats the GPU loss kernels.
-pub struct HybridScorer<'a> {
-    ctx: &'a GpuContext,
-    setup: ScoreSetup<'a>,
-    raster: Rasterizer,
-    mesh: GpuMesh,
-    targets: RenderTargets,
-    readers: TargetReaders,
-    loss: CpuLoss,
-}
-
-impl<'a> HybridScorer<'a> {
-    /// Uploads the mesh and precomputes the target statistics.
-    pub fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
-        check_size(&setup)?;
-        let targets = RenderTargets::new(
-            ctx,
-            setup.target.width,
-            setup.target.height,
-            batch_size(&setup, HYBRID_ATLAS_BUDGET),
-        )?;
-        Ok(Self {
-            ctx,
-            raster: Rasterizer::new(ctx, setup.config.culling),
-            mesh: GpuMesh::new(ctx, setup.mesh),
-            readers: targets.readers(ctx),
-            targets,
-            loss: CpuLoss::new(&setup)?,
-            setup,
-        })
-    }
-}
-
-impl HybridScorer<'_> {
-    /// Records and submits the render of `poses` and the copy of the atlases; returns at once.
-    async fn submit(&self, poses: &[Pose]) -> Result<(), Error> {
-        let ctx = self.ctx;
-        let mut enc = ctx.device.create_command_encoder(&Default::default());
-        ctx.scoped(|| {
-            self.raster.encode(
-                ctx,
-                &mut enc,
-                &self.mesh,
-                &self.setup.k,
-                poses,
-                &self.targets,
-            )
-        })
-        .await??;
-        self.targets.submit_with_copy(ctx, enc, &self.readers);
-        Ok(())
-    }
-}
-
-impl Scorer for HybridScorer<'_> {
-    /// Pipelined: the adapter renders batch k + 1 while the CPU cores score batch k.
-    async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, Error> {
-        let mut out = Vec::with_capacity(poses.len());
-        let chunks: Vec<&[Pose]> = poses
-            .chunks(self.targets.layout.capacity as usize)
-            .collect();
-        if let Some(first) = chunks.first() {
-            self.submit(first).await?;
-        }
-        for (k, chunk) in chunks.iter().enumerate() {
-            let images = self.readers.collect(self.ctx, self.targets.layout).await?;
-            if let Some(next) = chunks.get(k + 1) {
-                self.submit(next).await?;
-            }
-            let tiles: Vec<u32> = (0..chunk.len() as u32).collect();
-            let (loss, setup) = (&self.loss, &self.setup);
-            out.extend(crate::parallel::map(&tiles, |&i| {
-                loss.loss(setup, &images.tile_planar(i))
-            })?);
-        }
-        Ok(out)
     }
 }
 
