@@ -199,7 +199,8 @@ struct TargetLevel {
     mu_y: Vec<f64>,
     /// Blur of y² minus mu_y², `[3][hv][wv]`.
     sigma_yy: Vec<f64>,
-    /// mu_y and sigma_yy in f32, for [`Target::ms_ssim_f32`].
+    /// y, mu_y and sigma_yy in f32, for [`Target::ms_ssim_f32`]: y the whole image, `[3][h][w]`.
+    y32: Vec<f32>,
     mu_y32: Vec<f32>,
     sigma_yy32: Vec<f32>,
     /// Per channel, the summed-area table of this level's term (cs, or ssim at the last level)
@@ -646,6 +647,7 @@ impl Target {
                 }
                 let f32s = |v: &[f64]| v.iter().map(|&v| v as f32).collect();
                 TargetLevel {
+                    y32: f32s(&y.data),
                     y,
                     mu_y32: f32s(&mu_y),
                     sigma_yy32: f32s(&sigma_yy),

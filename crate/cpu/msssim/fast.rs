@@ -8,17 +8,20 @@
 use super::fir::{blur_down, blur_row};
 use super::{Boxed, Target, Window, C1, C2, LEVELS, WIN};
 
-/// One channel's crops and the target statistics of its valid pixels, at one level.
+/// One channel at one level: x's crop, and views of the target's planes where the valid pixels are.
 struct Lit<'a> {
-    /// x and y over the window the valid pixels read, `[rows + WIN - 1][cols + WIN - 1]`.
+    /// x over the window the valid pixels read, `[rows + WIN - 1][cols + WIN - 1]`.
     x: &'a [f32],
+    /// y from the read window's first pixel, rows `y_stride` apart.
     y: &'a [f32],
+    y_stride: usize,
     /// The valid pixels' rows and columns.
     rows: usize,
     cols: usize,
-    /// mu_y and sigma_yy of the valid pixels, `[rows][cols]`.
+    /// mu_y and sigma_yy from the first valid pixel, rows `stats_stride` apart.
     mu_y: &'a [f32],
     sigma_yy: &'a [f32],
+    stats_stride: usize,
     /// Whether this is the last level, whose term is ssim (cs elsewhere).
     last: bool,
 }
@@ -51,21 +54,17 @@ impl Target {
     pub(super) fn lit_sum_f32(&self, l: usize, c: usize, bx: &Boxed, v: Window) -> f64 {
         let (d, t) = (self.dims[l], &self.levels[l]);
         let read = v.read();
-        let (x, y) = (bx.crop_f32(c, read), t.y.crop_f32(c, read));
-        // The target's statistics of `v`, row after row.
-        let (mut mu_y, mut sigma_yy) = (Vec::with_capacity(v.rows() * v.cols()), Vec::new());
-        for row in v.r0..v.r1 {
-            let at = (c * d.hv() + row) * d.wv();
-            mu_y.extend_from_slice(&t.mu_y32[at + v.c0..at + v.c1]);
-            sigma_yy.extend_from_slice(&t.sigma_yy32[at + v.c0..at + v.c1]);
-        }
+        let x = bx.crop_f32(c, read);
+        let stats = (c * d.hv() + v.r0) * d.wv() + v.c0;
         let lit = Lit {
             x: &x,
-            y: &y,
+            y: &t.y32[(c * d.h + read.r0) * d.w + read.c0..],
+            y_stride: d.w,
             rows: v.rows(),
             cols: v.cols(),
-            mu_y: &mu_y,
-            sigma_yy: &sigma_yy,
+            mu_y: &t.mu_y32[stats..],
+            sigma_yy: &t.sigma_yy32[stats..],
+            stats_stride: d.wv(),
             last: l == LEVELS - 1,
         };
         term_sum(&lit, &self.gauss32)
@@ -84,7 +83,7 @@ fn term_sum(lit: &Lit<'_>, gauss: &[f32; WIN]) -> f64 {
     let (mut xx, mut xy) = (vec![0.0f32; read_cols], vec![0.0f32; read_cols]);
     for r in 0..read_rows {
         let xr = &lit.x[r * read_cols..(r + 1) * read_cols];
-        let yr = &lit.y[r * read_cols..(r + 1) * read_cols];
+        let yr = &lit.y[r * lit.y_stride..][..read_cols];
         for ((a, b), (&p, &q)) in xx.iter_mut().zip(xy.iter_mut()).zip(xr.iter().zip(yr)) {
             *a = p * p;
             *b = p * q;
@@ -102,8 +101,8 @@ fn term_sum(lit: &Lit<'_>, gauss: &[f32; WIN]) -> f64 {
         blur_down(&mut mu_x, &hx[r * cols..], cols, gauss);
         blur_down(&mut e_xx, &hxx[r * cols..], cols, gauss);
         blur_down(&mut e_xy, &hxy[r * cols..], cols, gauss);
-        let mu_y = &lit.mu_y[r * cols..(r + 1) * cols];
-        let sigma_yy = &lit.sigma_yy[r * cols..(r + 1) * cols];
+        let mu_y = &lit.mu_y[r * lit.stats_stride..][..cols];
+        let sigma_yy = &lit.sigma_yy[r * lit.stats_stride..][..cols];
         let (c1, c2, last) = (C1 as f32, C2 as f32, lit.last);
         let moments = mu_x.iter().zip(&e_xx).zip(&e_xy);
         for (t, (((&mx, &exx), &exy), (&my, &syy))) in
