@@ -1,39 +1,65 @@
 //! The 11-tap valid blur of the MS-SSIM, in f32 (the search) or f64 (the oracle and the gradients): each
-//! output the sum of its taps in order from the first (the order of the WGSL kernels' loops), computed
-//! CHUNK outputs at a time so that the accumulators stay in vector registers and the loops vectorise.
+//! output the sum of its taps in order from the first (the order of the WGSL kernels' loops), computed a
+//! chunk of outputs at a time so that the accumulators stay in vector registers and the loops vectorise.
 
 use super::WIN;
 use std::ops::{Add, Mul};
 
-/// f32 or f64.
-pub(super) trait Sample: Copy + Default + Add<Output = Self> + Mul<Output = Self> {}
-impl Sample for f32 {}
-impl Sample for f64 {}
+/// f32 or f64. Each blurs `N` outputs at a time, as many as four 128-bit vector registers hold (SSE2's
+/// and SIMD128's width); the blurs are not inlined: one copy of the unrolled taps serves every caller,
+/// which keeps the browser's wasm small.
+pub(super) trait Sample: Copy + Default + Add<Output = Self> + Mul<Output = Self> {
+    /// [`blur_row`] of this type.
+    fn row(out: &mut [Self], src: &[Self], g: &[Self; WIN]);
+    /// [`blur_down`] of this type.
+    fn down(out: &mut [Self], rows: &[Self], stride: usize, g: &[Self; WIN]);
+}
 
-/// Columns blurred at once: the accumulators stay in vector registers through the 11 taps.
-const CHUNK: usize = 8;
+impl Sample for f32 {
+    #[inline(never)]
+    fn row(out: &mut [f32], src: &[f32], g: &[f32; WIN]) {
+        blur_taps::<_, 8>(out, |k| &src[k..], g);
+    }
+    #[inline(never)]
+    fn down(out: &mut [f32], rows: &[f32], stride: usize, g: &[f32; WIN]) {
+        blur_taps::<_, 8>(out, |k| &rows[k * stride..], g);
+    }
+}
+
+impl Sample for f64 {
+    #[inline(never)]
+    fn row(out: &mut [f64], src: &[f64], g: &[f64; WIN]) {
+        blur_taps::<_, 4>(out, |k| &src[k..], g);
+    }
+    #[inline(never)]
+    fn down(out: &mut [f64], rows: &[f64], stride: usize, g: &[f64; WIN]) {
+        blur_taps::<_, 4>(out, |k| &rows[k * stride..], g);
+    }
+}
 
 /// `out[i] = sum_k g[k] src[i + k]`, k = 0..WIN in order: the valid blur along a row.
 pub(super) fn blur_row<T: Sample>(out: &mut [T], src: &[T], g: &[T; WIN]) {
-    blur_taps(out, |k| &src[k..], g);
+    T::row(out, src, g);
 }
 
 /// `out[i] = sum_k g[k] rows[k * stride + i]`, k = 0..WIN in order: the valid blur down columns.
 pub(super) fn blur_down<T: Sample>(out: &mut [T], rows: &[T], stride: usize, g: &[T; WIN]) {
-    blur_taps(out, |k| &rows[k * stride..], g);
+    T::down(out, rows, stride, g);
 }
 
-/// `out[i] = sum_k g[k] tap(k)[i]`, k = 0..WIN in order, CHUNK outputs at a time.
+/// `out[i] = sum_k g[k] tap(k)[i]`, k = 0..WIN in order, `N` outputs at a time.
 #[inline(always)]
-fn blur_taps<'a, T: Sample + 'a>(out: &mut [T], tap: impl Fn(usize) -> &'a [T], g: &[T; WIN]) {
+fn blur_taps<'a, T: Sample + 'a, const N: usize>(
+    out: &mut [T],
+    tap: impl Fn(usize) -> &'a [T],
+    g: &[T; WIN],
+) {
     let n = out.len();
-    let whole = n - n % CHUNK;
-    for (i, chunk) in out[..whole].chunks_exact_mut(CHUNK).enumerate() {
-        let mut acc = [T::default(); CHUNK];
+    let whole = n - n % N;
+    for (i, chunk) in out[..whole].chunks_exact_mut(N).enumerate() {
+        let mut acc = [T::default(); N];
         for (k, &gk) in g.iter().enumerate() {
-            let s: &[T; CHUNK] = tap(k)[i * CHUNK..(i + 1) * CHUNK]
-                .try_into()
-                .expect("CHUNK values");
+            let s: &[T; N] = tap(k)[i * N..(i + 1) * N].try_into().expect("N values");
             for (a, v) in acc.iter_mut().zip(s) {
                 *a = *a + gk * *v;
             }
