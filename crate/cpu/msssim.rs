@@ -469,15 +469,25 @@ impl Boxed {
 
     /// Channel `c` over the window `read` of the level, as a plane of its own (zero outside the box).
     fn crop(&self, c: usize, read: Window) -> Vec<f64> {
+        self.crop_as(c, read, |v| v)
+    }
+
+    /// [`Boxed::crop`] with each value converted by `to`.
+    fn crop_as<T: Copy + Default>(&self, c: usize, read: Window, to: impl Fn(f64) -> T) -> Vec<T> {
         let w = self.win;
-        let mut out = vec![0.0; read.rows() * read.cols()];
+        let mut out = vec![T::default(); read.rows() * read.cols()];
         let (c0, c1) = (read.c0.max(w.c0), read.c1.min(w.c1));
         if c0 < c1 {
             for row in read.r0.max(w.r0)..read.r1.min(w.r1) {
                 let src = (c * w.rows() + row - w.r0) * w.cols();
                 let dst = (row - read.r0) * read.cols();
-                out[dst + c0 - read.c0..dst + c1 - read.c0]
-                    .copy_from_slice(&self.data[src + c0 - w.c0..src + c1 - w.c0]);
+                let from = &self.data[src + c0 - w.c0..src + c1 - w.c0];
+                for (o, &v) in out[dst + c0 - read.c0..dst + c1 - read.c0]
+                    .iter_mut()
+                    .zip(from)
+                {
+                    *o = to(v);
+                }
             }
         }
         out

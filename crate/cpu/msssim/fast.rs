@@ -26,35 +26,13 @@ struct Lit<'a> {
     last: bool,
 }
 
-impl Boxed {
-    /// [`Boxed::crop`] in f32.
-    fn crop_f32(&self, c: usize, read: Window) -> Vec<f32> {
-        let w = self.win;
-        let mut out = vec![0.0; read.rows() * read.cols()];
-        let (c0, c1) = (read.c0.max(w.c0), read.c1.min(w.c1));
-        if c0 < c1 {
-            for row in read.r0.max(w.r0)..read.r1.min(w.r1) {
-                let src = (c * w.rows() + row - w.r0) * w.cols();
-                let dst = (row - read.r0) * read.cols();
-                for (o, v) in out[dst + c0 - read.c0..dst + c1 - read.c0]
-                    .iter_mut()
-                    .zip(&self.data[src + c0 - w.c0..src + c1 - w.c0])
-                {
-                    *o = *v as f32;
-                }
-            }
-        }
-        out
-    }
-}
-
 impl Target {
     /// The sum of level `l`'s term (cs, or ssim at the last level) of channel `c` over the valid pixels
     /// `v`, whose windows read x's box `bx`: the f32 twin of the f64 sum in `forward`.
     pub(super) fn lit_sum_f32(&self, l: usize, c: usize, bx: &Boxed, v: Window) -> f64 {
         let (d, t) = (self.dims[l], &self.levels[l]);
         let read = v.read();
-        let x = bx.crop_f32(c, read);
+        let x = bx.crop_as(c, read, |v| v as f32);
         let stats = (c * d.hv() + v.r0) * d.wv() + v.c0;
         let lit = Lit {
             x: &x,
