@@ -629,6 +629,26 @@ function filesLink(base) {
   };
 }
 
+/** Stops the run at once: the worker is dropped and a fresh one started (the wasm and the model come
+ * from the browser's cache), which finds the masks again from the boxes the page still has. */
+function cancel() {
+  if (!state.busy) return;
+  const t0 = performance.now();
+  state.worker.current.terminate();
+  state.wasmReady = false;
+  startWorker();
+  phoneReset();
+  askReset();
+  onEstimate(false);
+  setBusy(false);
+  if (state.pair) for (const w of WHICH) requestMask(w);
+  if ($('semantic').checked) state.worker.postMessage({ type: 'model' });
+  $('cancelled').hidden = false;
+  $('cancelled').textContent = `Cancelled: the run was stopped in ${Math.round(performance.now() - t0)} ms. ` +
+    'The page is ready for the next run.';
+  $('cancelled').dataset.ms = String(performance.now() - t0);
+}
+
 /** Estimates the loaded pair; `expect` is the result a link states, to compare the new one with. */
 function run(expect = null) {
   if (!state.pair) return;
