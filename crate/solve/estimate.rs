@@ -5,12 +5,13 @@ use super::config::SearchConfig;
 #[cfg(not(target_arch = "wasm32"))]
 use super::hybrid::HybridScorer;
 use super::progress::Report;
-use super::refine::{refine, RefineConfig, Refined};
+use super::refine::{refine, GradientScorer, RefineConfig, Refined};
 use super::score::{CpuScorer, GpuGradientScorer, GpuScorer, ScoreSetup};
 use super::search::{search, Scorer, SearchResult, DEPTH_FACTORS};
 use super::share::{Helpers, SharedScorer};
 use super::target::LossTarget;
 use crate::clock::now_s;
+use crate::cpu::raster_backward::PoseGradient;
 use crate::geometry::Pose;
 use crate::gpu::GpuContext;
 use crate::mesh::Mesh;
@@ -171,6 +172,24 @@ pub async fn refine_rotation(
     refine_in(backend, setup, start, refine_cfg, report).await
 }
 
+/// The gradient scorer of a backend: one type, so that the refinement is compiled once.
+#[allow(clippy::large_enum_variant)] // one per refinement, never moved in a loop
+enum AnyGradientScorer<'a> {
+    Gpu(GpuGradientScorer<'a>),
+    Cpu(CpuScorer<'a>),
+    Shared(SharedScorer<'a>),
+}
+
+impl GradientScorer for AnyGradientScorer<'_> {
+    async fn loss_and_gradient(&mut self, pose: &Pose) -> Result<(f32, PoseGradient), Error> {
+        match self {
+            AnyGradientScorer::Gpu(s) => s.loss_and_gradient(pose).await,
+            AnyGradientScorer::Cpu(s) => s.loss_and_gradient(pose).await,
+            AnyGradientScorer::Shared(s) => s.loss_and_gradient(pose).await,
+        }
+    }
+}
+
 /// Refines `start` on `backend` against the setup's target.
 pub async fn refine_in(
     backend: Backend<'_>,
@@ -179,19 +198,16 @@ pub async fn refine_in(
     refine_cfg: &RefineConfig,
     report: Report<'_>,
 ) -> Result<Refined, Error> {
-    match backend {
-        Backend::Gpu(ctx) => {
-            let mut scorer = GpuGradientScorer::new(ctx, setup)?;
-            refine(&mut scorer, start, refine_cfg, report).await
-        }
+    let mut scorer = match backend {
+        Backend::Gpu(ctx) => AnyGradientScorer::Gpu(GpuGradientScorer::new(ctx, setup)?),
         #[cfg(not(target_arch = "wasm32"))]
-        Backend::Hybrid(_) => refine(&mut CpuScorer::new(setup)?, start, refine_cfg, report).await,
-        Backend::Cpu => refine(&mut CpuScorer::new(setup)?, start, refine_cfg, report).await,
+        Backend::Hybrid(_) => AnyGradientScorer::Cpu(CpuScorer::new(setup)?),
+        Backend::Cpu => AnyGradientScorer::Cpu(CpuScorer::new(setup)?),
         Backend::CpuShared(helpers) => {
-            let mut scorer = SharedScorer::new(helpers, setup)?;
-            refine(&mut scorer, start, refine_cfg, report).await
+            AnyGradientScorer::Shared(SharedScorer::new(helpers, setup)?)
         }
-    }
+    };
+    refine(&mut scorer, start, refine_cfg, report).await
 }
 
 /// Search, then refinement if configured, at the pair's translation.
