@@ -295,13 +295,12 @@ impl LinkState {
                 return Err(bad(format!("its {what} box {b:?} is no box")));
             }
         }
+        let most = match self.inputs {
+            LinkInputs::Bundle { .. } => MAX_BUNDLE_BYTES,
+            _ => MAX_FILE_BYTES,
+        };
         for (what, file) in self.fetches() {
             host(&file.url, origin)?;
-            let most = if what == "bundle" {
-                MAX_BUNDLE_BYTES
-            } else {
-                MAX_FILE_BYTES
-            };
             if file.bytes == 0 || file.bytes > most {
                 return Err(bad(format!(
                     "its {what} is said to be {} bytes; it must be 1 byte to {} MB",

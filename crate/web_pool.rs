@@ -18,7 +18,7 @@ extern "C" {
     /// Resolves to a Float32Array of the share's losses.
     #[wasm_bindgen(method)]
     fn score(this: &Pool, handle: u32, helper: u32, poses: &[f64]) -> js_sys::Promise;
-    /// Resolves to a Float32Array: the semantic group's MS-SSIM, then its gradient.
+    /// Resolves to a Float32Array: the semantic group's gradient, then its MS-SSIM.
     #[wasm_bindgen(method)]
     fn gradient(this: &Pool, handle: u32, helper: u32, pose: &[f64]) -> js_sys::Promise;
     #[wasm_bindgen(method)]
@@ -90,7 +90,7 @@ impl WebHelperScorer {
         self.0.losses(poses).map_err(js_error)
     }
 
-    /// At one pose (12 numbers): the semantic group's MS-SSIM, then its gradient.
+    /// At one pose (12 numbers): the semantic group's gradient, then its MS-SSIM.
     #[wasm_bindgen(js_name = semanticGradient)]
     pub fn semantic_gradient(&self, pose: &[f64]) -> Result<Vec<f32>, JsValue> {
         self.0.semantic_gradient(pose).map_err(js_error)

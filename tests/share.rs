@@ -116,10 +116,7 @@ fn outcome(e: &Estimate) -> String {
 fn a_setup_survives_its_bytes_and_broken_bytes_are_refused() {
     let pair = semantic_sample();
     let cfg = small();
-    let target = LossTarget::new(
-        &pair.query.crop2.rgb,
-        pair.semantic.as_ref().map(|m| &m.query),
-    );
+    let target = LossTarget::of_pair(&pair);
     let setup = ScoreSetup {
         mesh: &pair.mesh,
         k: pair.loss_k(),

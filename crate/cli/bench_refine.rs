@@ -35,10 +35,7 @@ pub(crate) fn run(a: BenchRefineArgs) -> CliResult {
     println!("adapter: {}", ctx.describe());
     println!("{:>10} {:>9} {:>14}", "device", "semantic", "s/evaluation");
     for (name, pair) in [("no", &plain), ("yes", &semantic)] {
-        let target = LossTarget::new(
-            &pair.query.crop2.rgb,
-            pair.semantic.as_ref().map(|m| &m.query),
-        );
+        let target = LossTarget::of_pair(pair);
         let setup = ScoreSetup {
             mesh: &pair.mesh,
             k: pair.loss_k(),

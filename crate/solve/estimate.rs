@@ -146,14 +146,6 @@ impl Estimate {
     }
 }
 
-/// The query's crop 2 and, when the pair has semantic maps, the query's map.
-fn loss_target(pair: &Pair) -> LossTarget {
-    LossTarget::new(
-        &pair.query.crop2.rgb,
-        pair.semantic.as_ref().map(|m| &m.query),
-    )
-}
-
 /// Refines `start` at the loss resolution.
 pub async fn refine_rotation(
     backend: Backend<'_>,
@@ -162,7 +154,7 @@ pub async fn refine_rotation(
     start: &Pose,
     report: Report<'_>,
 ) -> Result<Refined, Error> {
-    let target = loss_target(pair);
+    let target = LossTarget::of_pair(pair);
     let setup = ScoreSetup {
         mesh: &pair.mesh,
         k: pair.loss_k(),
@@ -255,7 +247,7 @@ pub async fn estimate_rotation(
     cfg: &SearchConfig,
     report: Report<'_>,
 ) -> Result<SearchResult, Error> {
-    let target = loss_target(pair);
+    let target = LossTarget::of_pair(pair);
     let k = pair.loss_k();
     let coarse_inputs = cfg
         .coarse

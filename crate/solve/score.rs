@@ -376,9 +376,9 @@ impl CpuLoss {
 }
 
 impl CpuScorer<'_> {
-    /// Whether the loss has a semantic group.
+    /// Whether the loss has a semantic group (the setup's target has a semantic map).
     pub(crate) fn has_semantic(&self) -> bool {
-        self.loss.sem.is_some() && self.setup.weights().1.is_some()
+        self.setup.weights().1.is_some()
     }
 
     /// The loss and its pose gradient at `pose`; the semantic group's part from `semantic` when given

@@ -32,7 +32,7 @@ pub trait Helpers: std::fmt::Debug {
     /// when this is called; the future only waits for it.
     fn score(&self, handle: u32, helper: usize, poses: Vec<f64>) -> Losses<'_>;
     /// Helper `helper`'s part of a refinement evaluation at one pose ([`pose_numbers`]) under the setup
-    /// `handle`: the semantic group's MS-SSIM, then its gradient ([`HelperScorer::semantic_gradient`]).
+    /// `handle`: the semantic group's gradient, then its MS-SSIM ([`HelperScorer::semantic_gradient`]).
     /// The work starts when this is called.
     fn semantic_gradient(&self, handle: u32, helper: usize, pose: Vec<f64>) -> Losses<'_>;
     /// The setup `handle` is no longer needed.
@@ -285,8 +285,8 @@ impl HelperScorer {
         cpu_losses(&self.setup.setup(), &self.loss, &poses_of(numbers)?)
     }
 
-    /// The semantic group's share of a refinement evaluation at one pose ([`pose_numbers`]): its
-    /// MS-SSIM, then the loss's gradient with respect to the render's semantic pixels, `[3][h][w]`.
+    /// The semantic group's share of a refinement evaluation at one pose ([`pose_numbers`]): the loss's
+    /// gradient with respect to the render's semantic pixels, `[3][h][w]`, then the group's MS-SSIM.
     pub fn semantic_gradient(&self, numbers: &[f64]) -> Result<Vec<f32>, Error> {
         let setup = self.setup.setup();
         let [pose] = poses_of(numbers)?[..] else {
@@ -296,11 +296,12 @@ impl HelperScorer {
             )));
         };
         let img = crate::cpu::raster::render_at(setup.mesh, &setup.k, &pose, setup.config.culling);
-        let (ms, d) = self
+        let (ms, mut out) = self
             .loss
             .semantic_gradient(&setup, &img)?
             .ok_or_else(|| Error::Helper("the setup has no semantic group".into()))?;
-        Ok(std::iter::once(ms).chain(d).collect())
+        out.push(ms);
+        Ok(out)
     }
 }
 
@@ -371,12 +372,11 @@ impl GradientScorer for SharedScorer<'_> {
             .helpers
             .semantic_gradient(self.handle, 0, pose_numbers(&[*pose]));
         let semantic: GroupGradient<'_> = Box::pin(async move {
-            let mut v = reply.await?;
-            if v.is_empty() {
-                return Err(Error::Helper("an empty semantic gradient".into()));
-            }
-            let ms = v.remove(0);
-            Ok((ms, v))
+            let mut gradient = reply.await?;
+            let ms = gradient
+                .pop()
+                .ok_or_else(|| Error::Helper("an empty semantic gradient".into()))?;
+            Ok((ms, gradient))
         });
         self.local.gradient_sharing(pose, Some(semantic)).await
     }

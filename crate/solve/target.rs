@@ -1,6 +1,7 @@
 //! What renders are compared with: the query's loss-size images, planar `[3][h][w]` in [0, 1].
 
 use crate::crop::Rgb;
+use crate::protocol::Pair;
 
 /// The query at the loss resolution: RGB and, when semantic maps are on, the semantic map.
 #[derive(Debug, Clone, PartialEq)]
@@ -57,6 +58,14 @@ impl LossTarget {
             rgb: planar(&rgb.data),
             sem: sem.map(|s| planar(&s.data)),
         }
+    }
+
+    /// A pair's target: the query's crop 2 and, when the pair has semantic maps, the query's map.
+    pub fn of_pair(pair: &Pair) -> Self {
+        Self::new(
+            &pair.query.crop2.rgb,
+            pair.semantic.as_ref().map(|m| &m.query),
+        )
     }
 
     /// The target halved `n` times, for a coarse stage rendered with `Intrinsics::scaled(0.5^n)`.

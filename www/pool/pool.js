@@ -6,7 +6,7 @@
 //   score(handle, helper, poses): one helper's losses of poses (12 numbers each), a Promise of a
 //     Float32Array;
 //   gradient(handle, helper, pose): one helper's part of a refinement evaluation at a pose, a Promise of a
-//     Float32Array (the semantic group's MS-SSIM, then its gradient);
+//     Float32Array (the semantic group's gradient, then its MS-SSIM);
 //   close(handle): the helpers drop that setup.
 // The helpers answer in the order asked; a helper that fails rejects what it was asked and is replaced.
 
