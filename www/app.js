@@ -25,8 +25,6 @@ const state = {
   presetBoxes: null, // {reference, query} boxes "x,y,w,h" a link gives the sample
 };
 const WHICH = ['reference', 'query'];
-/** The most CPU workers a search runs on (worker.js's bound too). */
-const MAX_WORKERS = 8;
 const NAME = { reference: 'reference', query: 'query' };
 
 // ---- WebGPU availability -------------------------------------------------------------------------------
@@ -572,6 +570,11 @@ function start(message) {
 /** The device a run asks for: the one chosen, or the CPU without WebGPU. */
 const device = () => (state.useGpu ? $('device').value : 'cpu');
 
+/** Whether either image has brush strokes (links do not state them). */
+function hasStrokes() {
+  return WHICH.some((w) => state.editors[w].strokes.length);
+}
+
 /** An image's object as a files link states it: its mask file (`file`, or null) or its box. */
 function objectOf(which, file) {
   if (file) return { kind: 'mask', file };
@@ -588,7 +591,7 @@ function linkConfig() {
  * are now); null where a link would not rerun this run (its strokes are not in links; a user's own
  * files need their published addresses, filesLink). */
 function linkInputs() {
-  if (WHICH.some((w) => state.editors[w].strokes.length)) return null;
+  if (hasStrokes()) return null;
   if (state.source && state.source.kind === 'files') {
     const { reference, query } = state.source.inputs;
     const object = (w, o) => (o.kind === 'mask' ? o : objectOf(w, null));
@@ -613,7 +616,7 @@ function linkInputs() {
 function filesLink(base) {
   const src = state.source;
   if (!src || src.kind !== 'own') return { error: 'a link to files is made for a run on your own captures (section 1)' };
-  if (WHICH.some((w) => state.editors[w].strokes.length)) return { error: 'brush strokes are not in links: clear them and run again' };
+  if (hasStrokes()) return { error: 'brush strokes are not in links: clear them and run again' };
   const folder = base.endsWith('/') ? base : `${base}/`;
   const at = (f) => f && { url: new URL(encodeURIComponent(f.name), folder).href, bytes: f.bytes };
   const r = src.reference;
@@ -675,10 +678,8 @@ function run(expect = null) {
 
 /** Sets the page as a sample link's state says, loads the sample and runs it against its result. */
 async function openSample(link) {
-  const { config, semantic, masks } = link.inputs;
-  setConfig(typeof config === 'string' ? config : JSON.stringify(config));
-  $('semantic').checked = semantic;
-  if (state.useGpu) $('device').value = link.device;
+  const { masks } = link.inputs;
+  useLinkSettings(link);
   $('sample-gt-masks').checked = masks.kind === 'gt';
   state.presetBoxes = masks.kind === 'boxes' ? { reference: masks.reference.join(','), query: masks.query.join(',') } : null;
   await choosePair(loadSample);
@@ -689,19 +690,17 @@ async function openSample(link) {
 /** Sets the page as a files link's state says, loads the files fetched for it (`bytes`, by what each is)
  * and runs them against its result. */
 async function openFiles(link, bytes) {
-  const { config, semantic, reference, query } = link.inputs;
-  setConfig(typeof config === 'string' ? config : JSON.stringify(config));
-  $('semantic').checked = semantic;
-  if (state.useGpu) $('device').value = link.device;
+  const { reference, query } = link.inputs;
+  useLinkSettings(link);
   const boxOf = (o) => (o.kind === 'box' ? { box: o.rect.join(','), note: 'from the link' } : { box: '', note: '' });
   const hosts = [...new Set(Object.values(bytes).map((f) => f.host))].join(', ');
   await choosePair(async () => ({
     pair: {
       reference: {
         rgb: bytes['reference RGB'].bytes, depth: bytes['reference depth'].bytes,
-        mask: bytes['reference mask'] ? bytes['reference mask'].bytes : null, unit: reference.unit, k: reference.k,
+        mask: bytes['reference mask']?.bytes ?? null, unit: reference.unit, k: reference.k,
       },
-      query: { rgb: bytes['query RGB'].bytes, mask: bytes['query mask'] ? bytes['query mask'].bytes : null, k: query.k },
+      query: { rgb: bytes['query RGB'].bytes, mask: bytes['query mask']?.bytes ?? null, k: query.k },
     },
     boxes: { reference: boxOf(reference.object), query: boxOf(query.object) },
     gt: null,
@@ -709,6 +708,14 @@ async function openFiles(link, bytes) {
     source: { kind: 'files', inputs: link.inputs },
   }));
   if (state.pair) run(link.expect);
+}
+
+/** The settings a sample or files link states: its configuration, semantic maps and device. */
+function useLinkSettings(link) {
+  const { config, semantic } = link.inputs;
+  setConfig(typeof config === 'string' ? config : JSON.stringify(config));
+  $('semantic').checked = semantic;
+  if (state.useGpu) $('device').value = link.device;
 }
 
 /** Chooses a configuration by name, or a configuration's JSON (a link's). */
@@ -914,8 +921,8 @@ async function main() {
   // (repro/page.js) reruns a run and checks its result.
   if (params.get('config')) setConfig(params.get('config'));
   if (['auto', 'gpu', 'cpu'].includes(params.get('device'))) $('device').value = params.get('device');
-  $('workers').max = String(MAX_WORKERS);
-  $('workers').value = String(Math.min(Number(params.get('workers')) || navigator.hardwareConcurrency || 1, MAX_WORKERS));
+  // The field's max is the most CPU workers a search runs on (worker.js's MAX_WORKERS).
+  $('workers').value = String(Math.min(Number(params.get('workers')) || navigator.hardwareConcurrency || 1, Number($('workers').max)));
   askThrough(state.worker);
   setupRepro({ busy: () => state.busy, start, openSample, openFiles, filesLink, device });
   setupDrawn();

@@ -184,46 +184,42 @@ export function showLinks(m) {
   for (const id of ['bundle-url', 'files-url']) $(id).value = '';
 }
 
-/** A link to the run's own files once they are published in the folder the user gives. */
-async function makeFilesLink() {
-  const base = $('files-url').value.trim();
-  $('files-link').hidden = true;
-  if (!base) return;
-  if (!fetchable(base)) {
-    $('files-link-note').textContent = `${base} is not an https address (nor this page's own): a link may only name those`;
+/** A link to what the run published (`kind`: its bundle, or its own files) at the https address the
+ * user gives in `${kind}-url`. `question(address)` is the worker's question that makes it, {op, args},
+ * or {error} where there can be none; `done` is what the note says once the link is there. */
+async function makePublishedLink(kind, question, done) {
+  const [link, note] = [$(`${kind}-link`), $(`${kind}-link-note`)];
+  const address = $(`${kind}-url`).value.trim();
+  link.hidden = true;
+  if (!address) return;
+  if (!fetchable(address)) {
+    note.textContent = `${address} is not an https address (nor this page's own): a link may only name those`;
     return;
   }
-  const { inputs, error } = app.filesLink(base);
+  const { op, args, error } = question(address);
   if (error) {
-    $('files-link-note').textContent = `No link: ${error}.`;
+    note.textContent = `No link: ${error}.`;
     return;
   }
   try {
-    const hash = await ask('files-link', { inputs, device: app.device() });
-    $('files-link').href = `${location.origin}${location.pathname}#${hash}`;
-    $('files-link').hidden = false;
-    $('files-link-note').textContent = 'Anyone who opens it is shown each file\'s address and size, and reruns the estimate after agreeing.';
+    const hash = await ask(op, args);
+    link.href = `${location.origin}${location.pathname}#${hash}`;
+    link.hidden = false;
+    note.textContent = done;
   } catch (err) {
-    $('files-link-note').textContent = err.message;
+    note.textContent = err.message;
   }
 }
 
-async function makeBundleLink() {
-  const url = $('bundle-url').value.trim();
-  $('bundle-link').hidden = true;
-  if (!url) return;
-  if (!fetchable(url)) {
-    $('bundle-link-note').textContent = `${url} is not an https address (nor this page's own): a link may only name those`;
-    return;
-  }
-  try {
-    const hash = await ask('bundle-link', { url, device: app.device() });
-    $('bundle-link').href = `${location.origin}${location.pathname}#${hash}`;
-    $('bundle-link').hidden = false;
-    $('bundle-link-note').textContent = 'Anyone who opens it is shown the host and size, and reruns the bundle after agreeing.';
-  } catch (err) {
-    $('bundle-link-note').textContent = err.message;
-  }
+/** A link to the run's bundle once it is published at the address the user gives. */
+function bundleLinkQuestion(url) {
+  return { op: 'bundle-link', args: { url, device: app.device() } };
+}
+
+/** A link to the run's own files once they are published in the folder the user gives. */
+function filesLinkQuestion(base) {
+  const { inputs, error } = app.filesLink(base);
+  return error ? { error } : { op: 'files-link', args: { inputs, device: app.device() } };
 }
 
 async function downloadBundle() {
@@ -253,8 +249,10 @@ export function setupRepro(hooks) {
     if (f) openFile(f);
   };
   $('bundle-download').onclick = downloadBundle;
-  $('bundle-url').onchange = makeBundleLink;
-  $('files-url').onchange = makeFilesLink;
+  $('bundle-url').onchange = () => makePublishedLink('bundle', bundleLinkQuestion,
+    'Anyone who opens it is shown the host and size, and reruns the bundle after agreeing.');
+  $('files-url').onchange = () => makePublishedLink('files', filesLinkQuestion,
+    'Anyone who opens it is shown each file\'s address and size, and reruns the estimate after agreeing.');
   // A bundle dropped anywhere on the page is rerun; other files are left to their own fields.
   document.addEventListener('dragover', (e) => {
     if (e.dataTransfer && [...e.dataTransfer.items].some((i) => i.kind === 'file')) e.preventDefault();
