@@ -502,7 +502,8 @@ impl Session {
             let est = estimate_reporting(backend, &pair, &cfg, &mut report)
                 .await
                 .map_err(js_error)?;
-            let summary = Summary::new(&pair, &est, &cfg, backend.name(), note);
+            let summary =
+                Summary::new(&pair, &est, &cfg, backend.name(), note).map_err(js_error)?;
             *last.borrow_mut() = Some(Run {
                 config: cfg,
                 backend: backend.name(),

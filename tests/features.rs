@@ -8,8 +8,8 @@ use refpose::capture::bop::BopScene;
 use refpose::capture::Mask;
 use refpose::crop::Rgb;
 use refpose::features::{
-    CropFeatures, ExtractorOptions, FeatureExtractor, FeaturesError, ModelKind, Normalization, Pca,
-    SemanticMaps,
+    CropFeatures, ExtractorOptions, FeatureExtractor, FeaturesError, Layers, ModelKind,
+    Normalization, Pca, SemanticMaps,
 };
 use refpose::geometry::rotation::SplitMix64;
 use refpose::protocol::BopPair;
@@ -104,6 +104,64 @@ fn default_model_matches_onnxruntime() {
     }
     println!("tract vs onnxruntime: worst error {worst:.3} of the tolerance");
     assert!(worst <= 1.0, "worst error {worst} tolerances");
+}
+
+#[test]
+fn layers_pick_the_strided_maps_finest_first() {
+    let side = 64;
+    let layers = |text: &str| text.parse::<Layers>().unwrap_or_else(|e| panic!("{e}"));
+    let load = |l: &str| {
+        FeatureExtractor::from_file(
+            &repo("www/models/efficientnet-lite0-dense.onnx"),
+            &ExtractorOptions {
+                input_size: Some(side),
+                layers: Some(layers(l)),
+                ..ExtractorOptions::default()
+            },
+        )
+        .unwrap_or_else(|e| panic!("{e}"))
+    };
+    let img = pattern(side);
+    let all = load("f32,f8,f16");
+    assert_eq!(all.output_names(), ["f8", "f16", "f32"]);
+    assert_eq!(all.grid_side(), 8);
+    let grid = all.extract(&img).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((grid.h, grid.w, grid.c), (8, 8, 40 + 112 + 320));
+    // The finest map's cells come first, L2-normalised, as the f8 output is.
+    let f8 = &load("f8")
+        .raw_outputs(&img)
+        .unwrap_or_else(|e| panic!("{e}"))[0];
+    assert_eq!(f8.shape, [1, 40, 8, 8]);
+    let cell = 9;
+    let raw: Vec<f32> = (0..40).map(|c| f8.data[c * 64 + cell]).collect();
+    let norm = raw.iter().map(|v| v * v).sum::<f32>().sqrt();
+    for (c, v) in raw.iter().enumerate() {
+        assert!((grid.cell(cell)[c] - v / norm).abs() < 1e-5, "channel {c}");
+    }
+    // Without layers the default model keeps its recipe, f16 and f32.
+    assert_eq!(default_model(Some(side)).output_names(), ["f16", "f32"]);
+    assert_eq!(layers("f16, f32"), Layers::DEFAULT);
+    let message = "f4".parse::<Layers>().expect_err("no f4").to_string();
+    assert!(message.contains("use f8, f16 and f32"), "{message}");
+}
+
+#[test]
+fn statistics_maps_need_no_model() {
+    let ex = FeatureExtractor::statistics(&ExtractorOptions {
+        input_size: Some(64),
+        ..ExtractorOptions::default()
+    })
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(ex.kind(), ModelKind::Statistics);
+    assert!(ex.output_names().is_empty());
+    let grid = ex.extract(&pattern(64)).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((grid.h, grid.w, grid.c), (8, 8, 33));
+    assert_eq!(ex.grid_side(), 8);
+    let odd = FeatureExtractor::statistics(&ExtractorOptions {
+        input_size: Some(100),
+        ..ExtractorOptions::default()
+    });
+    assert!(matches!(odd, Err(FeaturesError::Input(_))));
 }
 
 fn tiny_vit(opts: &ExtractorOptions) -> Result<FeatureExtractor, FeaturesError> {

@@ -1,7 +1,8 @@
 //! Scoring on several workers (the tab's helpers, each its own wasm instance): the setup a helper
 //! rebuilds from bytes is the one it was made from, and an estimate whose search stages (and refinement
 //! evaluations' semantic groups) are shared among 1, 2 or 3 helpers is bit for bit the estimate of one
-//! worker alone.
+//! worker alone. The summary of that estimate says, hypothesis by hypothesis, how its render's colours and
+//! parts agree with the query: the terms its loss is made of.
 
 mod common;
 
@@ -11,6 +12,7 @@ use refpose::protocol::{BopPair, Protocol};
 use refpose::solve::estimate::{estimate, Backend, Estimate};
 use refpose::solve::score::ScoreSetup;
 use refpose::solve::share::{decode, encode, HelperScorer, Helpers, Losses};
+use refpose::solve::summary::Summary;
 use refpose::solve::target::LossTarget;
 use refpose::solve::SearchConfig;
 use refpose::Error;
@@ -170,4 +172,48 @@ fn the_estimate_does_not_depend_on_how_many_workers_score_it() {
         assert!(helpers.setups.borrow().is_empty(), "setups left open");
         println!("{count} helpers besides this thread scored {scored:?} poses");
     }
+}
+
+#[test]
+fn every_hypothesis_says_how_its_colours_and_parts_agree() {
+    let pair = semantic_sample();
+    let cfg = small();
+    let est = pollster::block_on(estimate(Backend::Cpu, &pair, &cfg)).expect("estimate");
+    let summary = Summary::new(&pair, &est, &cfg, "cpu".into(), None).expect("summary");
+    let loss_of = |a: &refpose::solve::agreement::Agreement| {
+        let sem = a.semantic.expect("the semantic maps are on");
+        assert!(
+            (0.0..=1.0).contains(&a.rgb) && (0.0..=1.0).contains(&sem),
+            "{a:?}"
+        );
+        cfg.w_rgb * (1.0 - a.rgb) + cfg.w_sem * (1.0 - sem)
+    };
+    // The search's losses are these terms, computed the same way.
+    for (i, h) in std::iter::once(&summary.init)
+        .chain(&summary.top_k)
+        .enumerate()
+    {
+        let terms = loss_of(&h.agreement);
+        assert!(
+            (terms - h.loss).abs() < 1e-6,
+            "hypothesis {i}: {terms} vs {}",
+            h.loss
+        );
+    }
+    // The refined loss comes from the f64 twin of the gradient; the agreement from the f32 scorer.
+    let terms = loss_of(&summary.agreement);
+    assert!(
+        (terms - summary.loss).abs() < 1e-5,
+        "final {terms} vs {}",
+        summary.loss
+    );
+    println!(
+        "final {:?}; hypotheses {:?}",
+        summary.agreement,
+        summary
+            .top_k
+            .iter()
+            .map(|h| h.agreement)
+            .collect::<Vec<_>>()
+    );
 }

@@ -6,7 +6,7 @@ import { onPhoneMessage, onWorkerReset as phoneReset, setupPhone } from './phone
 import { onEstimate, onTracked, setupLive } from './live/page.js';
 import { askThrough, onAnswer, onWorkerReset as askReset } from './ask.js';
 import { openLink, setupRepro, showLinks, showReproduction } from './repro/page.js';
-import { overlay, setupDrawn, showDrawn } from './result/drawn.js';
+import { agreementText, overlay, setupDrawn, showDrawn } from './result/drawn.js';
 
 const $ = (id) => document.getElementById(id);
 const SAMPLE = { dir: 'sample/test/000002', obj: 5, reference: 1107, query: 79 };
@@ -785,13 +785,13 @@ function showResult({ summary, pictures, mesh, times, kHow, workers }) {
   $('matrix').innerHTML = rot.rows.map((r) => `<tr>${r.map((v) => `<td>${v.toFixed(4)}</td>`).join('')}</tr>`).join('');
   const stages = summary.stages.map((s) => `${s.stage} ${s.candidates} rotations ${s.seconds.toFixed(2)} s`).join('; ');
   $('details').textContent = `Rotation from the reference camera to the query camera (rows). Loss ${summary.loss.toFixed(4)} ` +
-    `(search ${summary.init.loss.toFixed(4)}); ${summary.config.name} search on ${summary.device}${summary.note ? ` (${summary.note})` : ''}` +
+    `(search ${summary.init.loss.toFixed(4)}), ${agreementText(summary.agreement)}; ${summary.config.name} search on ${summary.device}${summary.note ? ` (${summary.note})` : ''}` +
     `${summary.device === 'cpu' ? ` on ${workers} worker${workers > 1 ? 's' : ''}` : ''}; ` +
     `mesh ${mesh}; ${stages}; refinement ${summary.refine_seconds.toFixed(2)} s. In this tab: ` +
     Object.entries(times).map(([k, v]) => `${k} ${v.toFixed(2)} s`).join(', ') + '.';
   $('topk').innerHTML = summary.top_k.map((h) => {
     const e = gt ? `, ${geodesicDeg(h.relative_rotation.rows, gt).toFixed(1)}° from ${gtName.short}` : '';
-    return `<li>${h.relative_rotation.angle_deg.toFixed(1)}° turn, loss ${h.loss.toFixed(4)}${e}</li>`;
+    return `<li>${h.relative_rotation.angle_deg.toFixed(1)}° turn, loss ${h.loss.toFixed(4)}, ${agreementText(h.agreement)}${e}</li>`;
   }).join('');
   const blob = new Blob([JSON.stringify(summary, null, 2)], { type: 'application/json' });
   $('download').href = URL.createObjectURL(blob);

@@ -18,7 +18,9 @@ use refpose::features::FeatureExtractor;
 use refpose::geometry::geodesic_deg;
 use refpose::geometry::rotation::rows;
 use refpose::protocol::{Pair, Placement, Protocol};
+use refpose::solve::agreement::{agreements, Agreement};
 use refpose::solve::estimate::{estimate, Estimate};
+use refpose::solve::Hypothesis;
 use refpose::solve::SearchConfig;
 use serde_json::json;
 use std::path::PathBuf;
@@ -121,6 +123,19 @@ impl EstimateArgs {
     }
 }
 
+/// The agreement of the estimate and then of each hypothesis in `top` (the flip check).
+fn top_agreements(
+    pair: &Pair,
+    cfg: &SearchConfig,
+    est: &Estimate,
+    top: &[Hypothesis],
+) -> Result<Vec<Agreement>, refpose::Error> {
+    let poses: Vec<_> = std::iter::once(est.pose())
+        .chain(top.iter().map(Hypothesis::pose))
+        .collect();
+    agreements(pair, cfg, &poses)
+}
+
 pub(crate) fn run(a: EstimateArgs) -> CliResult {
     if a.pair.bop.is_none() {
         return run_files(a);
@@ -139,10 +154,15 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
     let result = &est.search;
     let relative = |r: &glam::DMat3| rows(&pair.relative_rotation(r));
     let err = |r: &glam::DMat3| geodesic_deg(&pair.query_rotation(r), &pair.query_gt.r);
+    let agreed = top_agreements(&pair, &cfg, &est, &result.top)?;
     let top: Vec<_> = result
         .top
         .iter()
-        .map(|h| json!({"relative_rotation": relative(&h.rotation), "loss": h.loss, "error_deg": err(&h.rotation)}))
+        .zip(&agreed[1..])
+        .map(|(h, a)| {
+            json!({"relative_rotation": relative(&h.rotation), "loss": h.loss, "agreement": a,
+                             "error_deg": err(&h.rotation)})
+        })
         .collect();
     let t_final = est.pose().t;
     let gt_t = pair.gt_pose().t;
@@ -154,6 +174,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
         "device": device,
         "relative_rotation": relative(&est.rotation()),
         "loss": est.loss(),
+        "agreement": agreed[0],
         "error_deg": err(&est.rotation()),
         "init": {"relative_rotation": relative(&result.best.rotation), "loss": result.best.loss,
                  "error_deg": err(&result.best.rotation)},
@@ -317,11 +338,13 @@ fn run_files(a: EstimateArgs) -> CliResult {
         features,
         &vs_phone,
     );
+    let agreed = top_agreements(&pair, &cfg, &est, &est.search.top)?;
     let top: Vec<_> = est
         .search
         .top
         .iter()
-        .map(|h| json!({"relative_rotation": rows(&relative(&h.rotation)), "loss": h.loss}))
+        .zip(&agreed[1..])
+        .map(|(h, a)| json!({"relative_rotation": rows(&relative(&h.rotation)), "loss": h.loss, "agreement": a}))
         .collect();
     let out = json!({
         "inputs": {"ref": a.reference, "query": a.query, "reference": inputs.reference.provenance,
@@ -332,6 +355,7 @@ fn run_files(a: EstimateArgs) -> CliResult {
         "relative_rotation": rows(&relative(&est.rotation())),
         "translation": t_query.to_array(),
         "loss": est.loss(),
+        "agreement": agreed[0],
         "phone_relative_rotation": phone.map(|p| rows(&p)),
         "error_vs_phone_deg": phone.map(|_| vs_phone(&est.rotation())),
         "refine_history": est.refined.as_ref().map(|r| &r.history),

@@ -7,7 +7,7 @@ use super::CliResult;
 use clap::Args;
 use refpose::capture::{decode, Frame};
 use refpose::crop::paper_crops;
-use refpose::features::{self_map, ExtractorOptions, FeatureExtractor, ModelKind};
+use refpose::features::{self_map, ExtractorOptions, FeatureExtractor, Layers, ModelKind};
 use refpose::geometry::Intrinsics;
 use refpose::picture;
 use std::path::PathBuf;
@@ -16,27 +16,40 @@ use std::time::Instant;
 /// Model flags shared by `features`, `bench features`, `estimate` and `eval`.
 #[derive(Args, Debug, Clone)]
 pub(crate) struct ModelArgs {
-    /// ONNX feature extractor (a CNN with outputs f16/f32, or a ViT with tokens [1, 1+N, C]).
+    /// ONNX feature extractor (a CNN with strided maps f8/f16/f32, or a ViT with tokens [1, 1+N, C]).
     #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/www/models/efficientnet-lite0-dense.onnx"))]
     pub(crate) model: PathBuf,
-    /// Model kind: cnn or vit (detected from the outputs by default).
+    /// Model kind: cnn or vit (detected from the outputs by default), or statistics (no model: colour and
+    /// gradient statistics, --model unused).
     #[arg(long)]
     pub(crate) kind: Option<ModelKind>,
+    /// A CNN's maps to use, e.g. f8,f16,f32 (default: f16,f32 where the model has both, else all).
+    #[arg(long)]
+    pub(crate) layers: Option<Layers>,
     /// ViT patch side in pixels.
     #[arg(long, default_value_t = 14)]
     pub(crate) patch: u32,
+    /// Working size of the extractor where a command does not set its own (default: the model's own,
+    /// else 448).
+    #[arg(long)]
+    pub(crate) feature_size: Option<u32>,
 }
 
 impl ModelArgs {
-    /// Loads the model for working size `size` (None: the model's own or the default).
+    /// Loads the model for working size `size` (None: --feature-size, else the model's own or the
+    /// default).
     pub(crate) fn load(&self, size: Option<u32>) -> Result<FeatureExtractor, refpose::Error> {
         let opts = ExtractorOptions {
             kind: self.kind,
-            input_size: size,
+            layers: self.layers,
+            input_size: size.or(self.feature_size),
             patch: self.patch,
             ..ExtractorOptions::default()
         };
-        Ok(FeatureExtractor::from_file(&self.model, &opts)?)
+        Ok(match self.kind {
+            Some(ModelKind::Statistics) => FeatureExtractor::statistics(&opts)?,
+            _ => FeatureExtractor::from_file(&self.model, &opts)?,
+        })
     }
 }
 

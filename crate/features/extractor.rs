@@ -1,14 +1,17 @@
 //! The dense feature extractor: an ONNX model, run by tract, on the masked crop resized to a fixed working
 //! size. One interface, two kinds of model:
 //!
-//! - *CNN* (the default `www/models/efficientnet-lite0-dense.onnx`): outputs `f16` [1, C16, H/16, W/16] and
-//!   `f32` [1, C32, H/32, W/32]; `f32` is bilinearly upsampled to the `f16` grid, each is L2-normalised per
-//!   cell, and the two are concatenated (112 + 320 = 432 channels for the default model).
+//! - *CNN* (the default `www/models/efficientnet-lite0-dense.onnx`): strided feature maps named by their
+//!   stride, `f8` [1, C8, H/8, W/8], `f16` [1, C16, H/16, W/16], `f32` [1, C32, H/32, W/32], any of them.
+//!   The chosen [`Layers`] (by default `f16` and `f32` where the model has both, else every stride it has)
+//!   are bilinearly upsampled to the finest one's grid, each is L2-normalised per cell, and they are
+//!   concatenated (112 + 320 = 432 channels for the default model's `f16` and `f32`).
 //! - *ViT* (e.g. a DINOv2 ViT-S/14 or ViT-L/14 export): one output of tokens [1, T, C], leading tokens (CLS,
 //!   and registers if any) first, then the (H/14)·(W/14) patch tokens in row-major order; the leading
 //!   tokens are dropped and the patch tokens used as they are (the paper's choice).
 
 use super::grid::FeatureGrid;
+use super::statistics::{statistics_grid, CELL};
 use super::{FeaturesError, COMPONENTS};
 use crate::crop::Rgb;
 use serde::{Deserialize, Serialize};
@@ -23,15 +26,80 @@ use tract_onnx::tract_hir::internal::DimLike;
 pub const DEFAULT_INPUT_SIZE: u32 = 448;
 /// The stride of a CNN's coarsest output: its input side must be a multiple of it.
 const CNN_STRIDE: usize = 32;
+/// The strides a CNN's outputs may have, each named `f{stride}`.
+const STRIDES: [usize; 3] = [8, 16, 32];
+
+/// Which of a CNN's strided outputs make the features (a set of `f8`, `f16`, `f32`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Layers {
+    /// Bit i set: stride `STRIDES[i]` is used.
+    bits: u8,
+}
+
+impl Layers {
+    /// The default model's recipe: `f16` and `f32`.
+    pub const DEFAULT: Self = Self { bits: 0b110 };
+
+    fn has(self, i: usize) -> bool {
+        self.bits & (1 << i) != 0
+    }
+
+    fn contains(self, other: Self) -> bool {
+        self.bits & other.bits == other.bits
+    }
+
+    /// The strides in the set, finest first.
+    pub fn strides(self) -> impl Iterator<Item = usize> {
+        (0..STRIDES.len())
+            .filter(move |&i| self.has(i))
+            .map(|i| STRIDES[i])
+    }
+
+    fn of(strides: impl IntoIterator<Item = usize>) -> Self {
+        let bits = strides
+            .into_iter()
+            .filter_map(|s| STRIDES.iter().position(|&t| t == s))
+            .fold(0, |b, i| b | 1 << i);
+        Self { bits }
+    }
+}
+
+impl std::fmt::Display for Layers {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let names: Vec<String> = self.strides().map(|s| format!("f{s}")).collect();
+        f.write_str(&names.join(","))
+    }
+}
+
+impl std::str::FromStr for Layers {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let strides = s
+            .split(',')
+            .map(|name| {
+                name.trim()
+                    .strip_prefix('f')
+                    .and_then(|n| n.parse::<usize>().ok())
+                    .filter(|n| STRIDES.contains(n))
+                    .ok_or_else(|| {
+                        format!("unknown layer {name:?}: use f8, f16 and f32, comma-separated")
+                    })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self::of(strides))
+    }
+}
 
 /// Which kind of model the extractor runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ModelKind {
-    /// Convolutional feature maps `f16` and `f32` (the default model).
+    /// Convolutional feature maps `f8`, `f16`, `f32` (the default model has all three).
     Cnn,
     /// Transformer tokens [1, T, C] with the CLS token first (a DINOv2 export).
     Vit,
+    /// No model: colour and gradient-orientation statistics at three scales ([`super::statistics`]).
+    Statistics,
 }
 
 impl std::fmt::Display for ModelKind {
@@ -39,6 +107,7 @@ impl std::fmt::Display for ModelKind {
         f.write_str(match self {
             Self::Cnn => "cnn",
             Self::Vit => "vit",
+            Self::Statistics => "statistics",
         })
     }
 }
@@ -49,7 +118,10 @@ impl std::str::FromStr for ModelKind {
         match s {
             "cnn" => Ok(Self::Cnn),
             "vit" => Ok(Self::Vit),
-            _ => Err(format!("unknown model kind {s:?}: use cnn or vit")),
+            "statistics" => Ok(Self::Statistics),
+            _ => Err(format!(
+                "unknown model kind {s:?}: use cnn, vit or statistics (no model)"
+            )),
         }
     }
 }
@@ -79,8 +151,11 @@ impl Normalization {
 /// How to load a model.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ExtractorOptions {
-    /// The model kind; `None` detects it from the outputs (`f16` and `f32` -> CNN, tokens [1, T, C] -> ViT).
+    /// The model kind; `None` detects it from the outputs (`f8`, `f16` or `f32` -> CNN, tokens [1, T, C]
+    /// -> ViT).
     pub kind: Option<ModelKind>,
+    /// A CNN's outputs to use; `None`: `f16` and `f32` where the model has both, else all it has.
+    pub layers: Option<Layers>,
     /// Side of the square working image; `None`: the model's own if its input is fixed, else
     /// [`DEFAULT_INPUT_SIZE`]. A multiple of 32 for a CNN and of `patch` for a ViT.
     pub input_size: Option<u32>,
@@ -94,6 +169,7 @@ impl Default for ExtractorOptions {
     fn default() -> Self {
         Self {
             kind: None,
+            layers: None,
             input_size: None,
             normalization: None,
             patch: 14,
@@ -115,8 +191,8 @@ pub struct RawOutput {
 /// Where the features are among the (selected) outputs.
 #[derive(Debug, Clone, Copy)]
 enum Head {
-    /// Outputs 0 and 1 are `f16` and `f32`.
-    Cnn,
+    /// The selected outputs are the strided maps, finest (of stride `finest`) first.
+    Cnn { finest: usize },
     /// Output 0 holds `skip` leading tokens then `side` x `side` patch tokens.
     Vit { skip: usize, side: usize },
 }
@@ -138,14 +214,24 @@ fn describe(outputs: &[OutputInfo]) -> String {
         .join(", ")
 }
 
-/// A loaded, optimised model ready to turn crops into feature grids.
+/// What turns the working image into features.
+enum Engine {
+    /// An ONNX model: its plan, where the features are in its selected outputs, and their names.
+    Onnx {
+        plan: Arc<TypedRunnableModel>,
+        head: Head,
+        output_names: Vec<String>,
+    },
+    /// [`super::statistics`], computed here.
+    Statistics,
+}
+
+/// A loaded, optimised model (or the model-free statistics) ready to turn crops into feature grids.
 pub struct FeatureExtractor {
-    plan: Arc<TypedRunnableModel>,
-    head: Head,
+    engine: Engine,
     kind: ModelKind,
     side: u32,
     normalization: Normalization,
-    output_names: Vec<String>,
 }
 
 impl std::fmt::Debug for FeatureExtractor {
@@ -154,7 +240,7 @@ impl std::fmt::Debug for FeatureExtractor {
             .field("kind", &self.kind)
             .field("input_size", &self.side)
             .field("normalization", &self.normalization)
-            .field("outputs", &self.output_names)
+            .field("outputs", &self.output_names())
             .finish()
     }
 }
@@ -216,10 +302,18 @@ fn working_side(
     }
 }
 
-/// The kind the outputs suggest: `f16` and `f32` -> CNN, else one rank-3 output -> ViT.
+/// The strides of the outputs named `f8`, `f16`, `f32`.
+fn strided(outputs: &[OutputInfo]) -> Layers {
+    Layers::of(
+        STRIDES
+            .into_iter()
+            .filter(|s| outputs.iter().any(|o| o.name == format!("f{s}"))),
+    )
+}
+
+/// The kind the outputs suggest: a strided map -> CNN, else one rank-3 output -> ViT.
 fn detect_kind(outputs: &[OutputInfo]) -> Option<ModelKind> {
-    let named = |n: &str| outputs.iter().any(|o| o.name == n);
-    if named("f16") && named("f32") {
+    if strided(outputs).bits != 0 {
         Some(ModelKind::Cnn)
     } else if outputs
         .iter()
@@ -235,26 +329,40 @@ fn detect_kind(outputs: &[OutputInfo]) -> Option<ModelKind> {
 fn head_for(
     kind: ModelKind,
     outputs: &[OutputInfo],
+    opts: &ExtractorOptions,
     side: usize,
-    patch: usize,
 ) -> Result<(Head, Vec<usize>), FeaturesError> {
+    let patch = opts.patch as usize;
     let unsupported = || FeaturesError::UnsupportedOutputs {
         kind,
         found: describe(outputs),
     };
     match kind {
         ModelKind::Cnn => {
-            let position = |name: &str| outputs.iter().position(|o| o.name == name);
-            let (Some(i16), Some(i32)) = (position("f16"), position("f32")) else {
-                return Err(unsupported());
+            let has = strided(outputs);
+            let fallback = if has.contains(Layers::DEFAULT) {
+                Layers::DEFAULT
+            } else {
+                has
             };
+            let layers = opts.layers.unwrap_or(fallback);
+            if layers.bits == 0 || !has.contains(layers) {
+                return Err(FeaturesError::UnsupportedOutputs {
+                    kind,
+                    found: format!("{}; the layers asked for are {layers}", describe(outputs)),
+                });
+            }
             if !side.is_multiple_of(CNN_STRIDE) {
                 return Err(FeaturesError::Input(format!(
                     "a CNN's working size must be a multiple of {CNN_STRIDE}, not {side} (e.g. 224 or 448)"
                 )));
             }
-            let check = |i: usize, stride: usize| -> Result<usize, FeaturesError> {
-                let name = &outputs[i].name;
+            let check = |stride: usize| -> Result<usize, FeaturesError> {
+                let name = format!("f{stride}");
+                let i = outputs
+                    .iter()
+                    .position(|o| o.name == name)
+                    .ok_or_else(unsupported)?;
                 match &outputs[i].shape {
                     Some(s) if s.len() == 4 && s[0] == 1 && s[2..] == [side / stride; 2] => Ok(i),
                     _ => Err(FeaturesError::OutputShape(format!(
@@ -264,7 +372,9 @@ fn head_for(
                     ))),
                 }
             };
-            Ok((Head::Cnn, vec![check(i16, 16)?, check(i32, 32)?]))
+            let used = layers.strides().map(check).collect::<Result<Vec<_>, _>>()?;
+            let finest = layers.strides().next().unwrap_or(CNN_STRIDE);
+            Ok((Head::Cnn { finest }, used))
         }
         ModelKind::Vit => {
             if patch == 0 || !side.is_multiple_of(patch) {
@@ -294,7 +404,17 @@ fn head_for(
                 ))),
             }
         }
+        ModelKind::Statistics => Err(unsupported()),
     }
+}
+
+fn check_not_empty(rgb: &Rgb) -> Result<(), FeaturesError> {
+    if rgb.width == 0 || rgb.height == 0 {
+        return Err(FeaturesError::BadCrop(
+            "the image is empty (0 pixels)".into(),
+        ));
+    }
+    Ok(())
 }
 
 /// An NCHW tensor [1, C, H, W] as a grid of H x W cells with C values each.
@@ -313,6 +433,9 @@ impl FeatureExtractor {
     /// Loads an ONNX model from its bytes (a file natively, a fetched buffer on the web) and optimises it
     /// for the working size.
     pub fn from_bytes(bytes: &[u8], opts: &ExtractorOptions) -> Result<Self, FeaturesError> {
+        if opts.kind == Some(ModelKind::Statistics) {
+            return Self::statistics(opts);
+        }
         let model = tract_onnx::onnx()
             .model_for_read(&mut &*bytes)
             .map_err(|e| FeaturesError::Unreadable(tract_message(&e)))?;
@@ -350,7 +473,7 @@ impl FeatureExtractor {
                 found: describe(&outputs),
             })?,
         };
-        let (head, used) = head_for(kind, &outputs, s, opts.patch as usize)?;
+        let (head, used) = head_for(kind, &outputs, opts, s)?;
         let selected: Vec<OutletId> = used.iter().map(|&i| outlets[i]).collect();
         let plan = typed
             .select_output_outlets(&selected)
@@ -358,15 +481,33 @@ impl FeatureExtractor {
             .and_then(|m| m.into_runnable())
             .map_err(|e| FeaturesError::Inference(tract_message(&e)))?;
         Ok(Self {
-            plan,
-            head,
+            engine: Engine::Onnx {
+                plan,
+                head,
+                output_names: used.iter().map(|&i| outputs[i].name.clone()).collect(),
+            },
             kind,
             side,
             normalization: opts.normalization.unwrap_or(match kind {
-                ModelKind::Cnn => Normalization::NONE,
                 ModelKind::Vit => Normalization::PAPER,
+                ModelKind::Cnn | ModelKind::Statistics => Normalization::NONE,
             }),
-            output_names: used.iter().map(|&i| outputs[i].name.clone()).collect(),
+        })
+    }
+
+    /// The model-free statistics maps at the working size of `opts` (a multiple of 32, as a CNN's).
+    pub fn statistics(opts: &ExtractorOptions) -> Result<Self, FeaturesError> {
+        let side = working_side(opts.input_size, None)?;
+        if !(side as usize).is_multiple_of(CNN_STRIDE) {
+            return Err(FeaturesError::Input(format!(
+                "the statistics maps' working size must be a multiple of {CNN_STRIDE}, not {side}"
+            )));
+        }
+        Ok(Self {
+            engine: Engine::Statistics,
+            kind: ModelKind::Statistics,
+            side,
+            normalization: Normalization::NONE,
         })
     }
 
@@ -392,11 +533,23 @@ impl FeatureExtractor {
         self.side
     }
 
-    /// Cells per side of the feature grid (the working size over 16 for a CNN, over the patch for a ViT).
+    /// Cells per side of the feature grid (the working size over the finest layer's stride for a CNN,
+    /// over the patch for a ViT).
     pub fn grid_side(&self) -> usize {
-        match self.head {
-            Head::Cnn => self.side as usize / 16,
-            Head::Vit { side, .. } => side,
+        match &self.engine {
+            Engine::Onnx { head, .. } => match *head {
+                Head::Cnn { finest } => self.side as usize / finest,
+                Head::Vit { side, .. } => side,
+            },
+            Engine::Statistics => self.side as usize / CELL,
+        }
+    }
+
+    /// The model outputs the features are made of (none for the statistics).
+    pub fn output_names(&self) -> &[String] {
+        match &self.engine {
+            Engine::Onnx { output_names, .. } => output_names,
+            Engine::Statistics => &[],
         }
     }
 
@@ -405,13 +558,16 @@ impl FeatureExtractor {
         self.normalization
     }
 
-    /// The model's outputs, as they come out, for `rgb` resized to the working size.
+    /// The model's outputs, as they come out, for `rgb` resized to the working size (none for the
+    /// statistics, which have no model).
     pub fn raw_outputs(&self, rgb: &Rgb) -> Result<Vec<RawOutput>, FeaturesError> {
-        if rgb.width == 0 || rgb.height == 0 {
-            return Err(FeaturesError::BadCrop(
-                "the image is empty (0 pixels)".into(),
-            ));
-        }
+        check_not_empty(rgb)?;
+        let Engine::Onnx {
+            plan, output_names, ..
+        } = &self.engine
+        else {
+            return Ok(Vec::new());
+        };
         let s = self.side as usize;
         let resized = FeatureGrid::from_rgb(rgb).resized(s, s);
         let Normalization { mean, std } = self.normalization;
@@ -423,13 +579,12 @@ impl FeatureExtractor {
         }
         let input = Tensor::from_shape(&[1, 3, s, s], &chw)
             .map_err(|e| FeaturesError::Inference(tract_message(&e)))?;
-        let outputs = self
-            .plan
+        let outputs = plan
             .run(tvec!(input.into()))
             .map_err(|e| FeaturesError::Inference(tract_message(&e)))?;
         outputs
             .iter()
-            .zip(&self.output_names)
+            .zip(output_names)
             .map(|(t, name)| {
                 let view = t.to_plain_array_view::<f32>().map_err(|e| {
                     FeaturesError::OutputShape(format!(
@@ -448,14 +603,23 @@ impl FeatureExtractor {
 
     /// The feature grid of `rgb` (the masked crop), which the extractor resizes to its working size.
     pub fn extract(&self, rgb: &Rgb) -> Result<FeatureGrid, FeaturesError> {
+        let head = match &self.engine {
+            Engine::Onnx { head, .. } => *head,
+            Engine::Statistics => {
+                check_not_empty(rgb)?;
+                return Ok(statistics_grid(rgb, self.side as usize));
+            }
+        };
         let raw = self.raw_outputs(rgb)?;
-        Ok(match self.head {
-            Head::Cnn => {
-                let mut f16 = grid_from_nchw(&raw[0]);
-                let mut f32 = grid_from_nchw(&raw[1]).resized(f16.h, f16.w);
-                f16.l2_normalise_cells();
-                f32.l2_normalise_cells();
-                f16.concat_channels(&f32)
+        Ok(match head {
+            Head::Cnn { .. } => {
+                let mut finest = grid_from_nchw(&raw[0]);
+                finest.l2_normalise_cells();
+                raw[1..].iter().fold(finest, |grid, out| {
+                    let mut coarser = grid_from_nchw(out).resized(grid.h, grid.w);
+                    coarser.l2_normalise_cells();
+                    grid.concat_channels(&coarser)
+                })
             }
             Head::Vit { skip, side } => {
                 let c = raw[0].shape[2];

@@ -12,9 +12,11 @@
 mod extractor;
 mod grid;
 mod pca;
+mod statistics;
 
 pub use extractor::{
-    ExtractorOptions, FeatureExtractor, ModelKind, Normalization, RawOutput, DEFAULT_INPUT_SIZE,
+    ExtractorOptions, FeatureExtractor, Layers, ModelKind, Normalization, RawOutput,
+    DEFAULT_INPUT_SIZE,
 };
 pub use grid::{FeatureGrid, Foreground, MIN_FOREGROUND_CELLS};
 pub use pca::{Pca, COMPONENTS};
@@ -46,9 +48,9 @@ pub enum FeaturesError {
     Input(String),
     /// The outputs are neither a CNN's nor a ViT's and no kind was given.
     #[error(
-        "cannot tell the feature model's kind from its outputs ({found}): a CNN has outputs f16 \
-         [1, C, H/16, W/16] and f32 [1, C, H/32, W/32], a ViT one output of tokens [1, 1 + N, C]; \
-         re-export the model with those outputs"
+        "cannot tell the feature model's kind from its outputs ({found}): a CNN has strided maps named \
+         by their stride (f8 [1, C, H/8, W/8], f16 [1, C, H/16, W/16], f32 [1, C, H/32, W/32]), a ViT \
+         one output of tokens [1, 1 + N, C]; re-export the model with those outputs"
     )]
     UnknownKind {
         /// The outputs, with their shapes.
@@ -56,8 +58,9 @@ pub enum FeaturesError {
     },
     /// The chosen kind's outputs are missing.
     #[error(
-        "the feature model's outputs ({found}) lack what a {kind} model needs (cnn: f16 and f32 maps; vit: \
-         one output of tokens [1, 1 + N, C]); choose the other kind or re-export the model"
+        "the feature model's outputs ({found}) lack what a {kind} model needs (cnn: the chosen maps among \
+         f8, f16 and f32; vit: one output of tokens [1, 1 + N, C]); choose other layers or the other \
+         kind, or re-export the model"
     )]
     UnsupportedOutputs {
         /// The kind in use.

@@ -1,5 +1,6 @@
 //! Search and refinement of the rotation.
 
+pub mod agreement;
 pub mod align;
 pub mod config;
 pub mod estimate;

@@ -299,17 +299,29 @@ impl CpuLoss {
         })
     }
 
-    /// The loss of a render given as planar `[3][h][w]` RGB and semantic images.
-    pub(super) fn loss(
+    /// Each group's MS-SSIM of a render given as planar `[3][h][w]` RGB and semantic images: the RGB
+    /// group's, and the semantic group's when the target has one.
+    pub(crate) fn groups(
         &self,
         setup: &ScoreSetup<'_>,
         [rgb, sem]: &[Vec<f32>; 2],
-    ) -> Result<f32, Error> {
+    ) -> Result<(f32, Option<f32>), Error> {
         let variant = setup.config.variant;
         let ms =
             |t: &Target, x: &[f32]| -> Result<f32, Error> { Ok(t.ms_ssim_f32(x, variant)? as f32) };
         let ms_rgb = ms(&self.rgb, rgb)?;
         let ms_sem = self.sem.as_ref().map(|t| ms(t, sem)).transpose()?;
+        Ok((ms_rgb, ms_sem))
+    }
+
+    /// The loss of a render given as planar `[3][h][w]` RGB and semantic images.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub(super) fn loss(
+        &self,
+        setup: &ScoreSetup<'_>,
+        images: &[Vec<f32>; 2],
+    ) -> Result<f32, Error> {
+        let (ms_rgb, ms_sem) = self.groups(setup, images)?;
         Ok(setup.loss(ms_rgb, ms_sem))
     }
 }
@@ -330,16 +342,27 @@ impl<'a> CpuScorer<'a> {
     }
 }
 
+/// The CPU twins' group MS-SSIMs ([`CpuLoss::groups`]) of `poses` under `setup`, whose target's
+/// statistics `loss` holds.
+pub(crate) fn cpu_groups(
+    setup: &ScoreSetup<'_>,
+    loss: &CpuLoss,
+    poses: &[Pose],
+) -> Result<Vec<(f32, Option<f32>)>, Error> {
+    crate::parallel::map(poses, |pose| {
+        let img = crate::cpu::raster::render_at(setup.mesh, &setup.k, pose, setup.config.culling);
+        loss.groups(setup, &[planar(&img.rgb), planar(&img.sem)])
+    })
+}
+
 /// The CPU twins' losses of `poses` under `setup`, whose target's statistics `loss` holds.
 pub(crate) fn cpu_losses(
     setup: &ScoreSetup<'_>,
     loss: &CpuLoss,
     poses: &[Pose],
 ) -> Result<Vec<f32>, Error> {
-    crate::parallel::map(poses, |pose| {
-        let img = crate::cpu::raster::render_at(setup.mesh, &setup.k, pose, setup.config.culling);
-        loss.loss(setup, &[planar(&img.rgb), planar(&img.sem)])
-    })
+    let groups = cpu_groups(setup, loss, poses)?;
+    Ok(groups.into_iter().map(|(r, s)| setup.loss(r, s)).collect())
 }
 
 /// One group's MS-SSIM of a render (RGB or semantic, interleaved with coverage) and the loss's

@@ -2,6 +2,7 @@
 //! as an axis and angle, the translation, the loss, the distinct hypotheses and the time per stage. The
 //! web app shows it; its JSON is the page's result.
 
+use super::agreement::{agreements, Agreement};
 use super::config::SearchConfig;
 use super::estimate::Estimate;
 use super::search::StageTime;
@@ -39,6 +40,8 @@ pub struct Candidate {
     pub relative_rotation: Rotation,
     /// Its loss.
     pub loss: f32,
+    /// Its render's agreement with the query, group by group.
+    pub agreement: Agreement,
     /// Its pose of the mesh, for renders.
     pub mesh_pose: MeshPose,
 }
@@ -74,6 +77,8 @@ pub struct Summary {
     pub relative_rotation: Rotation,
     /// The final loss.
     pub loss: f32,
+    /// The final render's agreement with the query, group by group.
+    pub agreement: Agreement,
     /// The final pose of the mesh (mesh frame -> query camera), for renders.
     pub mesh_pose: MeshPose,
     /// The search's best, before refinement.
@@ -89,29 +94,39 @@ pub struct Summary {
 }
 
 impl Summary {
-    /// The summary of `est` for `pair`.
+    /// The summary of `est` for `pair`, with each pose's agreement measured on the CPU twins.
     pub fn new(
         pair: &Pair,
         est: &Estimate,
         cfg: &SearchConfig,
         device: String,
         note: Option<String>,
-    ) -> Self {
-        let candidate = |h: &crate::solve::Hypothesis| Candidate {
-            relative_rotation: Rotation::of(&pair.relative_rotation(&h.rotation)),
-            loss: h.loss,
-            mesh_pose: MeshPose::from(&h.pose()),
-        };
+    ) -> Result<Self, crate::Error> {
         let best = &est.search.best;
-        Self {
+        let hypotheses = std::iter::once(best).chain(&est.search.top);
+        let poses: Vec<Pose> = std::iter::once(est.pose())
+            .chain(hypotheses.clone().map(|h| h.pose()))
+            .collect();
+        let agreed = agreements(pair, cfg, &poses)?;
+        let mut candidates = hypotheses
+            .zip(&agreed[1..])
+            .map(|(h, &agreement)| Candidate {
+                relative_rotation: Rotation::of(&pair.relative_rotation(&h.rotation)),
+                loss: h.loss,
+                agreement,
+                mesh_pose: MeshPose::from(&h.pose()),
+            });
+        let init = candidates.next().expect("the best hypothesis");
+        Ok(Self {
             config: cfg.clone(),
             device,
             note,
             relative_rotation: Rotation::of(&pair.relative_rotation(&est.rotation())),
             loss: est.loss(),
+            agreement: agreed[0],
             mesh_pose: MeshPose::from(&est.pose()),
-            init: candidate(best),
-            top_k: est.search.top.iter().map(candidate).collect(),
+            init,
+            top_k: candidates.collect(),
             stages: est.search.stages.clone(),
             refine_seconds: est.refine_seconds,
             refine_losses: est
@@ -119,6 +134,6 @@ impl Summary {
                 .as_ref()
                 .map(|r| r.history.iter().map(|s| s.loss).collect())
                 .unwrap_or_default(),
-        }
+        })
     }
 }

@@ -20,6 +20,15 @@ const view = {
 
 /** A render ({width, height, rgba}, alpha = coverage) blended over a picture of its size where it covers
  * it, `weight` its share. */
+/**
+ * A render's agreement with the query, group by group (MS-SSIM, 1 is identical): its colours, and its
+ * semantic map (the object's parts) when the maps are on. High colours with low parts is what a flip
+ * looks like.
+ */
+export function agreementText({ rgb, semantic }) {
+  return `agreement: colours ${rgb.toFixed(3)}${semantic === null ? '' : `, parts ${semantic.toFixed(3)}`}`;
+}
+
 export function overlay(picture, render, weight = 0.6) {
   const out = new Uint8ClampedArray(picture.rgba);
   for (let i = 0; i < out.length; i += 4) {
@@ -96,7 +105,8 @@ function drawThumbs(summary, pictures) {
     b.className = 'thumb';
     b.dataset.index = String(i);
     const caption = document.createElement('span');
-    caption.textContent = `${i + 1}: ${hyp.relative_rotation.angle_deg.toFixed(1)}° turn, loss ${hyp.loss.toFixed(4)}`;
+    caption.textContent = `${i + 1}: ${hyp.relative_rotation.angle_deg.toFixed(1)}° turn, loss ${hyp.loss.toFixed(4)}; ` +
+      agreementText(hyp.agreement);
     b.append(c, caption);
     b.onclick = () => choose(i);
     return b;
@@ -108,7 +118,7 @@ async function choose(i) {
   const hyp = view.summary.top_k[i];
   try {
     const d = await ask('draw', { pose: hyp.mesh_pose });
-    drawFull(d, `Hypothesis ${i + 1} of the search (loss ${hyp.loss.toFixed(4)}, before refinement)`);
+    drawFull(d, `Hypothesis ${i + 1} of the search (loss ${hyp.loss.toFixed(4)}, ${agreementText(hyp.agreement)}; before refinement)`);
     view.chosen = i;
     for (const t of $('thumbs').children) t.classList.toggle('chosen', Number(t.dataset.index) === i);
     $('c-full').dataset.chosen = String(i);
