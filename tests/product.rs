@@ -165,13 +165,7 @@ fn the_sample_pair_is_estimated_from_boxes_alone() {
 fn loss_along_the_ray(pair: &BopPair) -> (f64, f32) {
     let target = LossTarget::new(&pair.query.crop2.rgb, None);
     let cfg = SearchConfig::fast();
-    let mut scorer = CpuScorer::new(ScoreSetup {
-        mesh: &pair.mesh,
-        k: pair.loss_k(),
-        target: &target,
-        config: &cfg,
-    })
-    .expect("scorer");
+    let mut scorer = CpuScorer::new(ScoreSetup::of_pair(pair, &target, &cfg)).expect("scorer");
     let gt = pair.gt_pose();
     let factors: Vec<f64> = (0..=20).map(|i| 0.8 + 0.02 * f64::from(i)).collect();
     let poses: Vec<Pose> = factors

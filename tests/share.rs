@@ -119,12 +119,7 @@ fn a_setup_survives_its_bytes_and_broken_bytes_are_refused() {
     let pair = semantic_sample();
     let cfg = small();
     let target = LossTarget::of_pair(&pair);
-    let setup = ScoreSetup {
-        mesh: &pair.mesh,
-        k: pair.loss_k(),
-        target: &target,
-        config: &cfg,
-    };
+    let setup = ScoreSetup::of_pair(&pair, &target, &cfg);
     let bytes = encode(&setup);
     let back = decode(&bytes).expect("decodes");
     assert_eq!(back.mesh, pair.mesh);

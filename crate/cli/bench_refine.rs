@@ -36,12 +36,7 @@ pub(crate) fn run(a: BenchRefineArgs) -> CliResult {
     println!("{:>10} {:>9} {:>14}", "device", "semantic", "s/evaluation");
     for (name, pair) in [("no", &plain), ("yes", &semantic)] {
         let target = LossTarget::of_pair(pair);
-        let setup = ScoreSetup {
-            mesh: &pair.mesh,
-            k: pair.loss_k(),
-            target: &target,
-            config: &cfg,
-        };
+        let setup = ScoreSetup::of_pair(pair, &target, &cfg);
         let mut gpu = GpuGradientScorer::new(&ctx, setup.clone())?;
         let mut cpu = CpuScorer::new(setup)?;
         let g = median_seconds(a.reps, || {

@@ -4,6 +4,7 @@
 use super::metrics::Stats;
 use super::pairs::PairSpec;
 pub use crate::protocol::MaskIou;
+use crate::solve::agreement::Agreement;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -91,6 +92,10 @@ pub struct RankedError {
     pub error_deg: f64,
     /// Loss at full resolution.
     pub loss: f32,
+    /// Its render's agreement with the query, group by group (reports written before it was recorded
+    /// read as None).
+    #[serde(default)]
+    pub agreement: Option<Agreement>,
 }
 
 /// Stats of a group of records.

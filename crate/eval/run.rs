@@ -11,6 +11,7 @@ use crate::mesh::MeshOptions;
 use crate::protocol::{BopPair, Masks, Protocol};
 use crate::segment::semantic::SemanticPrior;
 use crate::segment::PriorOptions;
+use crate::solve::agreement::agreements;
 use crate::solve::estimate::{estimate, Backend};
 use crate::solve::SearchConfig;
 use crate::Error;
@@ -74,6 +75,8 @@ pub async fn evaluate_pair(
         }
     };
     let (t_err, t_pct) = translation_error(est.pose().t, pair.gt_pose().t);
+    let poses: Vec<_> = est.search.top.iter().map(|h| h.pose()).collect();
+    let agreed = agreements(&pair, &settings.search, &poses)?;
     Ok(PairRecord {
         pair: spec,
         gt_angle_deg: geodesic_deg(&pair.reference_gt.r, gt),
@@ -89,9 +92,11 @@ pub async fn evaluate_pair(
             .search
             .top
             .iter()
-            .map(|h| RankedError {
+            .zip(agreed)
+            .map(|(h, agreement)| RankedError {
                 error_deg: errors(&h.rotation).plain,
                 loss: h.loss,
+                agreement: Some(agreement),
             })
             .collect(),
         seconds: Seconds {

@@ -9,10 +9,10 @@ use super::SearchConfig;
 use crate::geometry::Pose;
 use crate::protocol::Pair;
 use crate::Error;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// A render's agreement with the query, group by group (1 is identical).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Agreement {
     /// MS-SSIM of the render's colours against the query's.
     pub rgb: f32,
@@ -27,12 +27,7 @@ pub fn agreements(
     poses: &[Pose],
 ) -> Result<Vec<Agreement>, Error> {
     let target = LossTarget::of_pair(pair);
-    let setup = ScoreSetup {
-        mesh: &pair.mesh,
-        k: pair.loss_k(),
-        target: &target,
-        config: cfg,
-    };
+    let setup = ScoreSetup::of_pair(pair, &target, cfg);
     let groups = cpu_groups(&setup, &CpuLoss::new(&setup)?, poses)?;
     Ok(groups
         .into_iter()

@@ -155,12 +155,7 @@ pub async fn refine_rotation(
     report: Report<'_>,
 ) -> Result<Refined, Error> {
     let target = LossTarget::of_pair(pair);
-    let setup = ScoreSetup {
-        mesh: &pair.mesh,
-        k: pair.loss_k(),
-        target: &target,
-        config: cfg,
-    };
+    let setup = ScoreSetup::of_pair(pair, &target, cfg);
     refine_in(backend, setup, start, refine_cfg, report).await
 }
 

@@ -15,6 +15,7 @@ use crate::gpu::raster_backward::{RasterBackward, TERMS};
 use crate::gpu::readback::read_f32;
 use crate::gpu::{GpuContext, GpuError};
 use crate::mesh::Mesh;
+use crate::protocol::Pair;
 use crate::render::{CameraUniform, PoseUniform};
 use crate::Error;
 use std::future::Future;
@@ -37,7 +38,18 @@ pub struct ScoreSetup<'a> {
     pub config: &'a SearchConfig,
 }
 
-impl ScoreSetup<'_> {
+impl<'a> ScoreSetup<'a> {
+    /// The setup of a pair's full-size loss: its mesh at the loss size's K against `target` (the pair's
+    /// [`LossTarget::of_pair`]).
+    pub fn of_pair(pair: &'a Pair, target: &'a LossTarget, config: &'a SearchConfig) -> Self {
+        Self {
+            mesh: &pair.mesh,
+            k: pair.loss_k(),
+            target,
+            config,
+        }
+    }
+
     fn weights(&self) -> (f32, Option<f32>) {
         let sem = self.target.sem.as_ref().map(|_| self.config.w_sem);
         (self.config.w_rgb, sem)
