@@ -45,6 +45,9 @@ pub enum CropError {
 pub struct Crop {
     /// Masked RGB (background black).
     pub rgb: Rgb,
+    /// The RGB before this crop's mask was applied: the object among its surroundings for a crop cut from
+    /// the frame (a crop cut from another crop, as the paper's crop 2, has that crop's black background).
+    pub context: Rgb,
     /// The object mask (warped, then thresholded at > 0).
     pub mask: Mask,
     /// Depth in metres where the frame had depth (0 = invalid).
@@ -179,7 +182,8 @@ fn warp_frame(
     height: u32,
 ) -> Crop {
     let mask = warp_mask(mask, a, width, height);
-    let mut rgb = warp_rgb(rgb, a, width, height);
+    let context = warp_rgb(rgb, a, width, height);
+    let mut rgb = context.clone();
     for (p, &m) in rgb.data.iter_mut().zip(&mask.data) {
         if !m {
             *p = [0.0; 3];
@@ -187,6 +191,7 @@ fn warp_frame(
     }
     Crop {
         rgb,
+        context,
         depth: depth.map(|d| warp_depth(d, a, width, height)),
         mask,
         k: k.warped(a, width, height),

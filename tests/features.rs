@@ -8,7 +8,7 @@ use refpose::capture::bop::BopScene;
 use refpose::capture::Mask;
 use refpose::crop::Rgb;
 use refpose::features::{
-    CropFeatures, ExtractorOptions, FeatureExtractor, FeaturesError, Layers, ModelKind,
+    Background, CropFeatures, ExtractorOptions, FeatureExtractor, FeaturesError, Layers, ModelKind,
     Normalization, Pca, SemanticMaps,
 };
 use refpose::geometry::rotation::SplitMix64;
@@ -143,6 +143,34 @@ fn layers_pick_the_strided_maps_finest_first() {
     assert_eq!(layers("f16, f32"), Layers::DEFAULT);
     let message = "f4".parse::<Layers>().expect_err("no f4").to_string();
     assert!(message.contains("use f8, f16 and f32"), "{message}");
+}
+
+#[test]
+fn the_extractor_sees_the_masked_crop_or_the_crop_as_photographed() {
+    let crop = common::sample_pair().reference.crop1.clone();
+    assert!(
+        crop.rgb != crop.context,
+        "the sample's reference has surroundings"
+    );
+    let grid_of = |background| {
+        let ex = FeatureExtractor::from_file(
+            &repo("www/models/efficientnet-lite0-dense.onnx"),
+            &ExtractorOptions {
+                input_size: Some(64),
+                background,
+                ..ExtractorOptions::default()
+            },
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let features =
+            CropFeatures::extract(&ex, &crop, "reference").unwrap_or_else(|e| panic!("{e}"));
+        (ex, features.grid)
+    };
+    let (black, masked) = grid_of(Background::Black);
+    let (kept, photographed) = grid_of(Background::Kept);
+    assert_eq!(masked, black.extract(&crop.rgb).expect("masked"));
+    assert_eq!(photographed, kept.extract(&crop.context).expect("context"));
+    assert!(masked != photographed);
 }
 
 #[test]

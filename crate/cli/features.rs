@@ -7,7 +7,9 @@ use super::CliResult;
 use clap::Args;
 use refpose::capture::{decode, Frame};
 use refpose::crop::paper_crops;
-use refpose::features::{self_map, ExtractorOptions, FeatureExtractor, Layers, ModelKind};
+use refpose::features::{
+    self_map, Background, ExtractorOptions, FeatureExtractor, Layers, ModelKind,
+};
 use refpose::geometry::Intrinsics;
 use refpose::picture;
 use std::path::PathBuf;
@@ -33,6 +35,10 @@ pub(crate) struct ModelArgs {
     /// else 448).
     #[arg(long)]
     pub(crate) feature_size: Option<u32>,
+    /// What the extractor sees around the object: black (the masked crop) or kept (the crop as
+    /// photographed; only the mask's cells are used).
+    #[arg(long, default_value = "black")]
+    pub(crate) feature_background: Background,
 }
 
 impl ModelArgs {
@@ -42,6 +48,7 @@ impl ModelArgs {
         let opts = ExtractorOptions {
             kind: self.kind,
             layers: self.layers,
+            background: self.feature_background,
             input_size: size.or(self.feature_size),
             patch: self.patch,
             ..ExtractorOptions::default()

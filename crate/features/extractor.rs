@@ -148,6 +148,30 @@ impl Normalization {
     };
 }
 
+/// What the extractor sees around the object in a crop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Background {
+    /// Black outside the mask: the masked crop (the paper's and DESIGN.md's input).
+    #[default]
+    Black,
+    /// The crop as photographed, the object among its surroundings; only the mask's cells are used.
+    Kept,
+}
+
+impl std::str::FromStr for Background {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "black" => Ok(Self::Black),
+            "kept" => Ok(Self::Kept),
+            _ => Err(format!(
+                "unknown feature background {s:?}: use black or kept"
+            )),
+        }
+    }
+}
+
 /// How to load a model.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ExtractorOptions {
@@ -163,6 +187,8 @@ pub struct ExtractorOptions {
     pub normalization: Option<Normalization>,
     /// A ViT's patch side in pixels (14 for DINOv2).
     pub patch: u32,
+    /// What the model sees around the object.
+    pub background: Background,
 }
 
 impl Default for ExtractorOptions {
@@ -173,6 +199,7 @@ impl Default for ExtractorOptions {
             input_size: None,
             normalization: None,
             patch: 14,
+            background: Background::Black,
         }
     }
 }
@@ -232,6 +259,7 @@ pub struct FeatureExtractor {
     kind: ModelKind,
     side: u32,
     normalization: Normalization,
+    background: Background,
 }
 
 impl std::fmt::Debug for FeatureExtractor {
@@ -492,6 +520,7 @@ impl FeatureExtractor {
                 ModelKind::Vit => Normalization::PAPER,
                 ModelKind::Cnn | ModelKind::Statistics => Normalization::NONE,
             }),
+            background: opts.background,
         })
     }
 
@@ -508,6 +537,7 @@ impl FeatureExtractor {
             kind: ModelKind::Statistics,
             side,
             normalization: Normalization::NONE,
+            background: opts.background,
         })
     }
 
@@ -551,6 +581,11 @@ impl FeatureExtractor {
             Engine::Onnx { output_names, .. } => output_names,
             Engine::Statistics => &[],
         }
+    }
+
+    /// What the model sees around the object in a crop.
+    pub fn background(&self) -> Background {
+        self.background
     }
 
     /// The input normalisation in use.

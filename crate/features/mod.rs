@@ -15,7 +15,7 @@ mod pca;
 mod statistics;
 
 pub use extractor::{
-    ExtractorOptions, FeatureExtractor, Layers, ModelKind, Normalization, RawOutput,
+    Background, ExtractorOptions, FeatureExtractor, Layers, ModelKind, Normalization, RawOutput,
     DEFAULT_INPUT_SIZE,
 };
 pub use grid::{FeatureGrid, Foreground, MIN_FOREGROUND_CELLS};
@@ -150,7 +150,10 @@ impl CropFeatures {
                 grid,
             });
         }
-        let grid = extractor.extract(&crop.rgb)?;
+        let grid = extractor.extract(match extractor.background() {
+            Background::Black => &crop.rgb,
+            Background::Kept => &crop.context,
+        })?;
         let foreground = grid.foreground(&crop.mask, what)?;
         Ok(Self { grid, foreground })
     }

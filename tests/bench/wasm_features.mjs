@@ -1,6 +1,6 @@
 // Milliseconds per image of the feature extractor in the browser build (wasm32 + simd128), run by
 // Node's V8 (the engine of Chromium), one thread as in a tab. Build www/pkg first (npm test does):
-//   node tests/bench/wasm_features.mjs [sizes, default 224,448] [repetitions, default 7]
+//   node tests/bench/wasm_features.mjs [sizes, default 224,448] [repetitions, default 7] [model .onnx]
 // It times Extractor.extract (resize to the working size, the tract run, the feature grid) on the
 // sample's reference image; the median of the repetitions after one warm-up run.
 import { readFileSync } from 'node:fs';
@@ -13,7 +13,7 @@ initSync({ module: read('www/pkg/refpose_bg.wasm') });
 
 const sizes = (process.argv[2] ?? '224,448').split(',').map(Number);
 const reps = Number(process.argv[3] ?? 7);
-const model = read('www/models/efficientnet-lite0-dense.onnx');
+const model = process.argv[4] ? readFileSync(process.argv[4]) : read('www/models/efficientnet-lite0-dense.onnx');
 const picture = new Picture(read('www/sample/test/000002/rgb/001107.png'));
 
 const median = (xs) => {
