@@ -185,6 +185,27 @@ fn statistics_maps_need_no_model() {
     let grid = ex.extract(&pattern(64)).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!((grid.h, grid.w, grid.c), (8, 8, 33));
     assert_eq!(ex.grid_side(), 8);
+    // Appended to a model's features: the model's part and the statistics' part are each unit length.
+    let both = FeatureExtractor::from_file(
+        &repo("www/models/efficientnet-lite0-dense.onnx"),
+        &ExtractorOptions {
+            input_size: Some(128),
+            with_statistics: true,
+            ..ExtractorOptions::default()
+        },
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let grid = both
+        .extract(&pattern(128))
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((grid.h, grid.w, grid.c), (8, 8, 432 + 33));
+    for i in 0..grid.h * grid.w {
+        let (model, statistics) = grid.cell(i).split_at(432);
+        for part in [model, statistics] {
+            let norm = part.iter().map(|v| v * v).sum::<f32>().sqrt();
+            assert!((norm - 1.0).abs() < 1e-4, "cell {i}: {norm}");
+        }
+    }
     let odd = FeatureExtractor::statistics(&ExtractorOptions {
         input_size: Some(100),
         ..ExtractorOptions::default()

@@ -39,6 +39,9 @@ pub(crate) struct ModelArgs {
     /// photographed; only the mask's cells are used).
     #[arg(long, default_value = "black")]
     pub(crate) feature_background: Background,
+    /// Append the model-free colour and gradient statistics to the model's features.
+    #[arg(long)]
+    pub(crate) with_statistics: bool,
 }
 
 impl ModelArgs {
@@ -49,6 +52,7 @@ impl ModelArgs {
             kind: self.kind,
             layers: self.layers,
             background: self.feature_background,
+            with_statistics: self.with_statistics,
             input_size: size.or(self.feature_size),
             patch: self.patch,
             ..ExtractorOptions::default()

@@ -189,6 +189,9 @@ pub struct ExtractorOptions {
     pub patch: u32,
     /// What the model sees around the object.
     pub background: Background,
+    /// Append the model-free statistics ([`super::statistics`]) on the model's grid to its features,
+    /// each part scaled to unit length per cell so that neither outweighs the other in the PCA.
+    pub with_statistics: bool,
 }
 
 impl Default for ExtractorOptions {
@@ -200,6 +203,7 @@ impl Default for ExtractorOptions {
             normalization: None,
             patch: 14,
             background: Background::Black,
+            with_statistics: false,
         }
     }
 }
@@ -260,6 +264,7 @@ pub struct FeatureExtractor {
     side: u32,
     normalization: Normalization,
     background: Background,
+    with_statistics: bool,
 }
 
 impl std::fmt::Debug for FeatureExtractor {
@@ -521,6 +526,7 @@ impl FeatureExtractor {
                 ModelKind::Cnn | ModelKind::Statistics => Normalization::NONE,
             }),
             background: opts.background,
+            with_statistics: opts.with_statistics,
         })
     }
 
@@ -538,6 +544,7 @@ impl FeatureExtractor {
             side,
             normalization: Normalization::NONE,
             background: opts.background,
+            with_statistics: false,
         })
     }
 
@@ -646,7 +653,7 @@ impl FeatureExtractor {
             }
         };
         let raw = self.raw_outputs(rgb)?;
-        Ok(match head {
+        let grid = match head {
             Head::Cnn { .. } => {
                 let mut finest = grid_from_nchw(&raw[0]);
                 finest.l2_normalise_cells();
@@ -665,6 +672,15 @@ impl FeatureExtractor {
                     data: raw[0].data[skip * c..].to_vec(),
                 }
             }
+        };
+        Ok(if self.with_statistics {
+            let mut model = grid;
+            model.l2_normalise_cells();
+            let mut statistics = statistics_grid(rgb, model.w * CELL).resized(model.h, model.w);
+            statistics.l2_normalise_cells();
+            model.concat_channels(&statistics)
+        } else {
+            grid
         })
     }
 }
