@@ -1,4 +1,5 @@
-//! Semantic maps: tract against onnxruntime on the bundled model, the ViT path on a tiny made-up export,
+//! Semantic maps: tract against onnxruntime on the bundled model, the ViT path and a single-map CNN on tiny
+//! made-up exports, the layers, the statistics maps,
 //! PCA properties, reference/query agreement on real LM-O pairs, and the error messages.
 
 mod common;
@@ -143,6 +144,55 @@ fn layers_pick_the_strided_maps_finest_first() {
     assert_eq!(layers("f16, f32"), Layers::DEFAULT);
     let message = "f4".parse::<Layers>().expect_err("no f4").to_string();
     assert!(message.contains("use f8, f16 and f32"), "{message}");
+}
+
+#[test]
+fn a_cnn_with_one_strided_map_uses_it() {
+    // As XFeat's dense descriptors are exported: f8 alone (tests/models/make_tiny_cnn.py).
+    let want = json("tests/models/tiny_cnn_f8_expected.json");
+    let side = want["side"].as_u64().expect("side") as u32;
+    let ex = FeatureExtractor::from_file(
+        &repo("tests/models/tiny_cnn_f8.onnx"),
+        &ExtractorOptions {
+            input_size: Some(side),
+            ..ExtractorOptions::default()
+        },
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(ex.kind(), ModelKind::Cnn);
+    assert_eq!(ex.output_names(), ["f8"]);
+    let grid = ex.extract(&pattern(side)).unwrap_or_else(|e| panic!("{e}"));
+    let n = want["grid"].as_u64().expect("grid") as usize;
+    assert_eq!((grid.h, grid.w, grid.c), (n, n, 8));
+    for cell in want["cells"].as_array().expect("cells") {
+        let at = |key: &str| cell[key].as_u64().expect("cell position") as usize;
+        let i = at("row") * n + at("column");
+        for (c, v) in cell["values"]
+            .as_array()
+            .expect("values")
+            .iter()
+            .enumerate()
+        {
+            assert!(
+                (grid.cell(i)[c] as f64 - f(v)).abs() < 1e-5,
+                "cell {i} channel {c}"
+            );
+        }
+    }
+    // Asking for a map the model lacks is refused with what it has.
+    let missing = FeatureExtractor::from_file(
+        &repo("tests/models/tiny_cnn_f8.onnx"),
+        &ExtractorOptions {
+            input_size: Some(side),
+            layers: Some(Layers::DEFAULT),
+            ..ExtractorOptions::default()
+        },
+    );
+    let message = missing.expect_err("no f16, f32").to_string();
+    assert!(
+        message.contains("the layers asked for are f16,f32"),
+        "{message}"
+    );
 }
 
 #[test]
