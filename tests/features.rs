@@ -1,6 +1,6 @@
 //! Semantic maps: tract against onnxruntime on the bundled model, the ViT path and a single-map CNN on tiny
-//! made-up exports, the layers, the statistics maps,
-//! PCA properties, reference/query agreement on real LM-O pairs, and the error messages.
+//! made-up exports, the layers, the statistics maps, PCA properties, reference/query agreement on real LM-O
+//! pairs, and the error messages.
 
 mod common;
 
