@@ -5,7 +5,7 @@
 
 use super::score::{cpu_groups, CpuLoss, ScoreSetup};
 use super::target::LossTarget;
-use super::{Hypothesis, SearchConfig, SearchResult};
+use super::SearchConfig;
 use crate::geometry::Pose;
 use crate::protocol::Pair;
 use crate::Error;
@@ -33,31 +33,4 @@ pub fn agreements(
         .into_iter()
         .map(|(rgb, semantic)| Agreement { rgb, semantic })
         .collect())
-}
-
-/// `search` with its distinct hypotheses ranked by w_rgb (1 - RGB agreement) + `w_sem` (1 - semantic
-/// agreement) instead of the loss, the first of them its best (without semantic maps, as it was).
-pub fn ranked_with(
-    pair: &Pair,
-    cfg: &SearchConfig,
-    mut search: SearchResult,
-    w_sem: f32,
-) -> Result<SearchResult, Error> {
-    if pair.semantic.is_none() {
-        return Ok(search);
-    }
-    let poses: Vec<Pose> = search.top.iter().map(|h| h.pose()).collect();
-    let score =
-        |a: &Agreement| cfg.w_rgb * (1.0 - a.rgb) + w_sem * (1.0 - a.semantic.unwrap_or(1.0));
-    let mut scored: Vec<(f32, Hypothesis)> = agreements(pair, cfg, &poses)?
-        .iter()
-        .map(score)
-        .zip(search.top)
-        .collect();
-    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
-    search.top = scored.into_iter().map(|(_, h)| h).collect();
-    if let Some(&first) = search.top.first() {
-        search.best = first;
-    }
-    Ok(search)
 }
