@@ -2,13 +2,14 @@
 //! rebuilds from bytes is the one it was made from, and an estimate whose search stages (and refinement
 //! evaluations' semantic groups) are shared among 1, 2 or 3 helpers is bit for bit the estimate of one
 //! worker alone. The summary of that estimate says, hypothesis by hypothesis, how its render's colours and
-//! parts agree with the query: the terms its loss is made of.
+//! parts agree with the query: the terms its loss is made of, by which they can be ranked again.
 
 mod common;
 
 use refpose::capture::bop::BopScene;
 use refpose::features::{ExtractorOptions, FeatureExtractor};
 use refpose::protocol::{BopPair, Protocol};
+use refpose::solve::agreement::ranked_with;
 use refpose::solve::estimate::{estimate, Backend, Estimate};
 use refpose::solve::score::ScoreSetup;
 use refpose::solve::share::{decode, encode, HelperScorer, Helpers, Losses};
@@ -195,6 +196,26 @@ fn every_hypothesis_says_how_its_colours_and_parts_agree() {
             h.loss
         );
     }
+    // Ranked by the loss's own weights the hypotheses keep their order; by the colours alone, they go
+    // in the order of their RGB agreement.
+    let again = ranked_with(&pair, &cfg, est.search.clone(), cfg.w_sem).expect("ranked");
+    assert_eq!(again.top, est.search.top);
+    let by_colour = ranked_with(&pair, &cfg, est.search.clone(), 0.0).expect("ranked");
+    let rgb: Vec<f32> = by_colour
+        .top
+        .iter()
+        .map(|h| {
+            let i = est
+                .search
+                .top
+                .iter()
+                .position(|t| t == h)
+                .expect("same hypotheses");
+            summary.top_k[i].agreement.rgb
+        })
+        .collect();
+    assert!(rgb.windows(2).all(|w| w[0] >= w[1]), "{rgb:?}");
+    assert_eq!(by_colour.best, by_colour.top[0]);
     // The refined loss comes from the f64 twin of the gradient; the agreement from the f32 scorer.
     let terms = loss_of(&summary.agreement);
     assert!(

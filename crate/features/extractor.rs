@@ -11,7 +11,7 @@
 //!   tokens are dropped and the patch tokens used as they are (the paper's choice).
 
 use super::grid::FeatureGrid;
-use super::statistics::{statistics_grid, CELL};
+use super::statistics::CELL;
 use super::{FeaturesError, COMPONENTS};
 use crate::crop::Rgb;
 use serde::{Deserialize, Serialize};
@@ -441,6 +441,18 @@ fn head_for(
     }
 }
 
+/// The statistics grid of `rgb` at working side `side`. The browser build leaves the statistics out: no
+/// page can choose them, and the wasm has no room to spare.
+fn statistics_of(rgb: &Rgb, side: usize) -> Result<FeatureGrid, FeaturesError> {
+    #[cfg(not(target_arch = "wasm32"))]
+    return Ok(super::statistics::statistics_grid(rgb, side));
+    #[cfg(target_arch = "wasm32")]
+    Err(FeaturesError::Input(format!(
+        "the statistics maps ({}x{} image at {side}) are not in the browser build: use a model",
+        rgb.width, rgb.height
+    )))
+}
+
 fn check_not_empty(rgb: &Rgb) -> Result<(), FeaturesError> {
     if rgb.width == 0 || rgb.height == 0 {
         return Err(FeaturesError::BadCrop(
@@ -649,7 +661,7 @@ impl FeatureExtractor {
             Engine::Onnx { head, .. } => *head,
             Engine::Statistics => {
                 check_not_empty(rgb)?;
-                return Ok(statistics_grid(rgb, self.side as usize));
+                return statistics_of(rgb, self.side as usize);
             }
         };
         let raw = self.raw_outputs(rgb)?;
@@ -676,7 +688,7 @@ impl FeatureExtractor {
         Ok(if self.with_statistics {
             let mut model = grid;
             model.l2_normalise_cells();
-            let mut statistics = statistics_grid(rgb, model.w * CELL).resized(model.h, model.w);
+            let mut statistics = statistics_of(rgb, model.w * CELL)?.resized(model.h, model.w);
             statistics.l2_normalise_cells();
             model.concat_channels(&statistics)
         } else {

@@ -98,6 +98,7 @@ fn normalised_part(grid: &FeatureGrid, range: std::ops::Range<usize>) -> Feature
 
 /// The statistics grid of `rgb` at working side `side` (a multiple of [`CELL`]): `side / CELL` cells a
 /// side, 3 scales x (3 colour + 8 orientation) channels.
+#[cfg_attr(target_arch = "wasm32", allow(dead_code))] // native only (see `statistics_of`)
 pub(super) fn statistics_grid(rgb: &Rgb, side: usize) -> FeatureGrid {
     let cells = cell_sums(&FeatureGrid::from_rgb(rgb).resized(side, side));
     SCALES

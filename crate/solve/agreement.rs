@@ -5,7 +5,7 @@
 
 use super::score::{cpu_groups, CpuLoss, ScoreSetup};
 use super::target::LossTarget;
-use super::SearchConfig;
+use super::{Hypothesis, SearchConfig, SearchResult};
 use crate::geometry::Pose;
 use crate::protocol::Pair;
 use crate::Error;
@@ -33,4 +33,36 @@ pub fn agreements(
         .into_iter()
         .map(|(rgb, semantic)| Agreement { rgb, semantic })
         .collect())
+}
+
+/// `search` with its distinct hypotheses ranked by w_rgb (1 - RGB agreement) + `w_sem` (1 - semantic
+/// agreement) instead of the loss, the first of them its best (without semantic maps, as it was).
+pub fn ranked_with(
+    pair: &Pair,
+    cfg: &SearchConfig,
+    mut search: SearchResult,
+    w_sem: f32,
+) -> Result<SearchResult, Error> {
+    if pair.semantic.is_none() {
+        return Ok(search);
+    }
+    let poses: Vec<Pose> = search.top.iter().map(|h| h.pose()).collect();
+    let score =
+        |a: &Agreement| cfg.w_rgb * (1.0 - a.rgb) + w_sem * (1.0 - a.semantic.unwrap_or(1.0));
+    // A handful of hypotheses: inserted in order (stable for equal scores), which keeps a sort's code
+    // out of the browser build.
+    let mut scored: Vec<(f32, Hypothesis)> = Vec::with_capacity(poses.len());
+    for (a, h) in agreements(pair, cfg, &poses)?.iter().zip(search.top) {
+        let s = score(a);
+        let at = scored
+            .iter()
+            .position(|(t, _)| s < *t)
+            .unwrap_or(scored.len());
+        scored.insert(at, (s, h));
+    }
+    search.top = scored.into_iter().map(|(_, h)| h).collect();
+    if let Some(&first) = search.top.first() {
+        search.best = first;
+    }
+    Ok(search)
 }

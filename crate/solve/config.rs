@@ -74,6 +74,10 @@ pub struct SearchConfig {
     /// best only).
     #[serde(default)]
     pub refine_starts: usize,
+    /// The semantic term's weight when the search's distinct hypotheses are ranked for refinement, their
+    /// loss groups measured again on the CPU twins (None: the search's own ranking, by the loss).
+    #[serde(default)]
+    pub pick_w_sem: Option<f32>,
 }
 
 impl SearchConfig {
@@ -92,6 +96,7 @@ impl SearchConfig {
             refine: Some(RefineConfig::default()),
             align: Align::None,
             refine_starts: 1,
+            pick_w_sem: None,
         }
     }
 
@@ -176,6 +181,9 @@ impl SearchConfig {
         within("w_sem", self.w_sem.into(), 0.0, 1e3)?;
         within("top_k", self.top_k as f64, 1.0, 100.0)?;
         within("refine_starts", self.refine_starts as f64, 0.0, 32.0)?;
+        if let Some(w) = self.pick_w_sem {
+            within("pick_w_sem", w.into(), 0.0, 1e3)?;
+        }
         if let Some(r) = &self.refine {
             within("refine.evaluations", r.evaluations as f64, 1.0, 10_000.0)?;
             for (what, v) in [

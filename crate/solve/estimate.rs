@@ -1,5 +1,6 @@
 //! One pair, end to end: loss targets, scorers for each stage, the search.
 
+use super::agreement::ranked_with;
 use super::align::{Align, Aligner};
 use super::config::SearchConfig;
 #[cfg(not(target_arch = "wasm32"))]
@@ -213,7 +214,10 @@ pub async fn estimate_reporting(
     cfg: &SearchConfig,
     report: Report<'_>,
 ) -> Result<Estimate, Error> {
-    let search = estimate_rotation(backend, pair, cfg, &mut *report).await?;
+    let mut search = estimate_rotation(backend, pair, cfg, &mut *report).await?;
+    if let Some(w) = cfg.pick_w_sem {
+        search = ranked_with(pair, cfg, search, w)?;
+    }
     let t0 = now_s();
     let mut refined: Option<Refined> = None;
     if let Some(r) = &cfg.refine {
