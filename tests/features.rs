@@ -232,6 +232,17 @@ fn statistics_maps_need_no_model() {
     .unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(ex.kind(), ModelKind::Statistics);
     assert!(ex.output_names().is_empty());
+    // Asked of the loader (as the CLI's --kind statistics is), they read no model file.
+    let loaded = FeatureExtractor::from_file(
+        &repo("www/models/no-such-model.onnx"),
+        &ExtractorOptions {
+            kind: Some(ModelKind::Statistics),
+            input_size: Some(64),
+            ..ExtractorOptions::default()
+        },
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(loaded.kind(), ModelKind::Statistics);
     let grid = ex.extract(&pattern(64)).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!((grid.h, grid.w, grid.c), (8, 8, 33));
     assert_eq!(ex.grid_side(), 8);

@@ -57,10 +57,7 @@ impl ModelArgs {
             patch: self.patch,
             ..ExtractorOptions::default()
         };
-        Ok(match self.kind {
-            Some(ModelKind::Statistics) => FeatureExtractor::statistics(&opts)?,
-            _ => FeatureExtractor::from_file(&self.model, &opts)?,
-        })
+        Ok(FeatureExtractor::from_file(&self.model, &opts)?)
     }
 }
 

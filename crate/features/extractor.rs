@@ -560,11 +560,15 @@ impl FeatureExtractor {
         })
     }
 
-    /// Reads and loads an ONNX file (native code; the web passes fetched bytes to [`Self::from_bytes`]).
+    /// Reads and loads an ONNX file (native code; the web passes fetched bytes to [`Self::from_bytes`]);
+    /// the statistics read no file.
     pub fn from_file(
         path: &std::path::Path,
         opts: &ExtractorOptions,
     ) -> Result<Self, FeaturesError> {
+        if opts.kind == Some(ModelKind::Statistics) {
+            return Self::statistics(opts);
+        }
         let bytes = std::fs::read(path).map_err(|source| FeaturesError::Io {
             path: path.display().to_string(),
             source,
@@ -688,7 +692,8 @@ impl FeatureExtractor {
         Ok(if self.with_statistics {
             let mut model = grid;
             model.l2_normalise_cells();
-            let mut statistics = statistics_of(rgb, model.w * CELL)?.resized(model.h, model.w);
+            // The working image is square: the statistics at the grid's side times a cell are on its grid.
+            let mut statistics = statistics_of(rgb, model.w * CELL)?;
             statistics.l2_normalise_cells();
             model.concat_channels(&statistics)
         } else {

@@ -249,6 +249,14 @@ mod tests {
         let text = serde_json::to_string(&huge).expect("serialises");
         let err = SearchConfig::from_json(&text, "a link").expect_err("too big");
         assert!(err.contains("sampler.count"), "{err}");
+        let mut picky = SearchConfig::fast();
+        picky.pick_w_sem = Some(-1.0);
+        let text = serde_json::to_string(&picky).expect("serialises");
+        let err = SearchConfig::from_json(&text, "a link").expect_err("negative weight");
+        assert!(
+            err.contains("pick_w_sem is -1; it must be within 0..=1000"),
+            "{err}"
+        );
         assert!(SearchConfig::paper().validate().is_ok());
         std::fs::remove_dir_all(&dir).ok();
     }
