@@ -643,8 +643,9 @@ impl Session {
 #[wasm_bindgen]
 impl Tracker {
     /// Tracks one frame (RGBA, `width` x `height`; `k`: fx, fy, cx, cy). Returns the JSON of the step:
-    /// state and why lost, loss, inside, seconds, the relative rotation (rows), the mesh translation and
-    /// the object's axes projected into the frame (origin, x, y, z ends, pixels).
+    /// state and why lost, loss, inside, seconds, the relative rotation (rows), the mesh translation,
+    /// the object's axes projected into the frame (origin, x, y, z ends, pixels), and `full_search`, the
+    /// box (x, y, w, h) to estimate a frame in when the track has been lost for long (else null).
     pub fn step(
         &mut self,
         rgba: &[u8],
@@ -654,15 +655,24 @@ impl Tracker {
     ) -> Result<String, JsValue> {
         let (rgb, k) = video_frame(rgba, width, height, k)?;
         let step = finished(self.0.step(Backend::Cpu, rgb, &k))?.map_err(js_error)?;
-        let pose = self.0.pose();
-        let axes = axes(&k, &pose, self.0.radius());
-        let out = serde_json::json!({
-            "state": step.state, "loss": step.loss, "reference_loss": step.reference_loss,
-            "inside": step.inside, "seconds": step.seconds, "evaluations": step.evaluations,
-            "relative_rotation": crate::geometry::rotation::rows(&self.0.relative_rotation()),
-            "translation": pose.t.to_array(), "axes": axes,
-        });
-        Ok(out.to_string())
+        Ok(self.step_json(&step, &k))
+    }
+
+    /// A lost track taken up again from a full estimate of `session` (a frame frozen where the track
+    /// asked for one): its query searched from the estimate's mesh pose (`rotation`: 9 numbers,
+    /// row-major; `translation`: 3), found only if it scores like a tracked frame. The step's JSON, as
+    /// [`Tracker::step`]'s.
+    pub fn restart(
+        &mut self,
+        session: &Session,
+        rotation: &[f64],
+        translation: &[f64],
+    ) -> Result<String, JsValue> {
+        let pose = pose_of(rotation, translation)?;
+        let q = &session.query;
+        let step =
+            finished(self.0.restart(Backend::Cpu, q.rgb.clone(), &q.k, pose))?.map_err(js_error)?;
+        Ok(self.step_json(&step, &q.k))
     }
 
     /// RGBA (alpha = coverage) of the mesh at the current pose in a `width` x `height` picture with K
@@ -671,5 +681,19 @@ impl Tracker {
         let k = crate::capture::upload::intrinsics(k4(k)?, width, height).map_err(js_error)?;
         let culling = crate::render::Culling::Paper;
         Ok(rgba_render(self.0.mesh(), &k, &self.0.pose(), culling))
+    }
+}
+
+impl Tracker {
+    fn step_json(&self, step: &crate::track::TrackStep, k: &Intrinsics) -> String {
+        let pose = self.0.pose();
+        let axes = axes(k, &pose, self.0.radius());
+        let out = serde_json::json!({
+            "state": step.state, "loss": step.loss, "reference_loss": step.reference_loss,
+            "inside": step.inside, "seconds": step.seconds, "evaluations": step.evaluations,
+            "relative_rotation": crate::geometry::rotation::rows(&self.0.relative_rotation()),
+            "translation": pose.t.to_array(), "axes": axes, "full_search": step.full_search,
+        });
+        out.to_string()
     }
 }

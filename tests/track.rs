@@ -113,6 +113,83 @@ fn the_sample_object_is_tracked_along_a_rendered_path_lost_and_found_again() {
 }
 
 #[test]
+fn an_object_turned_while_out_of_view_is_found_again_by_a_full_estimate() {
+    let Some(lmo) = common::shared_lmo() else {
+        return;
+    };
+    let (video, truth, summary) = (
+        tmp("turned.y4m"),
+        tmp("turned-truth.json"),
+        tmp("turned-summary.json"),
+    );
+    let lmo = lmo.display().to_string();
+    // Back at image 156's pose instead of 79's, and held there 6 s: the appearance search looks at the
+    // rotations it saw, so only a full estimate finds the object again.
+    let made = refpose(&[
+        "sequence",
+        "--bop",
+        &lmo,
+        "--obj",
+        "5",
+        "--ref",
+        "1107",
+        "--keys",
+        "79,3,156,17",
+        "--background",
+        "79",
+        "--back-at",
+        "2",
+        "--hold",
+        "6",
+        "--out",
+        &video,
+        "--truth",
+        &truth,
+    ]);
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let run = track_sample(
+        &video,
+        &[
+            "--depth-dir",
+            "depth_render",
+            "--ref-box",
+            "108,86,72,117",
+            "--truth",
+            &truth,
+            "--device",
+            "cpu",
+            "--every",
+            "2",
+            "--json",
+            &summary,
+        ],
+    );
+    let out = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    println!("{out}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("JSON");
+    let searches = s["full_searches"].as_array().expect("listed");
+    assert!(
+        searches.iter().any(|f| f["found"] == true),
+        "no full estimate found the object: {out}"
+    );
+    let recovered = s["recovered_after_s"].as_array().map_or(0, Vec::len);
+    assert!(
+        recovered >= 1,
+        "tracking never found the turned object again: {out}"
+    );
+}
+
+#[test]
 fn a_truncated_video_is_refused_with_the_reason() {
     let mut bytes = refpose::capture::y4m::header(4, 4, 10);
     bytes.extend(refpose::capture::y4m::encode_frame(&image::RgbImage::new(

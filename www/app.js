@@ -3,7 +3,7 @@
 // masks, the worker's progress and the result. All computing happens in worker.js. Phone captures have their
 // own module (phone/page.js), which hands its pairs to choosePair like the other inputs.
 import { onPhoneMessage, onWorkerReset as phoneReset, setupPhone } from './phone/page.js';
-import { onEstimate, onTracked, setupLive } from './live/page.js';
+import { onEstimate, onRunFailed, onTracked, setupLive } from './live/page.js';
 import { askThrough, onAnswer, onWorkerReset as askReset } from './ask.js';
 import { openLink, setupRepro, showLinks, showReproduction } from './repro/page.js';
 import { agreementText, overlay, setupDrawn, showDrawn } from './result/drawn.js';
@@ -237,8 +237,9 @@ async function choosePair(loader) {
   }
 }
 
-/** The pair of the current reference and a frame frozen in the live section (PNG bytes, its K). */
-async function freezeQuery(png, k, kNote) {
+/** The pair of the current reference and a frame frozen in the live section (PNG bytes, its K;
+ * `queryBox`, "x,y,w,h", where a lost track asks for a full estimate). */
+async function freezeQuery(png, k, kNote, queryBox = '') {
   if (!state.pair || state.busy) {
     showError('Load a reference first (the sample or your own), then freeze a frame.');
     return;
@@ -249,7 +250,7 @@ async function freezeQuery(png, k, kNote) {
     pair: { reference: { ...reference }, query: { rgb: png, mask: null, k } },
     gt: null,
     label: `the reference and a frozen frame (K ${kNote})`,
-    boxes: { reference: { box, note: '' }, query: { box: '', note: '' } },
+    boxes: { reference: { box, note: '' }, query: { box: queryBox, note: queryBox ? 'where the lost track matched best' : '' } },
   }));
   state.liveQuery = true;
 }
@@ -652,14 +653,16 @@ function cancel() {
   $('cancelled').dataset.ms = String(performance.now() - t0);
 }
 
-/** Estimates the loaded pair; `expect` is the result a link states, to compare the new one with. */
-function run(expect = null) {
-  if (!state.pair) return;
+/** Estimates the loaded pair; `expect` is the result a link states, to compare the new one with; with
+ * `restart`, the estimate of a frozen frame goes to the tracker the worker holds (a lost track's full
+ * search) instead of starting a new one. Whether the run started. */
+function run(expect = null, { restart = false } = {}) {
+  if (!state.pair) return false;
   showError(null);
   for (const w of WHICH) {
     if (!state.pair[w].mask && !state.editors[w].box) {
       showError(`Drag a box around the object on the ${NAME[w]} image (or choose its mask file) first.`);
-      return;
+      return false;
     }
   }
   start({
@@ -671,9 +674,11 @@ function run(expect = null) {
     semantic: $('semantic').checked,
     device: device(),
     live: state.liveQuery,
+    restart,
     link: linkInputs(),
     expect,
   });
+  return true;
 }
 
 /** Sets the page as a sample link's state says, loads the sample and runs it against its result. */
@@ -744,6 +749,7 @@ function onMessage(e) {
   } else if (m.type === 'error') {
     setBusy(false);
     showError(m.message);
+    onRunFailed(m.message);
   } else if (m.type === 'answer') {
     onAnswer(m);
   } else if (m.type === 'result') {
@@ -752,7 +758,7 @@ function onMessage(e) {
     showDrawn(m);
     showLinks(m);
     showReproduction(m);
-    onEstimate(m.tracker);
+    onEstimate(m.tracker, m.restart);
   }
 }
 
@@ -900,7 +906,7 @@ async function main() {
   $('run').onclick = () => run();
   state.editors = { reference: makeEditor('reference', 'ref'), query: makeEditor('query', 'q') };
   setupPhone({ worker: state.worker, choose: choosePair, busy: () => state.busy });
-  setupLive({ worker: state.worker, freeze: freezeQuery, busy: () => state.busy });
+  setupLive({ worker: state.worker, freeze: freezeQuery, estimate: () => run(null, { restart: true }), busy: () => state.busy });
   $('sample-gt-masks').onchange = () => {
     if (!state.isSample || !state.sampleMasks || state.busy) return;
     const gtMasks = $('sample-gt-masks').checked;

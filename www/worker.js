@@ -4,10 +4,12 @@
 //   {type: 'segment', which, id, capture}: builds one capture (its mask uploaded, or found from its box and
 //     strokes) and keeps it for a run with the same id; out: {type: 'mask', ..., kHow} or
 //     {type: 'mask-error', ...} (kHow: how an approximate K was found, or undefined);
-//   {type: 'run', pair, ids, config, semantic, device, workers, live, link, expect}: out: progress, then
-//     result ({summary, pictures, mesh, workers, times, kHow, tracker, link, reproduction}) or error; the
-//     CPU twins' search runs on `workers` (this one and helpers, pool/pool.js); with `live`, a tracker
-//     starts at the estimate (tracker: true); with `link` (a link state's inputs, the sample's), `link` is
+//   {type: 'run', pair, ids, config, semantic, device, workers, live, restart, link, expect}: out: progress,
+//     then result ({summary, pictures, mesh, workers, times, kHow, tracker, restart, link, reproduction}) or
+//     error; the CPU twins' search runs on `workers` (this one and helpers, pool/pool.js); with `live`, a
+//     tracker starts at the estimate (tracker: true), or with `restart` too the tracker held takes the
+//     estimate up (a lost track's full search; `restart` is then its step, as a 'tracked' step); with
+//     `link` (a link state's inputs, the sample's), `link` is
 //     the hash that reruns it; with `expect` (a link's result), `reproduction` is {agreement, expected};
 //   {type: 'reproduce', bytes, name, device, workers, expect}: reruns a reproduction bundle; out as for a run, with
 //     `reproduction` {agreement, expected (the bundle's record), rerun, bundle, refpose, modelNote, frames}; a link's
@@ -376,7 +378,7 @@ function drawn(session, pose) {
 /** The link state of a run ({device, inputs, expect}) as the hash that reruns it. */
 const linkOf = (device, inputs, session) => makeLink(JSON.stringify({ device, inputs, expect: JSON.parse(session.expected()) }));
 
-async function run({ pair, ids, config, semantic, device, workers, live, link, expect }) {
+async function run({ pair, ids, config, semantic, device, workers, live, restart, link, expect }) {
   await ready;
   poolOf(workers); // the helpers start while the masks, the model and the mesh are made
   const times = {};
@@ -402,10 +404,16 @@ async function run({ pair, ids, config, semantic, device, workers, live, link, e
   keepSession(session);
   const out = await solve(session, { config, device, ex, times, workers });
   const pose = out.summary.mesh_pose;
-  if (tracker) tracker.free();
-  tracker = live ? session.tracker(config, Float64Array.from(pose.rows.flat()), Float64Array.from(pose.translation)) : null;
+  const [r, t] = [Float64Array.from(pose.rows.flat()), Float64Array.from(pose.translation)];
+  let restarted = null;
+  if (live && restart && tracker) {
+    restarted = JSON.parse(tracker.restart(session, r, t));
+  } else {
+    if (tracker) tracker.free();
+    tracker = live ? session.tracker(config, r, t) : null;
+  }
   return {
-    ...out, times, kHow: query.kHow, tracker: Boolean(tracker),
+    ...out, times, kHow: query.kHow, tracker: Boolean(tracker), restart: restarted,
     link: link ? linkOf(device, link, session) : null,
     reproduction: expect ? { agreement: JSON.parse(session.compare(JSON.stringify(expect))), expected: expect, rerun: JSON.parse(session.expected()) } : null,
   };

@@ -42,6 +42,10 @@ pub(crate) struct SequenceArgs {
     /// Seconds from one key to the next.
     #[arg(long, default_value_t = 2.0)]
     segment: f64,
+    /// The key (its place in --keys, from 0) the object comes back at after leaving the picture: it
+    /// turns while away, and is held there at the end (0: back as it left).
+    #[arg(long, default_value_t = 0)]
+    back_at: usize,
     /// The video (YUV4MPEG2).
     #[arg(long)]
     out: PathBuf,
@@ -83,7 +87,15 @@ pub(crate) fn run(a: SequenceArgs) -> CliResult {
         segment_s: a.segment,
         ..PathTiming::default()
     };
-    let poses = path(&keys, &k, radius, &timing);
+    if a.back_at >= keys.len() {
+        return Err(format!(
+            "--back-at {} names no key: there are {} (count from 0)",
+            a.back_at,
+            keys.len()
+        )
+        .into());
+    }
+    let poses = path(&keys, &k, radius, &timing, a.back_at);
     let file = std::fs::File::create(&a.out)
         .map_err(|e| format!("cannot write {}: {e}", a.out.display()))?;
     let mut video = std::io::BufWriter::new(file);
@@ -102,12 +114,13 @@ pub(crate) fn run(a: SequenceArgs) -> CliResult {
         fps: a.fps,
         k,
         source: format!(
-            "{} scene {} object {}: reference {}, keys {:?}, background {}",
+            "{} scene {} object {}: reference {}, keys {:?}, back at key {}, background {}",
             a.bop.display(),
             a.scene,
             a.obj,
             a.reference,
             a.keys,
+            a.back_at,
             a.background
         ),
         reference,

@@ -228,15 +228,33 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
         .transpose()?;
     let total = video.len() * a.loops;
     let mut records = Vec::new();
+    let mut full_searches = Vec::new();
     for i in (a.start..total).step_by(a.every.max(1)) {
-        let step = pollster::block_on(tracker.step(backend, frame(i)?, &k))?;
+        let mut step = pollster::block_on(tracker.step(backend, frame(i)?, &k))?;
+        // Long lost: a full estimate in the box the track matched best (the tab does the same, dropping
+        // the frames that arrive meanwhile; here the video waits).
+        let mut full_search_s = None;
+        if let Some([x, y, w, h]) = step.full_search {
+            let t = refpose::clock::now_s();
+            match full_estimate(i, BoxPx { x, y, w, h }) {
+                Ok((_, e)) => {
+                    step = pollster::block_on(tracker.restart(backend, frame(i)?, &k, e.pose()))?;
+                }
+                Err(e) => eprintln!("frame {i}: the full estimate in {x},{y},{w},{h} failed: {e}"),
+            }
+            full_search_s = Some(refpose::clock::now_s() - t);
+            full_searches.push(json!({
+                "frame": i % video.len(), "pass": i / video.len(), "box": [x, y, w, h],
+                "seconds": full_search_s, "found": step.state == TrackState::Tracking,
+            }));
+        }
         let relative = tracker.relative_rotation();
         let error = error_of(i, &relative);
         let line = json!({
             "frame": i % video.len(), "pass": i / video.len(), "time_s": i as f64 / video.fps,
             "relative_rotation": rows(&relative), "translation": step.pose.t.to_array(),
             "loss": step.loss, "state": step.state, "inside": step.inside, "error_deg": error,
-            "seconds": step.seconds, "evaluations": step.evaluations,
+            "seconds": step.seconds, "evaluations": step.evaluations, "full_search_s": full_search_s,
         });
         if let Some(o) = out.as_mut() {
             writeln!(o, "{line}")?;
@@ -255,14 +273,17 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
         "frames": records.len(), "tracking": tracking, "median_step_s": median_s,
         "tracked_fps": if median_s > 0.0 { 1.0 / median_s } else { 0.0 },
         "estimate_s": estimate_s, "options": options, "device": backend.name(),
-        "every": a.every, "loops": a.loops,
+        "every": a.every, "loops": a.loops, "full_searches": full_searches,
     });
     println!(
-        "{} frames tracked, {} of them tracking; median {:.3} s per frame ({:.1} frames per second)",
+        "{} frames tracked, {} of them tracking; median {:.3} s per frame ({:.1} frames per second); \
+         {} full searches, {} of them found the object",
         records.len(),
         tracking,
         median_s,
-        if median_s > 0.0 { 1.0 / median_s } else { 0.0 }
+        if median_s > 0.0 { 1.0 / median_s } else { 0.0 },
+        full_searches.len(),
+        full_searches.iter().filter(|f| f["found"] == true).count()
     );
     if let Some(t) = &truth {
         let whole = |i: usize| t.frames[i % t.frames.len()].inside >= 0.999;

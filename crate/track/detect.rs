@@ -1,7 +1,9 @@
 //! Finding a lost object again: its appearance in the last frame that tracked it, matched over a new
 //! frame by normalised cross-correlation at a few scales. The render-and-compare loss is sharp (a
 //! fifth of the object off and it no longer tells the object from the things around it), so a lost
-//! track first asks where the object's colours are, and only then scores poses there.
+//! track first asks where the object's colours are, and only then scores poses there. A template holds
+//! one view of the object; where the object has turned, its colours against the scene's
+//! ([`Colours`]) still say where it is, for a full estimate to search there.
 
 use crate::crop::Rgb;
 use crate::geometry::Affine2;
@@ -181,6 +183,105 @@ impl Appearance {
     }
 }
 
+/// Bins per channel of a colour histogram.
+const BINS: usize = 8;
+
+/// Frame pixels per cell of the grid a window slides on.
+const CELL: u32 = 4;
+
+/// The histogram bin of a colour.
+fn bin(p: [f32; 3]) -> usize {
+    let b = |v: f32| ((v.clamp(0.0, 1.0) * BINS as f32) as usize).min(BINS - 1);
+    (b(p[0]) * BINS + b(p[1])) * BINS + b(p[2])
+}
+
+/// How much likelier each colour is on the object than in the rest of the scene: the log ratio of the
+/// object's colour histogram to the background's.
+#[derive(Debug, Clone)]
+pub struct Colours {
+    log_ratio: Vec<f32>,
+}
+
+impl Colours {
+    /// From the object's pixels (`object`: frame pixel positions, repeats allowed) and the background's
+    /// (every pixel of `rgb` outside the box `around`, x0, y0, x1, y1); None without pixels of either.
+    pub fn of(rgb: &Rgb, object: &[(u32, u32)], around: (u32, u32, u32, u32)) -> Option<Self> {
+        let mut fg = vec![0f32; BINS * BINS * BINS];
+        let mut bg = fg.clone();
+        for &(x, y) in object {
+            if x < rgb.width && y < rgb.height {
+                fg[bin(rgb.get(x, y))] += 1.0;
+            }
+        }
+        let (x0, y0, x1, y1) = around;
+        for y in 0..rgb.height {
+            for x in 0..rgb.width {
+                if !(x0..x1).contains(&x) || !(y0..y1).contains(&y) {
+                    bg[bin(rgb.get(x, y))] += 1.0;
+                }
+            }
+        }
+        let (nf, nb) = (fg.iter().sum::<f32>(), bg.iter().sum::<f32>());
+        if nf == 0.0 || nb == 0.0 {
+            return None;
+        }
+        // One count of prior in every bin, so an unseen colour is neither proof nor disproof.
+        let bins = fg.len() as f32;
+        let log_ratio = fg
+            .iter()
+            .zip(&bg)
+            .map(|(f, b)| {
+                (((f + 1.0) / (nf + bins)) / ((b + 1.0) / (nb + bins)))
+                    .ln()
+                    .clamp(-3.0, 3.0)
+            })
+            .collect();
+        Some(Self { log_ratio })
+    }
+
+    /// The square window of `rgb` (side `side` frame pixels times each of `scales`) whose colours are
+    /// the object's most: the highest sum of the log ratios; x, y, w, h in frame pixels.
+    pub fn find(&self, rgb: &Rgb, side: f64, scales: &[f64]) -> Option<(u32, u32, u32, u32)> {
+        let (gw, gh) = (rgb.width / CELL, rgb.height / CELL);
+        if gw == 0 || gh == 0 {
+            return None;
+        }
+        // Summed-area table of the cells' mean log ratio, one row and column of zeros in front.
+        let stride = gw as usize + 1;
+        let mut sat = vec![0f64; stride * (gh as usize + 1)];
+        for cy in 0..gh as usize {
+            for cx in 0..gw as usize {
+                let mut cell = 0f64;
+                for y in 0..CELL {
+                    for x in 0..CELL {
+                        let p = rgb.get(cx as u32 * CELL + x, cy as u32 * CELL + y);
+                        cell += f64::from(self.log_ratio[bin(p)]);
+                    }
+                }
+                sat[(cy + 1) * stride + cx + 1] =
+                    cell + sat[cy * stride + cx + 1] + sat[(cy + 1) * stride + cx]
+                        - sat[cy * stride + cx];
+            }
+        }
+        let mut best: Option<(f64, (u32, u32, u32, u32))> = None;
+        for &scale in scales {
+            let n = ((side * scale / CELL as f64).round() as u32).clamp(1, gw.min(gh));
+            for cy in 0..=(gh - n) as usize {
+                for cx in 0..=(gw - n) as usize {
+                    let (x1, y1) = (cx + n as usize, cy + n as usize);
+                    let sum = sat[y1 * stride + x1] - sat[cy * stride + x1] - sat[y1 * stride + cx]
+                        + sat[cy * stride + cx];
+                    if best.is_none_or(|(b, _)| sum > b) {
+                        let c = |v: usize| v as u32 * CELL;
+                        best = Some((sum, (c(cx), c(cy), n * CELL, n * CELL)));
+                    }
+                }
+            }
+        }
+        best.map(|(_, b)| b)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -219,5 +320,28 @@ mod tests {
         let m = t.find(&larger, &[0.85, 1.0, 1.2], 1)[0];
         assert_eq!(m.scale, 1.2, "{m:?}");
         assert!(m.centre.distance(DVec2::new(186.0, 136.0)) < 6.0, "{m:?}");
+    }
+
+    #[test]
+    fn the_object_turned_is_found_by_its_colours() {
+        let before = scene(320, 240, (40, 50), 60);
+        let object: Vec<(u32, u32)> = (50..110)
+            .flat_map(|y| (40..100).map(move |x| (x, y)))
+            .collect();
+        let colours = Colours::of(&before, &object, (40, 50, 100, 110)).expect("colours");
+        // The square turned upside down (its colours where they were not) and moved.
+        let mut turned = scene(320, 240, (0, 0), 1);
+        for j in 0..60 {
+            for i in 0..60 {
+                turned.set(200 + i, 120 + j, before.get(40 + 59 - i, 50 + 59 - j));
+            }
+        }
+        let (x, y, w, h) = colours.find(&turned, 60.0, &[0.85, 1.0]).expect("a window");
+        let centre = DVec2::new(x as f64 + w as f64 / 2.0, y as f64 + h as f64 / 2.0);
+        assert!(
+            centre.distance(DVec2::new(230.0, 150.0)) < 6.0,
+            "{x} {y} {w} {h}"
+        );
+        assert_eq!((w, h), (60, 60));
     }
 }

@@ -7,6 +7,9 @@
 //! picture, is *lost*. The frames after it are searched for the object: where its appearance (as last seen
 //! with confidence, and as the estimated frame saw it) matches the picture, each match scored at the
 //! rotation and distance it was seen at and the best probed, until one scores like a tracked frame again.
+//! A track lost for long (the object may have turned while out of view, where no seen rotation fits)
+//! asks its caller for a full estimate in the box of the best match, and takes that estimate's pose only
+//! if it scores like a tracked frame ([`Tracker::restart`]).
 
 pub mod detect;
 pub mod sequence;
@@ -25,7 +28,7 @@ use crate::solve::target::LossTarget;
 use crate::solve::Scorer;
 use crate::solve::SearchConfig;
 use crate::Error;
-use detect::Appearance;
+use detect::{Appearance, Colours};
 use glam::{DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
@@ -94,6 +97,9 @@ pub struct TrackOptions {
     pub probe_depth: f64,
     /// The first round's rotation probe, degrees about each camera axis through the object's centre.
     pub probe_deg: f64,
+    /// After this many lost frames in a row, a step asks for a full estimate (a search over all
+    /// rotations) in the box where the search matched best; again after as many more (0: never).
+    pub full_search_after: usize,
 }
 
 impl Default for TrackOptions {
@@ -115,6 +121,7 @@ impl Default for TrackOptions {
             probe_shift: 0.01,
             probe_depth: 0.03,
             probe_deg: 2.0,
+            full_search_after: 30,
         }
     }
 }
@@ -158,6 +165,10 @@ pub struct TrackStep {
     pub evaluations: usize,
     /// Seconds this frame took.
     pub seconds: f64,
+    /// The box (x, y, w, h) of this frame where a full estimate should search for the object: the track
+    /// has been lost for [`TrackOptions::full_search_after`] frames. Its pose goes to
+    /// [`Tracker::restart`] with this frame.
+    pub full_search: Option<[u32; 4]>,
 }
 
 /// Follows one object from frame to frame.
@@ -176,6 +187,8 @@ pub struct Tracker {
     /// The pose the last tracked frame's crop was cut around.
     crop_pose: Option<Pose>,
     lost: bool,
+    /// Lost frames in a row since the track was lost or last asked for a full estimate.
+    lost_streak: usize,
     radius: f64,
     mesh_frame: Pose,
 }
@@ -243,6 +256,10 @@ impl Projection {
 #[derive(Debug, Clone)]
 struct Seen {
     appearance: Appearance,
+    /// The object's colours against the rest of that frame's.
+    colours: Option<Colours>,
+    /// The longer side of the object's box (frame pixels).
+    side: f64,
     /// The mesh origin's projection from the template box's centre (frame pixels).
     offset: DVec2,
     /// The pose it was seen at.
@@ -289,6 +306,7 @@ impl Tracker {
             motion: None,
             crop_pose: None,
             lost: false,
+            lost_streak: 0,
             radius,
             mesh_frame: pair.mesh_frame,
         })
@@ -321,6 +339,31 @@ impl Tracker {
         rgb: image::RgbImage,
         k: &Intrinsics,
     ) -> Result<TrackStep, Error> {
+        self.step_from(backend, rgb, k, None).await
+    }
+
+    /// The frame a step asked a full estimate for, searched from that estimate's `pose` instead of the
+    /// track's own candidates: found again only if it scores like a tracked frame (a full estimate
+    /// always returns some pose, wherever the object is).
+    pub async fn restart(
+        &mut self,
+        backend: Backend<'_>,
+        rgb: image::RgbImage,
+        k: &Intrinsics,
+        pose: Pose,
+    ) -> Result<TrackStep, Error> {
+        self.lost = true;
+        self.step_from(backend, rgb, k, Some(pose)).await
+    }
+
+    /// A step; a lost track searches from `given` when there is one.
+    async fn step_from(
+        &mut self,
+        backend: Backend<'_>,
+        rgb: image::RgbImage,
+        k: &Intrinsics,
+        given: Option<Pose>,
+    ) -> Result<TrackStep, Error> {
         let t0 = now_s();
         if rgb.dimensions() != (k.width, k.height) {
             return Err(Error::Config(format!(
@@ -344,7 +387,7 @@ impl Tracker {
         let reference_loss = median(&self.anchor);
         let was_lost = self.lost;
         let (found, evaluations) = if was_lost {
-            self.search(backend, &mut frame).await?
+            self.search(backend, &mut frame, given).await?
         } else {
             // Constant motion: the last frame-to-frame change applied once more, scored against
             // staying put.
@@ -418,6 +461,14 @@ impl Tracker {
         if self.lost {
             self.crop_pose = None;
         }
+        self.lost_streak = if self.lost { self.lost_streak + 1 } else { 0 };
+        let n = self.options.full_search_after;
+        let full_search = (given.is_none() && n > 0 && self.lost_streak >= n)
+            .then(|| self.where_colours_are(&frame))
+            .flatten();
+        if full_search.is_some() {
+            self.lost_streak = 0;
+        }
         Ok(TrackStep {
             pose: self.pose,
             loss,
@@ -426,6 +477,7 @@ impl Tracker {
             reference_loss,
             evaluations,
             seconds: now_s() - t0,
+            full_search,
         })
     }
 
@@ -437,8 +489,28 @@ impl Tracker {
         };
         if let Some(appearance) = Appearance::of(&frame.rgb_f, b) {
             let centre = DVec2::new(b.0 as f64 + b.2 as f64 / 2.0, b.1 as f64 + b.3 as f64 / 2.0);
+            let object: Vec<(u32, u32)> = self
+                .mesh
+                .positions
+                .iter()
+                .map(|p| k.project(pose.apply(DVec3::from(p.map(f64::from)))))
+                .map(|uv| (uv.x as u32, uv.y as u32))
+                .collect();
+            let around = self
+                .projection(k, pose)
+                .grown(k, self.options.margin)
+                .map(|(lo, hi)| {
+                    (
+                        lo.x as u32,
+                        lo.y as u32,
+                        hi.x.ceil() as u32,
+                        hi.y.ceil() as u32,
+                    )
+                });
             let seen = Seen {
                 appearance,
+                colours: around.and_then(|a| Colours::of(&frame.rgb_f, &object, a)),
+                side: f64::from(b.2.max(b.3)),
                 offset: k.project(pose.t) - centre,
                 pose: *pose,
             };
@@ -447,6 +519,22 @@ impl Tracker {
             }
             self.appearance = Some(seen);
         }
+    }
+
+    /// The box (x, y, w, h) of `frame` where the object's colours (as last seen with confidence) are
+    /// most, grown by the margin: where a full estimate searches for a long-lost object.
+    fn where_colours_are(&self, frame: &TrackFrame) -> Option<[u32; 4]> {
+        let seen = self.appearance.as_ref()?;
+        let scales = RECOVERY_DEPTHS.map(|d| 1.0 / d);
+        let (x, y, w, _) = seen
+            .colours
+            .as_ref()?
+            .find(&frame.rgb_f, seen.side, &scales)?;
+        let k = &frame.frame.k;
+        let grow = (self.options.margin * w as f64).round() as u32;
+        let (x0, y0) = (x.saturating_sub(grow), y.saturating_sub(grow));
+        let (x1, y1) = ((x + w + grow).min(k.width), (y + w + grow).min(k.height));
+        Some([x0, y0, x1 - x0, y1 - y0])
     }
 
     /// Where the tracked mesh at `pose` projects in a picture with intrinsics `k`.
@@ -701,23 +789,25 @@ impl Tracker {
         poses
     }
 
-    /// A lost track's search: every candidate (appearance matches, or the grid before any) scored once in
-    /// its own crop, the best probed; with the loss evaluations it took.
+    /// A lost track's search: every candidate (`given`, else the appearance matches, or the grid before
+    /// any) scored once in its own crop, the best probed; with the loss evaluations it took.
     async fn search(
         &self,
         backend: Backend<'_>,
         frame: &mut TrackFrame,
+        given: Option<Pose>,
     ) -> Result<(Option<(Refined, f64)>, usize), Error> {
         let mut best: Option<(f32, Pose)> = None;
         // Matched as it was last seen with confidence and as the estimate saw it (the pose least
         // drifted), each at the rotation and distance it was seen at.
         let seen: Vec<&Seen> = self.appearance.iter().chain(&self.first_seen).collect();
-        let candidates = if seen.is_empty() {
-            self.search_poses(&frame.frame.k)
-        } else {
-            seen.iter()
+        let candidates = match given {
+            Some(pose) => vec![pose],
+            None if seen.is_empty() => self.search_poses(&frame.frame.k),
+            None => seen
+                .iter()
                 .flat_map(|s| self.matched_poses(s, frame))
-                .collect()
+                .collect(),
         };
         let mut evaluations = 0;
         for pose in &candidates {

@@ -88,12 +88,21 @@ fn frames_of(seconds: f64, fps: u32) -> usize {
 }
 
 /// The path's poses: `keys[0]` held, through every key and back to the first, then out of the picture to
-/// the right (the object's centre `radius` metres plus a margin past the edge) and back.
-pub fn path(keys: &[Pose], k: &Intrinsics, radius: f64, timing: &PathTiming) -> Vec<Pose> {
+/// the right (the object's centre `radius` metres plus a margin past the edge) and back. With
+/// `back_at` another key than the first, the object turns while it is away and comes back at that key's
+/// pose, where it is held again: what a person who turns the object out of the camera's view does.
+pub fn path(
+    keys: &[Pose],
+    k: &Intrinsics,
+    radius: f64,
+    timing: &PathTiming,
+    back_at: usize,
+) -> Vec<Pose> {
     let Some(first) = keys.first() else {
         return Vec::new();
     };
-    let mut poses = vec![*first; frames_of(timing.hold_s, timing.fps)];
+    let held = frames_of(timing.hold_s, timing.fps);
+    let mut poses = vec![*first; held];
     let mut ring: Vec<Pose> = keys.to_vec();
     ring.push(*first);
     for w in ring.windows(2) {
@@ -101,20 +110,24 @@ pub fn path(keys: &[Pose], k: &Intrinsics, radius: f64, timing: &PathTiming) -> 
         poses.extend((1..=n).map(|i| between(&w[0], &w[1], ease(i as f64 / n as f64))));
     }
     // Out: the centre two radii past the right edge at the first key's distance.
-    let z = first.t.z;
-    let centre_u = k.project(first.t).x;
-    let off_u = k.width as f64 + 2.0 * k.fx * radius / z;
-    let away = Pose {
-        r: first.r,
-        t: first.t + DVec3::X * (off_u - centre_u) * z / k.fx,
+    let off = |pose: &Pose| Pose {
+        r: pose.r,
+        t: pose.t
+            + DVec3::X
+                * (k.width as f64 + 2.0 * k.fx * radius / pose.t.z - k.project(pose.t).x)
+                * pose.t.z
+                / k.fx,
     };
+    let back = keys.get(back_at).copied().unwrap_or(*first);
+    let (away, away_back) = (off(first), off(&back));
     let n = frames_of(timing.exit_s, timing.fps);
     poses.extend((1..=n).map(|i| between(first, &away, ease(i as f64 / n as f64))));
-    poses.extend(std::iter::repeat_n(
-        away,
-        frames_of(timing.away_s, timing.fps),
-    ));
-    poses.extend((1..=n).map(|i| between(&away, first, ease(i as f64 / n as f64))));
+    let m = frames_of(timing.away_s, timing.fps);
+    poses.extend((1..=m).map(|i| between(&away, &away_back, ease(i as f64 / m as f64))));
+    poses.extend((1..=n).map(|i| between(&away_back, &back, ease(i as f64 / n as f64))));
+    if back != *first {
+        poses.extend(std::iter::repeat_n(back, held));
+    }
     poses
 }
 
@@ -217,7 +230,7 @@ mod tests {
             t: DVec3::new(0.1, 0.0, 1.0),
         };
         let timing = PathTiming::default();
-        let p = path(&[a, b], &k, 0.05, &timing);
+        let p = path(&[a, b], &k, 0.05, &timing, 0);
         // hold 30, two segments of 20, out 10, away 15, back 10
         assert_eq!(p.len(), 30 + 40 + 10 + 15 + 10);
         assert_eq!(p[29], a);
@@ -225,6 +238,13 @@ mod tests {
         let far = p[80];
         assert!(k.project(far.t).x > 640.0 + 2.0 * 500.0 * 0.05 - 1e-6);
         assert!((p.last().expect("a path").t - a.t).length() < 1e-12);
+        // Back at the second key: turned while away, then held there.
+        let q = path(&[a, b], &k, 0.05, &timing, 1);
+        assert_eq!(q.len(), p.len() + 30);
+        assert_eq!(q[..80], p[..80]);
+        assert!(k.project(q[94].t).x > 640.0 + 2.0 * 500.0 * 0.05 - 1e-6);
+        assert!(crate::geometry::geodesic_deg(&q[94].r, &b.r) < 1e-6);
+        assert_eq!(q[105..], [b; 30]);
     }
 
     #[test]

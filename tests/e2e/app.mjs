@@ -38,7 +38,9 @@
 //   model of the sample's object along a path through real frames' GT poses (needs ../shared; skipped
 //   with the reason otherwise): a frozen frame is estimated from a typed box, then tracked; the tracked
 //   rotation is within MAX_TRACK_ERROR_DEG of the path's on MIN_TRACKED of the frames that show the object
-//   whole, the frame rate is reported, and the stretch out of the picture is reported lost and recovered.
+//   whole, the frame rate is reported, and the stretch out of the picture is reported lost; the object
+//   comes back turned (as another key frame saw it), where only a full estimate finds it: the page runs
+//   one in the box the lost track matched best and tracking takes it up.
 // Usage: node tests/e2e/app.mjs [load|auto|kernels|nogpu|upload|boxes|phone|live|repro|result|all]   (screenshots in out/e2e/)
 import { chromium } from 'playwright-core';
 import { mkdir, readFile, stat, writeFile } from 'node:fs/promises';
@@ -82,8 +84,11 @@ const CANCEL_MS = 500;
 // object whole.
 const MAX_TRACK_ERROR_DEG = 15;
 const MIN_TRACKED = 0.8;
-// How long the tracking runs: one pass of the looped sequence (14.5 s) and the return after it.
+// How long the tracking runs before it waits for the full estimate: one pass of the looped sequence
+// (17.5 s: back turned at 14.5 s and held) and a little more.
 const TRACK_MS = 20_000;
+/** Longest wait, after those, for a lost track's full estimate to be answered. */
+const FULL_SEARCH_MS = 60_000;
 const LMO = new URL('../../../shared/data/lmo-scene2/lmo/', import.meta.url).pathname;
 
 /** The sequence's frame number from the barcode `refpose sequence --barcode` wrote into its bottom rows. */
@@ -712,7 +717,7 @@ async function liveMode(base) {
   await mkdir('out/e2e', { recursive: true });
   const [video, truthPath] = ['out/e2e/live.y4m', 'out/e2e/live-truth.json'];
   execFileSync(bin, ['sequence', '--bop', LMO, '--obj', '5', '--ref', '1107', '--keys', '79,3,156,17', '--background', '79',
-    '--barcode', '--out', video, '--truth', truthPath], { stdio: 'inherit' });
+    '--back-at', '2', '--barcode', '--out', video, '--truth', truthPath], { stdio: 'inherit' });
   const truth = JSON.parse(await readFile(truthPath, 'utf8'));
   const browser = await chromium.launch({
     executablePath: CHROMIUM,
@@ -755,6 +760,9 @@ async function liveMode(base) {
     }, null, { timeout: 30_000, polling: 20 });
     await page.locator('#live-track').click();
     await page.waitForTimeout(TRACK_MS);
+    // Back turned, the object is found only by the full estimate the lost track asks for (a run).
+    await page.waitForFunction(() => Number(document.getElementById('live-status').dataset.fullSearches || 0) > 0, null, { timeout: FULL_SEARCH_MS });
+    await page.waitForTimeout(1_000);
     await page.locator('#live-stop').click();
     const status = await page.locator('#live-status').evaluate((e) => ({ ...e.dataset, text: e.textContent }));
     const lines = await page.evaluate(async () => (await (await fetch(document.getElementById('live-download').href)).text())
@@ -765,7 +773,7 @@ async function liveMode(base) {
     const scored = lines.map((l) => {
       const n = grabbed[l.grab - 1];
       const f = truth.frames[n];
-      return { n, state: l.state, inside: f.inside, error: angleBetween(rowsOf(l.rotation), rowsOf(f.relative_rotation)) };
+      return { n, state: l.state, full: l.full_search, inside: f.inside, error: angleBetween(rowsOf(l.rotation), rowsOf(f.relative_rotation)) };
     });
     await writeFile('out/e2e/live-scored.json', JSON.stringify(scored));
     const whole = scored.filter((s) => s.inside >= 0.999);
@@ -783,6 +791,9 @@ async function liveMode(base) {
     const firstAway = scored.findIndex((s) => s.inside === 0);
     const recovered = scored.slice(firstAway).find((s) => s.inside >= 0.999 && s.state === 'tracking' && s.error <= MAX_TRACK_ERROR_DEG);
     check(Boolean(recovered), `[live] after the object left the picture (grab ${firstAway}), tracking recovers when it returns (frame ${recovered ? recovered.n : 'none'}; last away grab ${lastAway})`);
+    const full = scored.filter((s) => s.full);
+    check(full.some((s) => s.state === 'tracking' && s.inside >= 0.999 && s.error <= MAX_TRACK_ERROR_DEG),
+      `[live] the object back turned is found by a full estimate of the frame the lost track asked for: ${JSON.stringify(full.map((s) => ({ frame: s.n, state: s.state, error: Number(s.error.toFixed(2)) })))}`);
     check(problems.length === 0, `[live] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
   } finally {
     await browser.close();

@@ -2,7 +2,10 @@
 // estimated like any other query (a box dragged on it in the editors, then app.js's run); after that every
 // new frame goes to the worker's tracker, one at a time: a frame is grabbed only once the last one is
 // answered, so frames that arrive while a step runs are dropped, never queued. The same code follows a
-// camera and a video file, which is how the tracking is tested.
+// camera and a video file, which is how the tracking is tested. A track lost for long asks for a full
+// estimate: the frame it lost the object in is frozen with the box where its search matched best and
+// estimated like any frozen frame (progress and cancel as for a run), and the tracker takes that pose only
+// if it scores like a tracked frame; meanwhile frames are dropped.
 const $ = (id) => document.getElementById(id);
 
 /** The horizontal field of view assumed for a camera's K until one is typed in (a common webcam's). */
@@ -12,13 +15,15 @@ const RATE_WINDOW_S = 2;
 
 const live = {
   worker: null, // the page's worker (worker.js), which holds the tracker
-  freeze: null, // app.js: loads the reference with a frozen frame (PNG bytes, K) as the query
+  freeze: null, // app.js: loads the reference with a frozen frame (PNG bytes, K, K's note, a box) as the query
+  estimate: null, // app.js: estimates the frozen frame for the tracker it holds (a full search)
   busy: null, // app.js: whether an estimate runs
   stream: null,
   source: '', // what plays: a camera's label or a file's name
   tracking: false,
   waiting: false, // a frame is with the worker
   ready: false, // the worker holds a tracker made from the last estimate of a frozen frame
+  fullSearch: false, // a full estimate for the lost tracker runs
   lines: [], // the recording: one JSON object per tracked frame
   answered: [], // times (s) of the recent answers, for the frame rate
   t0: 0,
@@ -146,11 +151,42 @@ async function freezeFrame() {
   $('live-status').textContent = 'Drag a box around the object on the query image above, then estimate; tracking starts from that estimate.';
 }
 
-/** app.js tells whether the last run's query was a frozen frame, whose tracker the worker now holds. */
-export function onEstimate(trackerReady) {
+/** app.js tells whether the last run's query was a frozen frame, whose tracker the worker now holds, and,
+ * for a full search's run, the tracker's step from its estimate (`restart`). */
+export function onEstimate(trackerReady, restart = null) {
+  if (live.fullSearch) {
+    live.fullSearch = false;
+    if (trackerReady && restart) {
+      onTracked({ step: restart, overlay: null, fullSearch: true });
+    } else {
+      // Cancelled: the worker, and its tracker, are gone.
+      $('live-status').textContent = 'Tracking stopped: the full estimate was cancelled.';
+      stopTracking();
+    }
+    return;
+  }
   live.ready = trackerReady;
   $('live-track').disabled = !trackerReady;
   if (trackerReady) $('live-status').textContent = 'Estimated: press "Track from the estimate" (move the object slowly at first).';
+}
+
+/** A run that failed: a full search's failure leaves the tracker lost, searching as before. */
+export function onRunFailed(message) {
+  if (!live.fullSearch) return;
+  live.fullSearch = false;
+  $('live-status').textContent = `The full estimate failed (${message}); still searching.`;
+  requestAnimationFrame(sendFrame);
+}
+
+/** The frame the lost track was last given (still on the grab canvas) estimated in `box`. */
+async function fullSearch(box) {
+  live.fullSearch = true;
+  const status = $('live-status');
+  status.dataset.state = 'lost';
+  status.textContent = 'LOST for long: estimating every rotation in the box where the search matched best…';
+  const blob = await new Promise((ok) => $('live-grab').toBlob(ok, 'image/png'));
+  await live.freeze(new Uint8Array(await blob.arrayBuffer()), typedK(), $('live-k-note').textContent, box.join(','));
+  if (!live.estimate()) onRunFailed('the frozen frame did not load');
 }
 
 function startTracking() {
@@ -205,7 +241,10 @@ export function onTracked(m) {
   while (live.answered.length && live.answered[0] < t - RATE_WINDOW_S) live.answered.shift();
   const rate = live.answered.length > 1 ? (live.answered.length - 1) / (live.answered.at(-1) - live.answered[0]) : 0;
   const latency = now - live.sent;
-  live.lines.push({ time_s: t, grab: live.grabs, rotation: s.relative_rotation, translation: s.translation, loss: s.loss, state: s.state.state, why: s.state.why || null });
+  live.lines.push({
+    time_s: t, grab: live.grabs, rotation: s.relative_rotation, translation: s.translation, loss: s.loss,
+    state: s.state.state, why: s.state.why || null, full_search: Boolean(m.fullSearch),
+  });
   drawOverlay(m);
   const lost = s.state.state === 'lost';
   const why = { loss_jump: 'the loss jumped', left_picture: 'it left the picture', not_found: 'searching for it' }[s.state.why] || '';
@@ -213,10 +252,13 @@ export function onTracked(m) {
   status.dataset.state = lost ? 'lost' : 'tracking';
   status.dataset.rate = rate.toFixed(2);
   status.dataset.frames = String(live.lines.length);
-  status.textContent = `${lost ? `LOST (${why})` : 'tracking'} · loss ${s.loss === null ? '–' : s.loss.toFixed(3)}` +
+  status.dataset.fullSearches = String(Number(status.dataset.fullSearches || 0) + (m.fullSearch ? 1 : 0));
+  status.textContent = `${lost ? `LOST (${why})` : 'tracking'}${m.fullSearch ? (lost ? ' after a full estimate' : ', found again by a full estimate') : ''}` +
+    ` · loss ${s.loss === null ? '–' : s.loss.toFixed(3)}` +
     ` · ${rate.toFixed(1)} tracked frames/s · latency ${latency.toFixed(0)} ms (step ${(s.seconds * 1000).toFixed(0)} ms)`;
   $('live-download').hidden = false;
-  requestAnimationFrame(sendFrame);
+  if (s.full_search) fullSearch(s.full_search);
+  else requestAnimationFrame(sendFrame);
 }
 
 function drawOverlay(m) {
@@ -255,9 +297,10 @@ function publishRecording() {
   a.hidden = !live.lines.length;
 }
 
-/** Wires the live section; `freeze(png, k, kNote)` loads the pair with a frozen frame as the query. */
-export function setupLive({ worker, freeze, busy }) {
-  Object.assign(live, { worker, freeze, busy });
+/** Wires the live section; `freeze(png, k, kNote, box)` loads the pair with a frozen frame as the query,
+ * `estimate()` estimates it for the tracker the worker holds (false where it cannot start). */
+export function setupLive({ worker, freeze, estimate, busy }) {
+  Object.assign(live, { worker, freeze, estimate, busy });
   $('live-start').onclick = startCamera;
   $('live-file').onchange = playFile;
   $('live-freeze').onclick = freezeFrame;
