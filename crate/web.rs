@@ -684,16 +684,36 @@ impl Tracker {
     }
 }
 
+/// A tracked step as the page reads it (a struct, not a JSON value built field by field: less wasm).
+#[derive(serde::Serialize)]
+struct StepView {
+    state: crate::track::TrackState,
+    loss: Option<f32>,
+    reference_loss: Option<f32>,
+    inside: f64,
+    seconds: f64,
+    evaluations: usize,
+    relative_rotation: [[f64; 3]; 3],
+    translation: [f64; 3],
+    axes: Vec<[f64; 2]>,
+    full_search: Option<[u32; 4]>,
+}
+
 impl Tracker {
     fn step_json(&self, step: &crate::track::TrackStep, k: &Intrinsics) -> String {
         let pose = self.0.pose();
-        let axes = axes(k, &pose, self.0.radius());
-        let out = serde_json::json!({
-            "state": step.state, "loss": step.loss, "reference_loss": step.reference_loss,
-            "inside": step.inside, "seconds": step.seconds, "evaluations": step.evaluations,
-            "relative_rotation": crate::geometry::rotation::rows(&self.0.relative_rotation()),
-            "translation": pose.t.to_array(), "axes": axes, "full_search": step.full_search,
-        });
-        out.to_string()
+        let view = StepView {
+            state: step.state,
+            loss: step.loss,
+            reference_loss: step.reference_loss,
+            inside: step.inside,
+            seconds: step.seconds,
+            evaluations: step.evaluations,
+            relative_rotation: crate::geometry::rotation::rows(&self.0.relative_rotation()),
+            translation: pose.t.to_array(),
+            axes: axes(k, &pose, self.0.radius()),
+            full_search: step.full_search,
+        };
+        serde_json::to_string(&view).unwrap_or_default()
     }
 }

@@ -214,6 +214,7 @@ async function loadOwn() {
   };
 }
 
+/** Loads a pair (`loader` gives it); whether it loaded. */
 async function choosePair(loader) {
   showError(null);
   state.liveQuery = false;
@@ -232,27 +233,30 @@ async function choosePair(loader) {
     $('pair-status').textContent = `Loaded ${label}.`;
     $('run').disabled = false;
     markUsable();
+    return true;
   } catch (e) {
     showError(e.message);
+    return false;
   }
 }
 
 /** The pair of the current reference and a frame frozen in the live section (PNG bytes, its K;
- * `queryBox`, "x,y,w,h", where a lost track asks for a full estimate). */
+ * `queryBox`, "x,y,w,h", where a lost track asks for a full estimate); whether it loaded. */
 async function freezeQuery(png, k, kNote, queryBox = '') {
   if (!state.pair || state.busy) {
     showError('Load a reference first (the sample or your own), then freeze a frame.');
-    return;
+    return false;
   }
   const reference = state.pair.reference;
   const box = state.editors.reference.box || '';
-  await choosePair(async () => ({
+  const loaded = await choosePair(async () => ({
     pair: { reference: { ...reference }, query: { rgb: png, mask: null, k } },
     gt: null,
     label: `the reference and a frozen frame (K ${kNote})`,
-    boxes: { reference: { box, note: '' }, query: { box: queryBox, note: queryBox ? 'where the lost track matched best' : '' } },
+    boxes: { reference: { box, note: '' }, query: { box: queryBox, note: queryBox ? 'where the lost object\'s colours are' : '' } },
   }));
-  state.liveQuery = true;
+  state.liveQuery = loaded;
+  return loaded;
 }
 
 // ---- Boxes, strokes and masks --------------------------------------------------------------------------

@@ -231,7 +231,7 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
     let mut full_searches = Vec::new();
     for i in (a.start..total).step_by(a.every.max(1)) {
         let mut step = pollster::block_on(tracker.step(backend, frame(i)?, &k))?;
-        // Long lost: a full estimate in the box the track matched best (the tab does the same, dropping
+        // Long lost: a full estimate in the box where the object's colours are (the tab does the same, dropping
         // the frames that arrive meanwhile; here the video waits).
         let mut full_search_s = None;
         if let Some([x, y, w, h]) = step.full_search {

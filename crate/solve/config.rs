@@ -105,10 +105,7 @@ impl SearchConfig {
     /// 96 re-scored at full resolution, then a finer local grid around the best 4 (rings at 3.5 and
     /// 7 degrees). Sized for the search to fit 5 s on a 2-core machine without a GPU (BENCHMARKS.md).
     /// Under the product protocol every candidate is placed on the query mask's box, and the kept ones
-    /// are also scored at the masks' translation (BENCHMARKS.md, "No ground truth"). The hypothesis
-    /// refined is the one whose colours agree best: the semantic term steers the search to the right
-    /// region but tells the right hypothesis from its neighbours worse than the colours do (BENCHMARKS.md,
-    /// "What the semantic term does").
+    /// are also scored at the masks' translation (BENCHMARKS.md, "No ground truth").
     pub fn fast() -> Self {
         Self {
             name: "fast".into(),
@@ -124,7 +121,6 @@ impl SearchConfig {
                 radius_deg: 7.0,
             }),
             align: Align::BoxAndFixed,
-            pick_w_sem: Some(0.0),
             ..Self::paper()
         }
     }

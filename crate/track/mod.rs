@@ -8,8 +8,8 @@
 //! with confidence, and as the estimated frame saw it) matches the picture, each match scored at the
 //! rotation and distance it was seen at and the best probed, until one scores like a tracked frame again.
 //! A track lost for long (the object may have turned while out of view, where no seen rotation fits)
-//! asks its caller for a full estimate in the box of the best match, and takes that estimate's pose only
-//! if it scores like a tracked frame ([`Tracker::restart`]).
+//! asks its caller for a full estimate in the box where its colours are most, and takes that estimate's
+//! pose only if it scores like a tracked frame ([`Tracker::restart`]).
 
 pub mod detect;
 pub mod sequence;
@@ -98,7 +98,7 @@ pub struct TrackOptions {
     /// The first round's rotation probe, degrees about each camera axis through the object's centre.
     pub probe_deg: f64,
     /// After this many lost frames in a row, a step asks for a full estimate (a search over all
-    /// rotations) in the box where the search matched best; again after as many more (0: never).
+    /// rotations) in the box where the object's colours are most; again after as many more (0: never).
     pub full_search_after: usize,
 }
 

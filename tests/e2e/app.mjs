@@ -761,7 +761,10 @@ async function liveMode(base) {
     await page.locator('#live-track').click();
     await page.waitForTimeout(TRACK_MS);
     // Back turned, the object is found only by the full estimate the lost track asks for (a run).
-    await page.waitForFunction(() => Number(document.getElementById('live-status').dataset.fullSearches || 0) > 0, null, { timeout: FULL_SEARCH_MS });
+    const answered = await page.waitForFunction(() => Number(document.getElementById('live-status').dataset.fullSearches || 0) > 0, null, { timeout: FULL_SEARCH_MS })
+      .then(() => true, () => false);
+    check(answered, `[live] a full estimate is asked for and answered within ${FULL_SEARCH_MS / 1000} s (status: "${await page.locator('#live-status').textContent()}"; ` +
+      `run: "${await page.locator('#stage').textContent()}"; error: "${await page.locator('#error').textContent().catch(() => '')}")`);
     await page.waitForTimeout(1_000);
     await page.locator('#live-stop').click();
     const status = await page.locator('#live-status').evaluate((e) => ({ ...e.dataset, text: e.textContent }));

@@ -3,7 +3,7 @@
 // new frame goes to the worker's tracker, one at a time: a frame is grabbed only once the last one is
 // answered, so frames that arrive while a step runs are dropped, never queued. The same code follows a
 // camera and a video file, which is how the tracking is tested. A track lost for long asks for a full
-// estimate: the frame it lost the object in is frozen with the box where its search matched best and
+// estimate: the frame it lost the object in is frozen with the box where its colours are most and
 // estimated like any frozen frame (progress and cancel as for a run), and the tracker takes that pose only
 // if it scores like a tracked frame; meanwhile frames are dropped.
 const $ = (id) => document.getElementById(id);
@@ -183,10 +183,10 @@ async function fullSearch(box) {
   live.fullSearch = true;
   const status = $('live-status');
   status.dataset.state = 'lost';
-  status.textContent = 'LOST for long: estimating every rotation in the box where the search matched best…';
+  status.textContent = 'LOST for long: estimating every rotation in the box where its colours are…';
   const blob = await new Promise((ok) => $('live-grab').toBlob(ok, 'image/png'));
-  await live.freeze(new Uint8Array(await blob.arrayBuffer()), typedK(), $('live-k-note').textContent, box.join(','));
-  if (!live.estimate()) onRunFailed('the frozen frame did not load');
+  const loaded = await live.freeze(new Uint8Array(await blob.arrayBuffer()), typedK(), $('live-k-note').textContent, box.join(','));
+  if (!loaded || !live.estimate()) onRunFailed('the frame could not be estimated');
 }
 
 function startTracking() {
