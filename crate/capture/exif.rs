@@ -110,9 +110,9 @@ impl<'a> Tiff<'a> {
     fn in_ifd(&self, ifd: usize, tag: u16) -> Option<f64> {
         let count = usize::from(self.u16_at(ifd)?);
         let entry = (0..count)
-            .map(|i| ifd + 2 + 12 * i)
+            .map_while(|i| ifd.checked_add(2 + 12 * i))
             .find(|&e| self.u16_at(e) == Some(tag))?;
-        let (kind, field) = (self.u16_at(entry + 2)?, entry + 8);
+        let (kind, field) = (self.u16_at(entry.checked_add(2)?)?, entry.checked_add(8)?);
         match kind {
             1 => self.bytes.get(field).map(|&b| f64::from(b)),
             3 => self.u16_at(field).map(f64::from),
