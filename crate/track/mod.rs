@@ -97,8 +97,9 @@ pub struct TrackOptions {
     pub probe_depth: f64,
     /// The first round's rotation probe, degrees about each camera axis through the object's centre.
     pub probe_deg: f64,
-    /// After this many lost frames in a row, a step asks for a full estimate (a search over all
-    /// rotations) in the box where the object's colours are most; again after as many more (0: never).
+    /// After this many lost frames (not counting the frames of a track found again that did not hold
+    /// for `anchor_frames`), a step asks for a full estimate (a search over all rotations) in the box
+    /// where the object's colours are most; again after as many more (0: never).
     pub full_search_after: usize,
 }
 
@@ -187,8 +188,11 @@ pub struct Tracker {
     /// The pose the last tracked frame's crop was cut around.
     crop_pose: Option<Pose>,
     lost: bool,
-    /// Lost frames in a row since the track was lost or last asked for a full estimate.
+    /// Lost frames since the track last held for `anchor_frames` frames in a row or asked for a full
+    /// estimate (a track that finds something for a frame and slips again is still lost).
     lost_streak: usize,
+    /// Tracked frames in a row.
+    held: usize,
     radius: f64,
     mesh_frame: Pose,
 }
@@ -307,6 +311,7 @@ impl Tracker {
             crop_pose: None,
             lost: false,
             lost_streak: 0,
+            held: 0,
             radius,
             mesh_frame: pair.mesh_frame,
         })
@@ -461,7 +466,14 @@ impl Tracker {
         if self.lost {
             self.crop_pose = None;
         }
-        self.lost_streak = if self.lost { self.lost_streak + 1 } else { 0 };
+        if self.lost {
+            (self.lost_streak, self.held) = (self.lost_streak + 1, 0);
+        } else {
+            self.held += 1;
+            if self.held >= self.options.anchor_frames {
+                self.lost_streak = 0;
+            }
+        }
         let n = self.options.full_search_after;
         let full_search = (given.is_none() && n > 0 && self.lost_streak >= n)
             .then(|| self.where_colours_are(&frame))
