@@ -2,7 +2,8 @@
 //! model (needs ../shared): the sample's reference, a full estimate on the first frame from its box, then
 //! every second frame tracked over two passes (as a tab at about half the video's rate drops the
 //! others). The bounds: within 15 degrees of the path on 80% of the frames that show the object
-//! whole; the stretch out of the picture reported lost, and tracking found again when it returns.
+//! whole; the stretch out of the picture reported lost, and tracking found again when it returns; and,
+//! where the object comes back turned, found again by the full estimate a long-lost track asks for.
 
 mod common;
 
@@ -34,18 +35,17 @@ fn tmp(name: &str) -> String {
         .to_string()
 }
 
-#[test]
-fn the_sample_object_is_tracked_along_a_rendered_path_lost_and_found_again() {
-    let Some(lmo) = common::shared_lmo() else {
-        return;
-    };
+/// The sample's object along the path `refpose sequence` renders through images 79, 3, 156 and 17 (with
+/// `sequence` added to its arguments), tracked every second frame (with `track` added): the run's
+/// summary and its printout. None without ../shared.
+fn tracked(name: &str, sequence: &[&str], track: &[&str]) -> Option<(serde_json::Value, String)> {
+    let lmo = common::shared_lmo()?.display().to_string();
     let (video, truth, summary) = (
-        tmp("track.y4m"),
-        tmp("track-truth.json"),
-        tmp("track-summary.json"),
+        tmp(&format!("{name}.y4m")),
+        tmp(&format!("{name}-truth.json")),
+        tmp(&format!("{name}-summary.json")),
     );
-    let lmo = lmo.display().to_string();
-    let made = refpose(&[
+    let args = [
         "sequence",
         "--bop",
         &lmo,
@@ -61,40 +61,44 @@ fn the_sample_object_is_tracked_along_a_rendered_path_lost_and_found_again() {
         &video,
         "--truth",
         &truth,
-    ]);
+    ];
+    let made = refpose(&[&args[..], sequence].concat());
     assert!(
         made.status.success(),
         "{}",
         String::from_utf8_lossy(&made.stderr)
     );
-    let run = track_sample(
-        &video,
-        &[
-            "--depth-dir",
-            "depth_render",
-            "--ref-box",
-            "108,86,72,117",
-            "--truth",
-            &truth,
-            "--device",
-            "cpu",
-            "--every",
-            "2",
-            "--loops",
-            "2",
-            "--json",
-            &summary,
-        ],
-    );
-    let out = String::from_utf8_lossy(&run.stdout);
+    let args = [
+        "--depth-dir",
+        "depth_render",
+        "--ref-box",
+        "108,86,72,117",
+        "--truth",
+        &truth,
+        "--device",
+        "cpu",
+        "--every",
+        "2",
+        "--json",
+        &summary,
+    ];
+    let run = track_sample(&video, &[&args[..], track].concat());
+    let out = String::from_utf8_lossy(&run.stdout).into_owned();
     assert!(
         run.status.success(),
         "{out}{}",
         String::from_utf8_lossy(&run.stderr)
     );
     println!("{out}");
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("JSON");
+    let text = std::fs::read_to_string(&summary).expect("summary");
+    Some((serde_json::from_str(&text).expect("JSON"), out))
+}
+
+#[test]
+fn the_sample_object_is_tracked_along_a_rendered_path_lost_and_found_again() {
+    let Some((s, out)) = tracked("track", &[], &["--loops", "2"]) else {
+        return;
+    };
     let within = s["within_15_pct"].as_f64().expect("scored");
     assert!(
         within >= 80.0,
@@ -114,69 +118,11 @@ fn the_sample_object_is_tracked_along_a_rendered_path_lost_and_found_again() {
 
 #[test]
 fn an_object_turned_while_out_of_view_is_found_again_by_a_full_estimate() {
-    let Some(lmo) = common::shared_lmo() else {
+    // Back at image 156's pose instead of 79's, and held there 6 s: the track's own search looks at the
+    // rotations it saw, so only a full estimate finds the object again.
+    let Some((s, out)) = tracked("turned", &["--back-at", "2", "--hold", "6"], &[]) else {
         return;
     };
-    let (video, truth, summary) = (
-        tmp("turned.y4m"),
-        tmp("turned-truth.json"),
-        tmp("turned-summary.json"),
-    );
-    let lmo = lmo.display().to_string();
-    // Back at image 156's pose instead of 79's, and held there 6 s: the appearance search looks at the
-    // rotations it saw, so only a full estimate finds the object again.
-    let made = refpose(&[
-        "sequence",
-        "--bop",
-        &lmo,
-        "--obj",
-        "5",
-        "--ref",
-        "1107",
-        "--keys",
-        "79,3,156,17",
-        "--background",
-        "79",
-        "--back-at",
-        "2",
-        "--hold",
-        "6",
-        "--out",
-        &video,
-        "--truth",
-        &truth,
-    ]);
-    assert!(
-        made.status.success(),
-        "{}",
-        String::from_utf8_lossy(&made.stderr)
-    );
-    let run = track_sample(
-        &video,
-        &[
-            "--depth-dir",
-            "depth_render",
-            "--ref-box",
-            "108,86,72,117",
-            "--truth",
-            &truth,
-            "--device",
-            "cpu",
-            "--every",
-            "2",
-            "--json",
-            &summary,
-        ],
-    );
-    let out = String::from_utf8_lossy(&run.stdout);
-    assert!(
-        run.status.success(),
-        "{out}{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    println!("{out}");
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("JSON");
     let searches = s["full_searches"].as_array().expect("listed");
     assert!(
         searches.iter().any(|f| f["found"] == true),
