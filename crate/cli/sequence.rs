@@ -42,6 +42,9 @@ pub(crate) struct SequenceArgs {
     /// Seconds from one key to the next.
     #[arg(long, default_value_t = 2.0)]
     segment: f64,
+    /// Seconds out of the picture.
+    #[arg(long, default_value_t = 1.5)]
+    away: f64,
     /// The key (its place in --keys, from 0) the object comes back at after leaving the picture: it
     /// turns while away, and is held there at the end (0: back as it left).
     #[arg(long, default_value_t = 0)]
@@ -85,6 +88,7 @@ pub(crate) fn run(a: SequenceArgs) -> CliResult {
         fps: a.fps,
         hold_s: a.hold,
         segment_s: a.segment,
+        away_s: a.away,
         ..PathTiming::default()
     };
     if a.back_at >= keys.len() {

@@ -38,9 +38,10 @@
 //   model of the sample's object along a path through real frames' GT poses (needs ../shared; skipped
 //   with the reason otherwise): a frozen frame is estimated from a typed box, then tracked; the tracked
 //   rotation is within MAX_TRACK_ERROR_DEG of the path's on MIN_TRACKED of the frames that show the object
-//   whole, the frame rate is reported, and the stretch out of the picture is reported lost; the object
-//   comes back turned (as another key frame saw it), where only a full estimate finds it: the page runs
-//   one in the box the lost track matched best and tracking takes it up.
+//   whole, the frame rate is reported, and the stretch out of the picture is reported lost and recovered;
+//   it lasts 8 s, so the lost track asks for a full estimate (the page freezes the frame and runs one),
+//   which on a picture without the object must not be taken up (`cargo test --test track` checks one
+//   that finds an object that came back turned).
 // Usage: node tests/e2e/app.mjs [load|auto|kernels|nogpu|upload|boxes|phone|live|repro|result|all]   (screenshots in out/e2e/)
 import { chromium } from 'playwright-core';
 import { mkdir, readFile, stat, writeFile } from 'node:fs/promises';
@@ -84,10 +85,10 @@ const CANCEL_MS = 500;
 // object whole.
 const MAX_TRACK_ERROR_DEG = 15;
 const MIN_TRACKED = 0.8;
-// How long the tracking runs before it waits for the full estimate: one pass of the looped sequence
-// (17.5 s: back turned at 14.5 s and held) and a little more.
+// How long the tracking runs before it waits for the full estimate: about one pass of the looped sequence
+// (21 s: 8 s of it out of the picture).
 const TRACK_MS = 20_000;
-/** Longest wait, after those, for a lost track's full estimate to be answered. */
+/** Longest wait, after those, for a lost track's full estimate to be answered, and then for the track. */
 const FULL_SEARCH_MS = 60_000;
 const LMO = new URL('../../../shared/data/lmo-scene2/lmo/', import.meta.url).pathname;
 
@@ -717,7 +718,7 @@ async function liveMode(base) {
   await mkdir('out/e2e', { recursive: true });
   const [video, truthPath] = ['out/e2e/live.y4m', 'out/e2e/live-truth.json'];
   execFileSync(bin, ['sequence', '--bop', LMO, '--obj', '5', '--ref', '1107', '--keys', '79,3,156,17', '--background', '79',
-    '--back-at', '2', '--barcode', '--out', video, '--truth', truthPath], { stdio: 'inherit' });
+    '--away', '8', '--barcode', '--out', video, '--truth', truthPath], { stdio: 'inherit' });
   const truth = JSON.parse(await readFile(truthPath, 'utf8'));
   const browser = await chromium.launch({
     executablePath: CHROMIUM,
@@ -760,11 +761,12 @@ async function liveMode(base) {
     }, null, { timeout: 30_000, polling: 20 });
     await page.locator('#live-track').click();
     await page.waitForTimeout(TRACK_MS);
-    // Back turned, the object is found only by the full estimate the lost track asks for (a run).
+    // Away for long, the track asks for a full estimate (a run), then searches on until the object is back.
     const answered = await page.waitForFunction(() => Number(document.getElementById('live-status').dataset.fullSearches || 0) > 0, null, { timeout: FULL_SEARCH_MS })
       .then(() => true, () => false);
     check(answered, `[live] a full estimate is asked for and answered within ${FULL_SEARCH_MS / 1000} s (status: "${await page.locator('#live-status').textContent()}"; ` +
       `run: "${await page.locator('#stage').textContent()}"; error: "${await page.locator('#error').textContent().catch(() => '')}")`);
+    await page.waitForFunction(() => document.getElementById('live-status').dataset.state === 'tracking', null, { timeout: FULL_SEARCH_MS }).catch(() => null);
     await page.waitForTimeout(1_000);
     await page.locator('#live-stop').click();
     const status = await page.locator('#live-status').evaluate((e) => ({ ...e.dataset, text: e.textContent }));
@@ -783,7 +785,8 @@ async function liveMode(base) {
     const within = whole.filter((s) => s.error <= MAX_TRACK_ERROR_DEG).length;
     const errors = whole.map((s) => s.error).sort((a, b) => a - b);
     const rate = Number(status.rate);
-    console.log(`e2e [live]: ${lines.length} frames tracked in ${TRACK_MS / 1000} s (${(lines.length / (TRACK_MS / 1000)).toFixed(1)} per second; the page said ${rate} over its last 2 s); ` +
+    const seconds = lines.at(-1).time_s;
+    console.log(`e2e [live]: ${lines.length} frames tracked in ${seconds.toFixed(1)} s, a full estimate's included (${(lines.length / seconds).toFixed(1)} per second; the page said ${rate} over its last 2 s); ` +
       `median error on the frames showing the object whole ${errors[errors.length >> 1].toFixed(2)} deg; "${status.text}"`);
     check(scored.some((s) => s.state === 'tracking'), `[live] tracking starts (${scored.filter((s) => s.state === 'tracking').length} of ${scored.length} frames tracking)`);
     check(rate > 0 && /tracked frames\/s · latency/.test(status.text), `[live] the frame rate and the latency are reported: "${status.text}"`);
@@ -795,8 +798,9 @@ async function liveMode(base) {
     const recovered = scored.slice(firstAway).find((s) => s.inside >= 0.999 && s.state === 'tracking' && s.error <= MAX_TRACK_ERROR_DEG);
     check(Boolean(recovered), `[live] after the object left the picture (grab ${firstAway}), tracking recovers when it returns (frame ${recovered ? recovered.n : 'none'}; last away grab ${lastAway})`);
     const full = scored.filter((s) => s.full);
-    check(full.some((s) => s.state === 'tracking' && s.inside >= 0.999 && s.error <= MAX_TRACK_ERROR_DEG),
-      `[live] the object back turned is found by a full estimate of the frame the lost track asked for: ${JSON.stringify(full.map((s) => ({ frame: s.n, state: s.state, error: Number(s.error.toFixed(2)) })))}`);
+    check(full.length > 0 && full.every((s) => s.state === 'lost' || (s.inside >= 0.999 && s.error <= MAX_TRACK_ERROR_DEG)),
+      `[live] a full estimate's pose is taken up only where it is right (a picture without the object stays lost): ` +
+      JSON.stringify(full.map((s) => ({ frame: s.n, inside: s.inside, state: s.state, error: Number(s.error.toFixed(2)) }))));
     check(problems.length === 0, `[live] no page errors${problems.length ? `: ${problems.join('; ')}` : ''}`);
   } finally {
     await browser.close();
