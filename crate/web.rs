@@ -502,11 +502,13 @@ impl Session {
             let est = estimate_reporting(backend, &pair, &cfg, &mut report)
                 .await
                 .map_err(js_error)?;
+            let device = est.device(backend);
+            let note = est.fallback.clone().or(note);
             let summary =
-                Summary::new(&pair, &est, &cfg, backend.name(), note).map_err(js_error)?;
+                Summary::new(&pair, &est, &cfg, device.clone(), note).map_err(js_error)?;
             *last.borrow_mut() = Some(Run {
                 config: cfg,
-                backend: backend.name(),
+                backend: device,
                 result: RecordedResult::of(&pair, &est),
             });
             serde_json::to_string(&summary)

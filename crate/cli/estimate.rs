@@ -172,6 +172,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
                  "depth_dir": a.pair.depth_dir, "protocol": a.pair.protocol, "masks": a.pair.mask_sources().map(|m| format!("{m:?}"))},
         "config": cfg,
         "device": device,
+        "device_note": est.fallback,
         "relative_rotation": relative(&est.rotation()),
         "loss": est.loss(),
         "agreement": agreed[0],
@@ -242,7 +243,11 @@ fn solve(
     let ctx = a.solve.device.context()?;
     let backend = a.solve.device.backend(ctx.as_ref());
     let est = pollster::block_on(estimate(backend, pair, cfg))?;
-    Ok((est, features, backend.name()))
+    if let Some(why) = &est.fallback {
+        eprintln!("note: {why}");
+    }
+    let device = est.device(backend);
+    Ok((est, features, device))
 }
 
 /// The relative rotation, the top hypotheses (with `error` where it is known) and the stage times.
@@ -352,6 +357,7 @@ fn run_files(a: EstimateArgs) -> CliResult {
                    "query_k_approximate": inputs.approximate_k},
         "config": cfg,
         "device": device,
+        "device_note": est.fallback,
         "relative_rotation": rows(&relative(&est.rotation())),
         "translation": t_query.to_array(),
         "loss": est.loss(),

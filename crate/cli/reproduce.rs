@@ -50,14 +50,15 @@ pub(crate) fn run(a: ReproduceArgs) -> CliResult {
     let ctx = a.device.context()?;
     let backend = a.device.backend(ctx.as_ref());
     let est = pollster::block_on(estimate(backend, &pair, &m.config))?;
+    if let Some(why) = &est.fallback {
+        eprintln!("note: {why}");
+    }
+    let device = est.device(backend);
     let new = RecordedResult::of(&pair, &est);
-    let agreement = bundle.compare(&new, &backend.name());
+    let agreement = bundle.compare(&new, &device);
     println!(
         "{name}: refpose {} on {}, config {}, rerun here on {}",
-        m.refpose,
-        m.backend,
-        m.config.name,
-        backend.name()
+        m.refpose, m.backend, m.config.name, device
     );
     print_result("recorded", &m.result);
     print_result("rerun   ", &new);

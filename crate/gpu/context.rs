@@ -3,6 +3,7 @@
 //! Everything runs against `wgpu::Limits::default()` so the same code fits lavapipe natively and the
 //! browser's WebGPU (SwiftShader included).
 
+use std::sync::{Arc, Mutex};
 use thiserror::Error;
 
 /// Why a GPU context could not be made or a GPU command failed.
@@ -27,6 +28,20 @@ pub enum GpuError {
     /// The request does not fit the device limits.
     #[error("{0}")]
     Limits(String),
+    /// The device was lost, or reported an error outside a checked command: nothing it does after
+    /// that can be trusted.
+    #[error("{0}")]
+    Fault(String),
+}
+
+/// The first loss or unchecked error a device reported.
+type Fault = Arc<Mutex<Option<String>>>;
+
+/// Keeps `what` (on one line: wgpu's messages span several) unless a fault is kept already.
+fn record(fault: &Fault, what: String) {
+    if let Ok(mut f) = fault.lock() {
+        f.get_or_insert_with(|| what.split_whitespace().collect::<Vec<_>>().join(" "));
+    }
 }
 
 /// A device and queue with the limits the code was written for.
@@ -40,6 +55,9 @@ pub struct GpuContext {
     pub adapter_info: wgpu::AdapterInfo,
     /// The limits the device was created with: `wgpu::Limits::default()`.
     pub limits: wgpu::Limits,
+    /// Set when the device is lost or reports an error no error scope caught (wgpu's default handler
+    /// would panic).
+    fault: Fault,
 }
 
 impl GpuContext {
@@ -73,12 +91,53 @@ impl GpuContext {
             })
             .await
             .map_err(|e| GpuError::Device(e.to_string()))?;
+        let fault = Fault::default();
+        let lost = Arc::clone(&fault);
+        device.set_device_lost_callback(move |reason, message| {
+            record(
+                &lost,
+                format!("the GPU device was lost ({reason:?}: {message})"),
+            );
+        });
+        let unchecked = Arc::clone(&fault);
+        device.on_uncaptured_error(Arc::new(move |e| {
+            record(&unchecked, format!("the GPU reported an error: {e}"));
+        }));
         Ok(Self {
             device,
             queue,
             adapter_info: adapter.get_info(),
             limits,
+            fault,
         })
+    }
+
+    /// Fails once the device is lost or has reported an error outside a checked command.
+    pub fn check(&self) -> Result<(), GpuError> {
+        match self.fault.lock().ok().and_then(|f| f.clone()) {
+            Some(what) => Err(GpuError::Fault(what)),
+            None => Ok(()),
+        }
+    }
+
+    /// A buffer holding `contents` (padded to 4 bytes), written through the queue: unlike wgpu's
+    /// `create_buffer_init`, which panics when the device is lost, a lost device only reports it.
+    pub fn buffer_with(
+        &self,
+        label: &str,
+        contents: &[u8],
+        usage: wgpu::BufferUsages,
+    ) -> wgpu::Buffer {
+        let mut bytes = contents.to_vec();
+        bytes.resize(contents.len().next_multiple_of(4), 0);
+        let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: bytes.len() as u64,
+            usage: usage | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        self.queue.write_buffer(&buffer, 0, &bytes);
+        buffer
     }
 
     /// Blocking constructor for the CLI and native tests.
@@ -126,8 +185,10 @@ impl GpuContext {
         format!("{name} ({:?}, {:?}{driver})", i.backend, i.device_type)
     }
 
-    /// Runs `f` inside validation and out-of-memory error scopes and turns a caught error into `GpuError`.
+    /// Runs `f` inside validation and out-of-memory error scopes and turns a caught error into `GpuError`;
+    /// on a device that has failed already, fails without running it.
     pub async fn scoped<T>(&self, f: impl FnOnce() -> T) -> Result<T, GpuError> {
+        self.check()?;
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let out = f();
@@ -135,7 +196,7 @@ impl GpuContext {
         let o = oom.pop().await;
         match v.or(o) {
             Some(e) => Err(GpuError::Command(e.to_string())),
-            None => Ok(out),
+            None => self.check().map(|()| out),
         }
     }
 }

@@ -19,8 +19,6 @@ mod kernels;
 mod plan;
 mod upload;
 
-use wgpu::util::DeviceExt;
-
 pub use crate::cpu::msssim::Variant;
 pub use upload::upload_atlas;
 
@@ -128,13 +126,7 @@ impl MsSsim {
             let at = l * SLOT as usize;
             slots[at..at + std::mem::size_of_val(level)].copy_from_slice(bytemuck::bytes_of(level));
         }
-        let levels = ctx
-            .device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("msssim levels"),
-                contents: &slots,
-                usage: wgpu::BufferUsages::UNIFORM,
-            });
+        let levels = ctx.buffer_with("msssim levels", &slots, wgpu::BufferUsages::UNIFORM);
         let own_group = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("msssim own"),
             layout: &kernels.own,
@@ -397,13 +389,7 @@ impl MsSsim {
             slots[at..at + std::mem::size_of::<ChunkUniform>()]
                 .copy_from_slice(bytemuck::bytes_of(&u));
         }
-        let params = ctx
-            .device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("msssim chunks"),
-                contents: &slots,
-                usage: wgpu::BufferUsages::UNIFORM,
-            });
+        let params = ctx.buffer_with("msssim chunks", &slots, wgpu::BufferUsages::UNIFORM);
         ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("msssim call"),
             layout: &self.kernels.call,

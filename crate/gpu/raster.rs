@@ -7,7 +7,6 @@ use super::readback::{PaddedImage, TextureReadback};
 use crate::geometry::{Intrinsics, Pose};
 use crate::mesh::Mesh;
 use crate::render::{CameraUniform, Culling, PoseUniform, Rendered};
-use wgpu::util::DeviceExt;
 
 /// Poses per draw batch: the size of the pose uniform array in the shader (64 KiB of uniforms).
 pub const MAX_POSES: u32 = 1024;
@@ -36,20 +35,16 @@ impl GpuMesh {
             data.extend_from_slice(p);
             data.extend_from_slice(a);
         }
-        let vertices = ctx
-            .device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("mesh vertices"),
-                contents: bytemuck::cast_slice(&data),
-                usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::STORAGE,
-            });
-        let indices = ctx
-            .device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("mesh indices"),
-                contents: bytemuck::cast_slice(&mesh.triangles),
-                usage: wgpu::BufferUsages::INDEX | wgpu::BufferUsages::STORAGE,
-            });
+        let vertices = ctx.buffer_with(
+            "mesh vertices",
+            bytemuck::cast_slice(&data),
+            wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::STORAGE,
+        );
+        let indices = ctx.buffer_with(
+            "mesh indices",
+            bytemuck::cast_slice(&mesh.triangles),
+            wgpu::BufferUsages::INDEX | wgpu::BufferUsages::STORAGE,
+        );
         Self {
             vertices,
             indices,

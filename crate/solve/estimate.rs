@@ -124,9 +124,19 @@ pub struct Estimate {
     pub refined: Option<Refined>,
     /// Seconds of the refinement.
     pub refine_seconds: f64,
+    /// Why the CPU twins made this estimate instead of the GPU asked for (the GPU failed on the way).
+    pub fallback: Option<String>,
 }
 
 impl Estimate {
+    /// Who made the estimate: `backend`, or the CPU twins where it fell back to them.
+    pub fn device(&self, backend: Backend<'_>) -> String {
+        match self.fallback {
+            Some(_) => Backend::Cpu.name(),
+            None => backend.name(),
+        }
+    }
+
     /// The final pose: refined if refinement ran, else the search's best.
     pub fn pose(&self) -> Pose {
         self.refined
@@ -207,8 +217,27 @@ pub async fn estimate(
     estimate_reporting(backend, pair, cfg, &mut |_| {}).await
 }
 
-/// [`estimate`], telling `report` how far each stage has got (the web app's progress).
+/// [`estimate`], telling `report` how far each stage has got (the web app's progress). A GPU that fails
+/// on the way (lost, out of memory, a command refused) does not end the run: the CPU twins make the
+/// estimate again, and [`Estimate::fallback`] says why.
 pub async fn estimate_reporting(
+    backend: Backend<'_>,
+    pair: &Pair,
+    cfg: &SearchConfig,
+    report: Report<'_>,
+) -> Result<Estimate, Error> {
+    match estimate_on(backend, pair, cfg, &mut *report).await {
+        Err(Error::Gpu(e)) if !matches!(backend, Backend::Cpu | Backend::CpuShared(_)) => {
+            let mut est = estimate_on(Backend::Cpu, pair, cfg, report).await?;
+            est.fallback = Some(format!("{e}; the CPU twins made the estimate instead"));
+            Ok(est)
+        }
+        done => done,
+    }
+}
+
+/// [`estimate_reporting`] on `backend` alone.
+async fn estimate_on(
     backend: Backend<'_>,
     pair: &Pair,
     cfg: &SearchConfig,
@@ -236,6 +265,7 @@ pub async fn estimate_reporting(
         search,
         refined,
         refine_seconds: now_s() - t0,
+        fallback: None,
     })
 }
 
