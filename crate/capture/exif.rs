@@ -155,12 +155,15 @@ pub fn approximate_k(bytes: &[u8], width: u32, height: u32) -> Option<Approximat
     }
     let f_mm = positive(tag::FOCAL_LENGTH)?;
     let per_unit = positive(tag::FOCAL_PLANE_X_RESOLUTION)?;
-    let unit_mm = match exif.field(tag::FOCAL_PLANE_RESOLUTION_UNIT) {
-        None => 25.4,
-        Some(u) if u == 2.0 => 25.4,
-        Some(u) if u == 3.0 => 10.0,
-        Some(u) if u == 4.0 => 1.0,
-        Some(u) if u == 5.0 => 0.001,
+    // The unit is a SHORT: 2 inch, 3 cm, 4 mm, 5 um.
+    let unit_mm = match exif
+        .field(tag::FOCAL_PLANE_RESOLUTION_UNIT)
+        .map(|u| u as u32)
+    {
+        None | Some(2) => 25.4,
+        Some(3) => 10.0,
+        Some(4) => 1.0,
+        Some(5) => 0.001,
         Some(_) => return None,
     };
     // The resolution is in pixels of the image as the camera wrote it; a smaller copy scales it.
