@@ -451,8 +451,9 @@ impl Session {
     /// Searches and refines with a named configuration (fast or paper) or a configuration's JSON, on
     /// `device`: "gpu" (the WebGPU kernels), "cpu" (the CPU twins) or "auto" (WebGPU on a hardware adapter,
     /// the CPU twins on a software one such as SwiftShader, where they are much faster, or without
-    /// WebGPU). Resolves to the JSON of a [`Summary`], whose note says when the device differs from
-    /// the one asked for. `progress` is called with the JSON of each [`Progress`] report (candidates of a
+    /// WebGPU), or "gpu-lost" (as "gpu", the device destroyed first: the fault a test injects; the CPU
+    /// twins carry on). Resolves to the JSON of a [`Summary`], whose note says when the device differs
+    /// from the one asked for. `progress` is called with the JSON of each [`Progress`] report (candidates of a
     /// stage scored, refinement evaluations); what it throws is ignored. With a `pool` of helper workers
     /// the CPU twins share every search stage with them (the same result as alone).
     pub fn estimate(
@@ -469,6 +470,9 @@ impl Session {
             let cfg = SearchConfig::from_name_or_json(&config)
                 .map_err(js_error)?
                 .for_protocol(pair.protocol);
+            // "gpu-lost" is "gpu" with the device destroyed before the run: the fault a test injects.
+            let lose = device == "gpu-lost";
+            let device = if lose { "gpu".to_string() } else { device };
             let (ctx, mut note) = match device.as_str() {
                 "cpu" => (None, None),
                 "gpu" | "auto" => match GpuContext::new().await {
@@ -488,6 +492,9 @@ impl Session {
                     (b, _) => b,
                 },
             };
+            if let (true, Some(c)) = (lose, &ctx) {
+                c.device.destroy();
+            }
             if let (Backend::Cpu | Backend::CpuShared(_), Some(c)) = (backend, &ctx) {
                 note = Some(format!(
                     "the WebGPU adapter is a software one ({}): the CPU twins are faster there",

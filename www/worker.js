@@ -4,13 +4,14 @@
 //   {type: 'segment', which, id, capture}: builds one capture (its mask uploaded, or found from its box and
 //     strokes) and keeps it for a run with the same id; out: {type: 'mask', ..., kHow} or
 //     {type: 'mask-error', ...} (kHow: how an approximate K was found, or undefined);
-//   {type: 'run', pair, ids, config, semantic, device, workers, live, restart, link, expect}: out: progress,
+//   {type: 'run', pair, ids, config, semantic, device, workers, live, restart, link, expect, fault}: out: progress,
 //     then result ({summary, pictures, mesh, workers, times, kHow, tracker, restart, link, reproduction}) or
 //     error; the CPU twins' search runs on `workers` (this one and helpers, pool/pool.js); with `live`, a
 //     tracker starts at the estimate (tracker: true), or with `restart` too the tracker held takes the
 //     estimate up (a lost track's full search; `restart` is then its step, as a 'tracked' step); with
 //     `link` (a link state's inputs, the sample's), `link` is
 //     the hash that reruns it; with `expect` (a link's result), `reproduction` is {agreement, expected};
+//     `fault: 'gpu-lost'` destroys the GPU device before a run on it (the fault a test injects);
 //   {type: 'reproduce', bytes, name, device, workers, expect}: reruns a reproduction bundle; out as for a run, with
 //     `reproduction` {agreement, expected (the bundle's record), rerun, bundle, refpose, modelNote, frames}; a link's
 //     `expect` must be the bundle's record;
@@ -334,7 +335,7 @@ function bundleOfLast() {
 }
 
 /** Searches and refines a prepared session (the semantic maps added with `ex` when given) and draws it. */
-async function solve(session, { config, device, ex, times, workers }) {
+async function solve(session, { config, device, ex, times, workers, fault }) {
   const mesh = session.meshSize();
   if (ex) {
     progress('semantic maps of both crops (tract, on the CPU)', 0.15);
@@ -344,7 +345,8 @@ async function solve(session, { config, device, ex, times, workers }) {
   progress(`searching rotations on ${where}`, 0.3);
   const report = stageProgress(where);
   const helpers = await poolOf(workers);
-  const summary = JSON.parse(await timed(times, 'estimate', () => session.estimate(config, device, report, helpers)));
+  const asked = device === 'gpu' && fault === 'gpu-lost' ? 'gpu-lost' : device;
+  const summary = JSON.parse(await timed(times, 'estimate', () => session.estimate(config, asked, report, helpers)));
   progress('drawing', 0.97);
   const loss = session.lossSize();
   const refSize = session.referenceSize();
@@ -378,7 +380,7 @@ function drawn(session, pose) {
 /** The link state of a run ({device, inputs, expect}) as the hash that reruns it. */
 const linkOf = (device, inputs, session) => makeLink(JSON.stringify({ device, inputs, expect: JSON.parse(session.expected()) }));
 
-async function run({ pair, ids, config, semantic, device, workers, live, restart, link, expect }) {
+async function run({ pair, ids, config, semantic, device, workers, live, restart, link, expect, fault }) {
   await ready;
   poolOf(workers); // the helpers start while the masks, the model and the mesh are made
   const times = {};
@@ -402,7 +404,7 @@ async function run({ pair, ids, config, semantic, device, workers, live, restart
   progress('cropping and building the 2.5D mesh', 0.1);
   const session = await timed(times, 'mesh', () => new Session(reference.capture, query.capture));
   keepSession(session);
-  const out = await solve(session, { config, device, ex, times, workers });
+  const out = await solve(session, { config, device, ex, times, workers, fault });
   const pose = out.summary.mesh_pose;
   const [r, t] = [Float64Array.from(pose.rows.flat()), Float64Array.from(pose.translation)];
   let restarted = null;

@@ -4,6 +4,7 @@
 // - auto: WebGPU is present but software (SwiftShader), so the CPU twins run, and say why; the masks found
 //   from the boxes match the ground truth;
 // - kernels: the WebGPU kernels and the CPU twins, forced in turn on a small search (tests/e2e/small.json),
+//   and the WebGPU device lost before a run (?fault=gpu-lost: the CPU twins carry on and the page says so),
 //   give the same rotation and loss;
 // - no-webgpu: a browser without WebGPU says so and runs on the CPU, here with the sample's ground-truth
 //   masks (masks=gt), which keeps the uploaded-mask path covered;
@@ -280,6 +281,15 @@ try {
     const refined = angleBetween(gpu.rows, cpu.rows);
     check(refined < 1, `[kernels] refined rotations within 1 deg: ${refined.toFixed(3)} deg apart`);
     check(Math.abs(gpu.loss - cpu.loss) < 0.03 * cpu.loss, `[kernels] refined losses ${gpu.loss} and ${cpu.loss} within 3%`);
+    // The GPU device lost (destroyed before the run): the CPU twins carry on, the page says why, and the
+    // result is theirs.
+    const lost = await runPage(base, 'kernels-lost', { webgpu: true, query: `config=${small}&device=gpu&fault=gpu-lost` });
+    check(/search on cpu \(.*the CPU twins made the estimate instead\)/.test(lost.details), `[kernels] a lost GPU device hands over to the CPU twins, and says so: "${lost.details}"`);
+    // The page's CPU run shares its search with a helper worker, the fallback searches alone: the same
+    // candidates, the same search; refinement as between the kernels above.
+    check(angleBetween(lost.initRows, cpu.initRows) < 1e-3 && Math.abs(lost.searchLoss - cpu.searchLoss) < 1e-6,
+      `[kernels] after the loss the CPU twins search to the CPU run's rotation (${angleBetween(lost.initRows, cpu.initRows).toFixed(5)} deg, loss ${lost.searchLoss} against ${cpu.searchLoss})`);
+    check(angleBetween(lost.rows, cpu.rows) < 1, `[kernels] and refine within 1 deg of it (${angleBetween(lost.rows, cpu.rows).toFixed(3)} deg)`);
   }
   if (which === 'nogpu' || which === 'all') {
     const r = await runPage(base, 'no-webgpu', { webgpu: false, query: 'config=fast&masks=gt' });
