@@ -218,18 +218,17 @@ mod tests {
         b
     }
 
+    /// A grey 4 x 3 picture written by `encoder` with `exif`.
+    fn encoded_with(mut encoder: impl image::ImageEncoder, exif: Vec<u8>) {
+        encoder.set_exif_metadata(exif).expect("exif");
+        encoder
+            .write_image(&[128; 4 * 3 * 3], 4, 3, image::ExtendedColorType::Rgb8)
+            .expect("encode");
+    }
+
     fn jpeg_with(exif: Vec<u8>) -> Vec<u8> {
         let mut out = Vec::new();
-        let mut enc = image::codecs::jpeg::JpegEncoder::new(&mut out);
-        image::ImageEncoder::set_exif_metadata(&mut enc, exif).expect("exif");
-        image::ImageEncoder::write_image(
-            enc,
-            &[128; 4 * 3 * 3],
-            4,
-            3,
-            image::ExtendedColorType::Rgb8,
-        )
-        .expect("encode");
+        encoded_with(image::codecs::jpeg::JpegEncoder::new(&mut out), exif);
         out
     }
 
@@ -267,16 +266,7 @@ mod tests {
         be.extend([0, 1, 0x87, 0x69, 0, 4, 0, 0, 0, 1, 0, 0, 0, 26, 0, 0, 0, 0]);
         be.extend([0, 1, 0xa4, 0x05, 0, 3, 0, 0, 0, 1, 0, 26, 0, 0, 0, 0, 0, 0]);
         let mut png = Vec::new();
-        let mut enc = image::codecs::png::PngEncoder::new(&mut png);
-        image::ImageEncoder::set_exif_metadata(&mut enc, be).expect("exif");
-        image::ImageEncoder::write_image(
-            enc,
-            &[128; 4 * 3 * 3],
-            4,
-            3,
-            image::ExtendedColorType::Rgb8,
-        )
-        .expect("encode");
+        encoded_with(image::codecs::png::PngEncoder::new(&mut png), be);
         let k = approximate_k(&png, 4032, 3024).expect("has a focal length");
         assert!((k.k[0] - 3028.6).abs() < 1.0, "{:?}", k.k);
     }

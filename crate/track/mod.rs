@@ -465,8 +465,6 @@ impl Tracker {
         self.lost = state != TrackState::Tracking;
         if self.lost {
             self.crop_pose = None;
-        }
-        if self.lost {
             (self.lost_streak, self.held) = (self.lost_streak + 1, 0);
         } else {
             self.held += 1;
@@ -496,7 +494,8 @@ impl Tracker {
     /// Keeps the object's appearance in a frame it tracked whole in.
     fn remember(&mut self, frame: &TrackFrame, pose: &Pose) {
         let k = &frame.frame.k;
-        let Some(b) = self.projection(k, pose).tight(k) else {
+        let projection = self.projection(k, pose);
+        let Some(b) = projection.tight(k) else {
             return;
         };
         if let Some(appearance) = Appearance::of(&frame.rgb_f, b) {
@@ -508,17 +507,14 @@ impl Tracker {
                 .map(|p| k.project(pose.apply(DVec3::from(p.map(f64::from)))))
                 .map(|uv| (uv.x as u32, uv.y as u32))
                 .collect();
-            let around = self
-                .projection(k, pose)
-                .grown(k, self.options.margin)
-                .map(|(lo, hi)| {
-                    (
-                        lo.x as u32,
-                        lo.y as u32,
-                        hi.x.ceil() as u32,
-                        hi.y.ceil() as u32,
-                    )
-                });
+            let around = projection.grown(k, self.options.margin).map(|(lo, hi)| {
+                (
+                    lo.x as u32,
+                    lo.y as u32,
+                    hi.x.ceil() as u32,
+                    hi.y.ceil() as u32,
+                )
+            });
             let seen = Seen {
                 appearance,
                 colours: around.and_then(|a| Colours::of(&frame.rgb_f, &object, a)),
