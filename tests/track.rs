@@ -136,6 +136,36 @@ fn an_object_turned_while_out_of_view_is_found_again_by_a_full_estimate() {
 }
 
 #[test]
+fn a_back_at_key_that_is_not_there_is_refused_with_the_reason() {
+    let out = refpose(&[
+        "sequence",
+        "--bop",
+        "no-such-folder",
+        "--obj",
+        "5",
+        "--ref",
+        "1107",
+        "--keys",
+        "79,3",
+        "--background",
+        "79",
+        "--back-at",
+        "2",
+        "--out",
+        &tmp("x.y4m"),
+        "--truth",
+        &tmp("x.json"),
+    ]);
+    assert!(!out.status.success(), "a missing key is accepted");
+    let err = String::from_utf8_lossy(&out.stderr);
+    common::refused(
+        "a --back-at key past the --keys given (refpose sequence)",
+        err.trim().trim_start_matches("error: "),
+        "--back-at 2 names no key: there are 2 (count from 0)",
+    );
+}
+
+#[test]
 fn a_truncated_video_is_refused_with_the_reason() {
     let mut bytes = refpose::capture::y4m::header(4, 4, 10);
     bytes.extend(refpose::capture::y4m::encode_frame(&image::RgbImage::new(

@@ -63,6 +63,14 @@ pub(crate) struct SequenceArgs {
 }
 
 pub(crate) fn run(a: SequenceArgs) -> CliResult {
+    if a.back_at >= a.keys.len() {
+        return Err(format!(
+            "--back-at {} names no key: there are {} (count from 0)",
+            a.back_at,
+            a.keys.len()
+        )
+        .into());
+    }
     let scene = BopScene::open(&a.bop, a.scene)?;
     let model_path = a
         .model
@@ -91,14 +99,6 @@ pub(crate) fn run(a: SequenceArgs) -> CliResult {
         away_s: a.away,
         ..PathTiming::default()
     };
-    if a.back_at >= keys.len() {
-        return Err(format!(
-            "--back-at {} names no key: there are {} (count from 0)",
-            a.back_at,
-            keys.len()
-        )
-        .into());
-    }
     let poses = path(&keys, &k, radius, &timing, a.back_at);
     let file = std::fs::File::create(&a.out)
         .map_err(|e| format!("cannot write {}: {e}", a.out.display()))?;
