@@ -452,7 +452,8 @@ impl Session {
     /// `device`: "gpu" (the WebGPU kernels), "cpu" (the CPU twins) or "auto" (WebGPU on a hardware adapter,
     /// the CPU twins on a software one such as SwiftShader, where they are much faster, or without
     /// WebGPU), or "gpu-lost" (as "gpu", the device destroyed first: the fault a test injects; the CPU
-    /// twins carry on). Resolves to the JSON of a [`Summary`], whose note says when the device differs
+    /// twins carry on), or "gpu-oom" (as "gpu" on a device that holds 4 MiB of render targets: batches
+    /// shrink until they fit). Resolves to the JSON of a [`Summary`], whose note says when the device differs
     /// from the one asked for. `progress` is called with the JSON of each [`Progress`] report (candidates of a
     /// stage scored, refinement evaluations); what it throws is ignored. With a `pool` of helper workers
     /// the CPU twins share every search stage with them (the same result as alone).
@@ -470,12 +471,22 @@ impl Session {
             let cfg = SearchConfig::from_name_or_json(&config)
                 .map_err(js_error)?
                 .for_protocol(pair.protocol);
-            // "gpu-lost" is "gpu" with the device destroyed before the run: the fault a test injects.
-            let lose = device == "gpu-lost";
-            let device = if lose { "gpu".to_string() } else { device };
+            // "gpu-lost" is "gpu" with the device destroyed before the run, "gpu-oom" with a device
+            // that holds 4 MiB of render targets: the faults a test injects.
+            let fault = match device.as_str() {
+                "gpu-lost" => Some("lost"),
+                "gpu-oom" => Some("oom"),
+                _ => None,
+            };
+            let device = if fault.is_some() {
+                "gpu".to_string()
+            } else {
+                device
+            };
             let (ctx, mut note) = match device.as_str() {
                 "cpu" => (None, None),
                 "gpu" | "auto" => match GpuContext::new().await {
+                    Ok(c) if fault == Some("oom") => (Some(c.limit_memory(4 << 20)), None),
                     Ok(c) => (Some(c), None),
                     Err(e) => (None, Some(format!("{e}; the CPU twins ran instead"))),
                 },
@@ -492,7 +503,7 @@ impl Session {
                     (b, _) => b,
                 },
             };
-            if let (true, Some(c)) = (lose, &ctx) {
+            if let (Some("lost"), Some(c)) = (fault, &ctx) {
                 c.device.destroy();
             }
             if let (Backend::Cpu | Backend::CpuShared(_), Some(c)) = (backend, &ctx) {
@@ -510,7 +521,7 @@ impl Session {
                 .await
                 .map_err(js_error)?;
             let device = est.device(backend);
-            let note = est.fallback.clone().or(note);
+            let note = est.device_note().or(note);
             let summary =
                 Summary::new(&pair, &est, &cfg, device.clone(), note).map_err(js_error)?;
             *last.borrow_mut() = Some(Run {

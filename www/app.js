@@ -17,7 +17,7 @@ const state = {
   // The worker, behind a handle the page's modules keep: a cancel replaces the worker inside.
   worker: { current: null, postMessage(m, transfer) { if (transfer) this.current.postMessage(m, transfer); else this.current.postMessage(m); } },
   sampleMasks: null, // the sample's ground-truth mask PNGs, used when the checkbox asks for them
-  fault: null, // ?fault=gpu-lost: the GPU device destroyed before each run on it (a test injects the fault)
+  fault: null, // ?fault=gpu-lost: the GPU device destroyed before each run on it; ?fault=gpu-oom: 4 MiB for render targets (faults a test injects)
   params: new URLSearchParams(location.search),
   liveQuery: false, // the query is a frame frozen in the live section
   seq: 0, // ids of mask requests: the worker answers each, the page keeps the latest per image
@@ -933,7 +933,7 @@ async function main() {
   // (repro/page.js) reruns a run and checks its result.
   if (params.get('config')) setConfig(params.get('config'));
   if (['auto', 'gpu', 'cpu'].includes(params.get('device'))) $('device').value = params.get('device');
-  if (params.get('fault') === 'gpu-lost') state.fault = 'gpu-lost';
+  if (['gpu-lost', 'gpu-oom'].includes(params.get('fault'))) state.fault = params.get('fault');
   // The field's max is the most CPU workers a search runs on (worker.js's MAX_WORKERS).
   $('workers').value = String(Math.min(Number(params.get('workers')) || navigator.hardwareConcurrency || 1, Number($('workers').max)));
   askThrough(state.worker);

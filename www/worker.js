@@ -11,7 +11,8 @@
 //     estimate up (a lost track's full search; `restart` is then its step, as a 'tracked' step); with
 //     `link` (a link state's inputs, the sample's), `link` is
 //     the hash that reruns it; with `expect` (a link's result), `reproduction` is {agreement, expected};
-//     `fault: 'gpu-lost'` destroys the GPU device before a run on it (the fault a test injects);
+//     `fault: 'gpu-lost'` destroys the GPU device before a run on it, `fault: 'gpu-oom'` gives it only 4 MiB
+//     for render targets (the faults a test injects);
 //   {type: 'reproduce', bytes, name, device, workers, expect}: reruns a reproduction bundle; out as for a run, with
 //     `reproduction` {agreement, expected (the bundle's record), rerun, bundle, refpose, modelNote, frames}; a link's
 //     `expect` must be the bundle's record;
@@ -345,7 +346,7 @@ async function solve(session, { config, device, ex, times, workers, fault }) {
   progress(`searching rotations on ${where}`, 0.3);
   const report = stageProgress(where);
   const helpers = await poolOf(workers);
-  const asked = device === 'gpu' && fault === 'gpu-lost' ? 'gpu-lost' : device;
+  const asked = device === 'gpu' && ['gpu-lost', 'gpu-oom'].includes(fault) ? fault : device;
   const summary = JSON.parse(await timed(times, 'estimate', () => session.estimate(config, asked, report, helpers)));
   progress('drawing', 0.97);
   const loss = session.lossSize();

@@ -172,7 +172,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
                  "depth_dir": a.pair.depth_dir, "protocol": a.pair.protocol, "masks": a.pair.mask_sources().map(|m| format!("{m:?}"))},
         "config": cfg,
         "device": device,
-        "device_note": est.fallback,
+        "device_note": est.device_note(),
         "relative_rotation": relative(&est.rotation()),
         "loss": est.loss(),
         "agreement": agreed[0],
@@ -243,7 +243,7 @@ fn solve(
     let ctx = a.solve.device.context()?;
     let backend = a.solve.device.backend(ctx.as_ref());
     let est = pollster::block_on(estimate(backend, pair, cfg))?;
-    if let Some(why) = &est.fallback {
+    if let Some(why) = est.device_note() {
         eprintln!("note: {why}");
     }
     let device = est.device(backend);
@@ -357,7 +357,7 @@ fn run_files(a: EstimateArgs) -> CliResult {
                    "query_k_approximate": inputs.approximate_k},
         "config": cfg,
         "device": device,
-        "device_note": est.fallback,
+        "device_note": est.device_note(),
         "relative_rotation": rows(&relative(&est.rotation())),
         "translation": t_query.to_array(),
         "loss": est.loss(),

@@ -50,7 +50,7 @@ pub(crate) fn run(a: ReproduceArgs) -> CliResult {
     let ctx = a.device.context()?;
     let backend = a.device.backend(ctx.as_ref());
     let est = pollster::block_on(estimate(backend, &pair, &m.config))?;
-    if let Some(why) = &est.fallback {
+    if let Some(why) = est.device_note() {
         eprintln!("note: {why}");
     }
     let device = est.device(backend);

@@ -77,6 +77,8 @@ impl RenderTargets {
                 ))
             })?;
         let (w, h) = layout.size();
+        // Two RGBA f32 attachments and a 4-byte depth.
+        ctx.reserve(u64::from(w) * u64::from(h) * 36)?;
         let make = |label, format, usage| {
             ctx.device.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
@@ -106,6 +108,13 @@ impl RenderTargets {
                 wgpu::TextureUsages::RENDER_ATTACHMENT,
             ),
         })
+    }
+
+    /// Frees the textures now, before a smaller set is made in their place.
+    pub fn destroy(&self) {
+        self.rgb.destroy();
+        self.sem.destroy();
+        self.depth.destroy();
     }
 }
 

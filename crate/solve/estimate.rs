@@ -105,9 +105,12 @@ impl Scorer for AnyScorer<'_> {
 }
 
 /// The scorer `backend` scores a setup's losses with.
-pub fn scorer<'a>(backend: Backend<'a>, setup: ScoreSetup<'a>) -> Result<AnyScorer<'a>, Error> {
+pub async fn scorer<'a>(
+    backend: Backend<'a>,
+    setup: ScoreSetup<'a>,
+) -> Result<AnyScorer<'a>, Error> {
     Ok(match backend {
-        Backend::Gpu(ctx) => AnyScorer::Gpu(GpuScorer::new(ctx, setup)?),
+        Backend::Gpu(ctx) => AnyScorer::Gpu(GpuScorer::new(ctx, setup).await?),
         #[cfg(not(target_arch = "wasm32"))]
         Backend::Hybrid(ctx) => AnyScorer::Hybrid(HybridScorer::new(ctx, setup)?),
         Backend::Cpu => AnyScorer::Cpu(CpuScorer::new(setup)?),
@@ -126,6 +129,8 @@ pub struct Estimate {
     pub refine_seconds: f64,
     /// Why the CPU twins made this estimate instead of the GPU asked for (the GPU failed on the way).
     pub fallback: Option<String>,
+    /// Why the GPU scored in smaller batches than planned (it ran out of memory on the way).
+    pub shrunk: Option<String>,
 }
 
 impl Estimate {
@@ -134,6 +139,15 @@ impl Estimate {
         match self.fallback {
             Some(_) => Backend::Cpu.name(),
             None => backend.name(),
+        }
+    }
+
+    /// What the user should know about the device: that the CPU twins took over, or that the GPU scored
+    /// in smaller batches, and why.
+    pub fn device_note(&self) -> Option<String> {
+        match (&self.fallback, &self.shrunk) {
+            (Some(f), Some(s)) => Some(format!("{s}; then {f}")),
+            (f, s) => f.clone().or(s.clone()),
         }
     }
 
@@ -226,14 +240,18 @@ pub async fn estimate_reporting(
     cfg: &SearchConfig,
     report: Report<'_>,
 ) -> Result<Estimate, Error> {
-    match estimate_on(backend, pair, cfg, &mut *report).await {
+    let mut est = match estimate_on(backend, pair, cfg, &mut *report).await {
         Err(Error::Gpu(e)) if !matches!(backend, Backend::Cpu | Backend::CpuShared(_)) => {
             let mut est = estimate_on(Backend::Cpu, pair, cfg, report).await?;
             est.fallback = Some(format!("{e}; the CPU twins made the estimate instead"));
-            Ok(est)
+            est
         }
-        done => done,
+        done => done?,
+    };
+    if let Backend::Gpu(ctx) = backend {
+        est.shrunk = ctx.memory_note();
     }
+    Ok(est)
 }
 
 /// [`estimate_reporting`] on `backend` alone.
@@ -266,6 +284,7 @@ async fn estimate_on(
         refined,
         refine_seconds: now_s() - t0,
         fallback: None,
+        shrunk: None,
     })
 }
 
@@ -288,9 +307,8 @@ pub async fn estimate_rotation(
             })
         })
         .transpose()?;
-    let mut coarse = coarse_inputs
-        .as_ref()
-        .map(|c| {
+    let mut coarse = match &coarse_inputs {
+        Some(c) => Some(
             scorer(
                 backend,
                 ScoreSetup {
@@ -300,8 +318,10 @@ pub async fn estimate_rotation(
                     config: cfg,
                 },
             )
-        })
-        .transpose()?;
+            .await?,
+        ),
+        None => None,
+    };
     let mut fine = scorer(
         backend,
         ScoreSetup {
@@ -310,7 +330,8 @@ pub async fn estimate_rotation(
             target: &target,
             config: cfg,
         },
-    )?;
+    )
+    .await?;
     // The product protocol's translation is an estimate: each candidate is placed on the query mask
     // (when the config says how) and the distance is searched as well.
     let (depths, align): (&[f64], _) = match pair.protocol {

@@ -21,10 +21,6 @@ use crate::Error;
 use std::future::Future;
 use std::pin::Pin;
 
-/// Bytes of one atlas texture a batch may use: keeps a batch's render targets well inside what a browser
-/// tab (and lavapipe) can allocate.
-const ATLAS_BUDGET: u64 = 128 << 20;
-
 /// What a scorer needs besides the device: mesh, camera, target and loss weights.
 #[derive(Debug, Clone)]
 pub struct ScoreSetup<'a> {
@@ -61,10 +57,14 @@ impl<'a> ScoreSetup<'a> {
     }
 }
 
+/// Bytes of one atlas texture per tile.
+fn tile_bytes(setup: &ScoreSetup<'_>) -> u64 {
+    u64::from(setup.target.width) * u64::from(setup.target.height) * 16
+}
+
 /// Poses per batch: as many tiles as fit `budget` bytes of one atlas.
 pub(super) fn batch_size(setup: &ScoreSetup<'_>, budget: u64) -> u32 {
-    let pixels = u64::from(setup.target.width) * u64::from(setup.target.height);
-    (budget / (pixels * 16)).clamp(1, 1024) as u32
+    (budget / tile_bytes(setup)).clamp(1, 1024) as u32
 }
 
 /// The MS-SSIM kernels of the RGB group and, when the target has one, the semantic group.
@@ -109,6 +109,7 @@ struct GpuLoss<'a> {
 }
 
 impl<'a> GpuLoss<'a> {
+    /// Allocates outside any error scope: a caller that retries after running out of memory opens one.
     fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>, tiles: u32) -> Result<Self, Error> {
         check_size(&setup)?;
         let (w, h) = (setup.target.width, setup.target.height);
@@ -166,10 +167,20 @@ impl<'a> GpuLoss<'a> {
 pub struct GpuScorer<'a>(GpuLoss<'a>);
 
 impl<'a> GpuScorer<'a> {
-    /// Uploads the mesh and the target and builds the pipelines.
-    pub fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
-        let tiles = batch_size(&setup, ATLAS_BUDGET);
-        Ok(Self(GpuLoss::new(ctx, setup, tiles)?))
+    /// Uploads the mesh and the target and builds the pipelines inside the error scopes, with render
+    /// targets for as many poses as the device's batch budget holds: where they find no memory, for half
+    /// as many, down to one.
+    pub async fn new(ctx: &'a GpuContext, setup: ScoreSetup<'a>) -> Result<Self, Error> {
+        loop {
+            let tiles = batch_size(&setup, ctx.batch_bytes());
+            let built = ctx.scoped(|| GpuLoss::new(ctx, setup.clone(), tiles)).await;
+            match built.map_err(Error::Gpu).and_then(|b| b) {
+                Err(Error::Gpu(GpuError::OutOfMemory(why))) => {
+                    ctx.shrink_batches(tiles, u64::from(tiles) * tile_bytes(&setup), &why)?;
+                }
+                built => return built.map(Self),
+            }
+        }
     }
 
     /// Renders one batch (at most the atlas capacity) and runs the loss on it in one submission.
@@ -203,10 +214,23 @@ impl<'a> GpuScorer<'a> {
 }
 
 impl Scorer for GpuScorer<'_> {
+    /// Batch by batch; a batch the device finds no memory for is scored again in smaller ones.
     async fn losses(&mut self, poses: &[Pose]) -> Result<Vec<f32>, Error> {
         let mut out = Vec::with_capacity(poses.len());
-        for chunk in poses.chunks(self.report_every()) {
-            out.extend(self.batch(chunk).await?);
+        while out.len() < poses.len() {
+            let rest = &poses[out.len()..];
+            let chunk = &rest[..rest.len().min(self.report_every())];
+            match self.batch(chunk).await {
+                Err(Error::Gpu(GpuError::OutOfMemory(why))) => {
+                    let core = &self.0;
+                    let tiles = core.targets.layout.capacity;
+                    let bytes = u64::from(tiles) * tile_bytes(&core.setup);
+                    core.ctx.shrink_batches(tiles, bytes, &why)?;
+                    core.targets.destroy();
+                    *self = Self::new(core.ctx, core.setup.clone()).await?;
+                }
+                scored => out.extend(scored?),
+            }
         }
         Ok(out)
     }

@@ -639,7 +639,7 @@ impl Tracker {
         };
         let target = LossTarget::new(&crop.rgb, None);
         let setup = self.setup(&crop, &target);
-        let mut probing = scorer(backend, setup.clone())?;
+        let mut probing = scorer(backend, setup.clone()).await?;
         let losses = probing.losses(starts).await?;
         let Some((mut pose, mut loss)) = starts
             .iter()
@@ -826,7 +826,8 @@ impl Tracker {
                 continue;
             }
             let target = LossTarget::new(&crop.rgb, None);
-            let loss = scorer(backend, self.setup(&crop, &target))?
+            let loss = scorer(backend, self.setup(&crop, &target))
+                .await?
                 .losses(std::slice::from_ref(pose))
                 .await?[0];
             evaluations += 1;
