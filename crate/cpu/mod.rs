@@ -4,3 +4,4 @@
 pub mod msssim;
 pub mod raster;
 pub mod raster_backward;
+pub(crate) mod widest;

@@ -15,6 +15,7 @@
 use std::fmt;
 use std::str::FromStr;
 
+use crate::cpu::widest::{widest, Wide};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -408,6 +409,24 @@ fn window_sum(sat: &[f64], d: LevelDims, win: Window) -> f64 {
 /// `[hv][wv]` (`msssim_level.wgsl` does the same per column: row blurs into a private array,
 /// then down the column).
 fn blur_valid(src: &[f64], d: LevelDims, gauss: &[f64; WIN]) -> Vec<f64> {
+    widest(BlurValid(src, d, gauss))
+}
+
+/// [`blur_valid`] at the widest vectors.
+struct BlurValid<'a>(&'a [f64], LevelDims, &'a [f64; WIN]);
+
+impl Wide for BlurValid<'_> {
+    type Output = Vec<f64>;
+    #[inline(always)]
+    fn run(self) -> Vec<f64> {
+        let BlurValid(src, d, gauss) = self;
+        blur_valid_here(src, d, gauss)
+    }
+}
+
+/// [`blur_valid`] at the vector width it is compiled for.
+#[inline(always)]
+fn blur_valid_here(src: &[f64], d: LevelDims, gauss: &[f64; WIN]) -> Vec<f64> {
     let (w, hv, wv) = (d.w, d.hv(), d.wv());
     let mut hb = vec![0.0; d.h * wv];
     for (row, out) in hb.chunks_exact_mut(wv).enumerate() {

@@ -7,6 +7,7 @@
 
 use super::fir::{blur_down, blur_row};
 use super::{Boxed, Target, Window, C1, C2, LEVELS, WIN};
+use crate::cpu::widest::{widest, Wide};
 
 /// One channel at one level: x's crop, and views of the target's planes where the valid pixels are.
 struct Lit<'a> {
@@ -45,13 +46,25 @@ impl Target {
             stats_stride: d.wv(),
             last: l == LEVELS - 1,
         };
-        term_sum(&lit, &self.gauss32)
+        widest(TermSum(&lit, &self.gauss32))
+    }
+}
+
+/// [`term_sum`] of a level's channel, at the widest vectors.
+struct TermSum<'a>(&'a Lit<'a>, &'a [f32; WIN]);
+
+impl Wide for TermSum<'_> {
+    type Output = f64;
+    #[inline(always)]
+    fn run(self) -> f64 {
+        term_sum(self.0, self.1)
     }
 }
 
 /// The blurred moments of x at the valid pixels and the sum of their terms. Horizontal pass: each row
 /// of the read window gives its three moments (x, x², xy) at the valid columns; vertical pass: each
 /// valid row sums 11 of those rows, then its terms are summed (in f64, left to right).
+#[inline(always)]
 fn term_sum(lit: &Lit<'_>, gauss: &[f32; WIN]) -> f64 {
     let (rows, cols) = (lit.rows, lit.cols);
     let (read_rows, read_cols) = (rows + WIN - 1, cols + WIN - 1);
