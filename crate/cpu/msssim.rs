@@ -117,6 +117,24 @@ pub enum MsSsimError {
         /// Image width.
         width: usize,
     },
+    /// A box of an image that does not lie within it or whose values do not fill it.
+    #[error("a {rows}x{cols} box at row {r0}, column {c0} with {got} values does not fit a {height}x{width} image")]
+    OutsideBox {
+        /// First row.
+        r0: usize,
+        /// First column.
+        c0: usize,
+        /// Rows.
+        rows: usize,
+        /// Columns.
+        cols: usize,
+        /// Values given.
+        got: usize,
+        /// Image height.
+        height: usize,
+        /// Image width.
+        width: usize,
+    },
     /// A variant name that is neither `standard` nor `paper`.
     #[error("unknown MS-SSIM variant '{0}': use 'standard' or 'paper'")]
     UnknownVariant(String),
@@ -320,16 +338,17 @@ impl Window {
         self.r0 >= self.r1 || self.c0 >= self.c1
     }
 
-    /// The bounding box of the pixels of a `[3][h][w]` image that are not zero in some channel
-    /// (None when all are zero).
-    fn support(img: &[f32], d: LevelDims) -> Option<Self> {
+    /// The bounding box of the pixels of an image that are not zero in some channel (None when all are
+    /// zero): only its box is read.
+    fn support(img: &ImageBox<'_>) -> Option<Self> {
         let mut b: Option<Self> = None;
-        for plane in img.chunks_exact(d.h * d.w) {
-            for (row, line) in plane.chunks_exact(d.w).enumerate() {
+        for plane in img.data.chunks_exact(img.rows * img.cols) {
+            for (r, line) in plane.chunks_exact(img.cols).enumerate() {
                 let Some(first) = line.iter().position(|&v| v != 0.0) else {
                     continue;
                 };
                 let last = line.iter().rposition(|&v| v != 0.0).unwrap_or(first);
+                let (row, first, last) = (img.r0 + r, img.c0 + first, img.c0 + last);
                 let w = b.get_or_insert(Self {
                     r0: row,
                     r1: row + 1,
@@ -456,6 +475,57 @@ fn blur_transposed(map: &[f64], d: LevelDims, gauss: &[f64; WIN]) -> Vec<f64> {
     blur_valid(&padded, padded_dims, gauss)
 }
 
+/// A `[3][h][w]` image that is zero outside a box: the box's pixels, planar `[3][rows][cols]`, from row
+/// `r0` and column `c0` of the image. A render cut to its object's box is scored without the rest.
+#[derive(Debug, Clone, Copy)]
+pub struct ImageBox<'a> {
+    /// First row of the box.
+    pub r0: usize,
+    /// First column.
+    pub c0: usize,
+    /// Rows of the box.
+    pub rows: usize,
+    /// Columns.
+    pub cols: usize,
+    /// `[3][rows][cols]` values.
+    pub data: &'a [f32],
+}
+
+impl<'a> ImageBox<'a> {
+    /// A whole `[3][height][width]` image.
+    pub fn whole(data: &'a [f32], height: usize, width: usize) -> Self {
+        Self {
+            r0: 0,
+            c0: 0,
+            rows: height,
+            cols: width,
+            data,
+        }
+    }
+
+    /// Fails unless the box lies within a `height` x `width` image and its values fill it.
+    fn check(&self, height: usize, width: usize) -> Result<(), MsSsimError> {
+        let fits = self.r0 + self.rows <= height
+            && self.c0 + self.cols <= width
+            && self.data.len() == CHANNELS * self.rows * self.cols;
+        if fits {
+            return Ok(());
+        }
+        if (self.r0, self.c0, self.rows, self.cols) == (0, 0, height, width) {
+            check_len(self.data, height, width)?;
+        }
+        Err(MsSsimError::OutsideBox {
+            r0: self.r0,
+            c0: self.c0,
+            rows: self.rows,
+            cols: self.cols,
+            got: self.data.len(),
+            height,
+            width,
+        })
+    }
+}
+
 /// One level of an image that is zero outside a window: the window's pixels, `[3][rows][cols]`.
 /// A rendered object needs only its box at every level; the target is a box of the whole image.
 struct Boxed {
@@ -464,15 +534,15 @@ struct Boxed {
 }
 
 impl Boxed {
-    /// The pixels of `win` of a `[3][h][w]` image (`img` holds 3 * h * w values).
-    fn of(img: &[f32], d: LevelDims, win: Window) -> Self {
-        let plane = d.h * d.w;
+    /// The pixels of `win` (which lies within the image's box) of an image.
+    fn of(img: &ImageBox<'_>, win: Window) -> Self {
+        let plane = img.rows * img.cols;
         let mut data = Vec::with_capacity(CHANNELS * win.rows() * win.cols());
         for c in 0..CHANNELS {
             for row in win.r0..win.r1 {
-                let start = c * plane + row * d.w;
+                let start = c * plane + (row - img.r0) * img.cols;
                 data.extend(
-                    img[start + win.c0..start + win.c1]
+                    img.data[start + win.c0 - img.c0..start + win.c1 - img.c0]
                         .iter()
                         .map(|&v| f64::from(v)),
                 );
@@ -646,7 +716,10 @@ impl Target {
         let dims = pyramid(height, width)?;
         let gauss = gaussian();
         check_len(y, height, width)?;
-        let mut ys = vec![Boxed::of(y, dims[0], Window::image(dims[0]))];
+        let mut ys = vec![Boxed::of(
+            &ImageBox::whole(y, height, width),
+            Window::image(dims[0]),
+        )];
         for l in 1..LEVELS {
             ys.push(ys[l - 1].pooled(dims[l - 1]));
         }
@@ -696,13 +769,21 @@ impl Target {
 
     /// MS-SSIM of a `[3][h][w]` rendered image against this target.
     pub fn ms_ssim(&self, x: &[f32], variant: Variant) -> Result<f64, MsSsimError> {
-        let fwd = self.forward(x, Extent::Lit, Precision::F64)?;
+        let (h, w) = (self.dims[0].h, self.dims[0].w);
+        let fwd = self.forward(&ImageBox::whole(x, h, w), Extent::Lit, Precision::F64)?;
         Ok(combine(variant, &fwd.means).0)
     }
 
     /// [`Target::ms_ssim`] with the blurs and per-pixel terms in f32 (the search's scores; several
     /// times faster, within 1e-6 of the f64 value: tests/msssim.rs measured 2e-8 at most).
     pub fn ms_ssim_f32(&self, x: &[f32], variant: Variant) -> Result<f64, MsSsimError> {
+        let (h, w) = (self.dims[0].h, self.dims[0].w);
+        self.ms_ssim_f32_box(&ImageBox::whole(x, h, w), variant)
+    }
+
+    /// [`Target::ms_ssim_f32`] of an image given by its box: the same value, at a cost that follows the
+    /// box.
+    pub fn ms_ssim_f32_box(&self, x: &ImageBox<'_>, variant: Variant) -> Result<f64, MsSsimError> {
         let fwd = self.forward(x, Extent::Lit, Precision::F32)?;
         Ok(combine(variant, &fwd.means).0)
     }
@@ -758,7 +839,8 @@ impl Target {
         variant: Variant,
         extent: Extent,
     ) -> Result<(f64, Vec<f64>), MsSsimError> {
-        let fwd = self.forward(x, extent, Precision::F64)?;
+        let (h, w) = (self.dims[0].h, self.dims[0].w);
+        let fwd = self.forward(&ImageBox::whole(x, h, w), extent, Precision::F64)?;
         let (value, coef) = combine(variant, &fwd.means);
         // From the coarsest level down: each level adds its own term to the unpooled gradient of
         // the level below it (kernels `level_grad` then `grad`, level 4 first). Every window that
@@ -816,19 +898,20 @@ impl Target {
         out
     }
 
+    /// The pyramid and means of `x`; [`Extent::Whole`] takes a whole image's box.
     fn forward(
         &self,
-        x: &[f32],
+        x: &ImageBox<'_>,
         extent: Extent,
         precision: Precision,
     ) -> Result<Forward, MsSsimError> {
         let d0 = self.dims[0];
-        check_len(x, d0.h, d0.w)?;
+        x.check(d0.h, d0.w)?;
         let lit = match extent {
             Extent::Whole => Some(Window::image(d0)),
-            Extent::Lit => Window::support(x, d0),
+            Extent::Lit => Window::support(x),
         };
-        let mut xs = vec![lit.map(|w| Boxed::of(x, d0, w))];
+        let mut xs = vec![lit.map(|w| Boxed::of(x, w))];
         let mut means = [[0.0; CHANNELS]; LEVELS];
         for (l, d) in self.dims.iter().copied().enumerate() {
             if l > 0 {

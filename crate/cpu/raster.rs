@@ -75,15 +75,115 @@ pub fn render_with_ids(
     pose: &PoseUniform,
     culling: Culling,
 ) -> (Rendered, Vec<u32>) {
-    let (w, h) = (camera.width as usize, camera.height as usize);
+    let (w, h) = (camera.width, camera.height);
     let mut out = Rendered::blank(w as u32, h as u32);
-    let mut ids = vec![0u32; w * h];
-    let mut depth_buffer = vec![1.0f32; w * h];
+    let mut ids = vec![0u32; out.rgb.len()];
+    let whole = Canvas {
+        x0: 0,
+        y0: 0,
+        w: w as usize,
+        h: h as usize,
+    };
+    rasterize(mesh, camera, pose, culling, whole, |i, t, (rgb, sem)| {
+        (out.rgb[i], out.sem[i]) = (rgb, sem);
+        ids[i] = if rgb[3] > 0.0 { t as u32 + 1 } else { 0 };
+    });
+    (out, ids)
+}
+
+/// A render cut to the box its vertices project into: planar `[3][rows][cols]` RGB and semantic
+/// channels of rows `y0..` and columns `x0..` of the image, which is background elsewhere. What the
+/// search scores: its buffers follow the object, not the image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoxRender {
+    /// First row and column of the box in the image.
+    pub y0: usize,
+    /// First column.
+    pub x0: usize,
+    /// Rows and columns of the box (0 when nothing projects into the image).
+    pub rows: usize,
+    /// Columns.
+    pub cols: usize,
+    /// Planar RGB of the box.
+    pub rgb: Vec<f32>,
+    /// Planar semantic channels of the box.
+    pub sem: Vec<f32>,
+}
+
+/// [`render_at`] cut to the box its vertices project into; pixel for pixel the same render.
+pub fn render_box_at(mesh: &Mesh, k: &Intrinsics, pose: &Pose, culling: Culling) -> BoxRender {
+    let camera = CameraUniform::new(k, culling);
+    let pose = PoseUniform::from(pose);
+    let canvas = projected_box(mesh, &camera, &pose);
+    let n = canvas.w * canvas.h;
+    let (mut rgb, mut sem) = (vec![0.0f32; 3 * n], vec![0.0f32; 3 * n]);
+    rasterize(mesh, &camera, &pose, culling, canvas, |i, _, (r, s)| {
+        for c in 0..3 {
+            rgb[c * n + i] = r[c];
+            sem[c * n + i] = s[c];
+        }
+    });
+    BoxRender {
+        y0: canvas.y0,
+        x0: canvas.x0,
+        rows: canvas.h,
+        cols: canvas.w,
+        rgb,
+        sem,
+    }
+}
+
+/// The pixels a rasterization writes to: columns `x0..x0 + w`, rows `y0..y0 + h` of the image.
+#[derive(Debug, Clone, Copy)]
+struct Canvas {
+    x0: usize,
+    y0: usize,
+    w: usize,
+    h: usize,
+}
+
+/// The pixels whose centres lie within the bounding box of the vertices in front of the near plane:
+/// every triangle `rasterize` draws covers only these (the same bounds per triangle, from the same
+/// floats).
+fn projected_box(mesh: &Mesh, camera: &CameraUniform, pose: &PoseUniform) -> Canvas {
+    let (mut lo, mut hi) = (Vec2::splat(f32::MAX), Vec2::splat(f32::MIN));
+    for &p in &mesh.positions {
+        let c = vs_main(camera, pose, Vec3::from(p));
+        if c.w > camera.near {
+            let (s, _) = viewport(camera, c);
+            (lo, hi) = (lo.min(s), hi.max(s));
+        }
+    }
+    let first = |v: f32| (v - 0.5).ceil().max(0.0) as usize;
+    let last = |v: f32, size: f32| ((v - 0.5).floor().min(size - 1.0) + 1.0).max(0.0) as usize;
+    let (x0, y0) = (first(lo.x), first(lo.y));
+    let (x1, y1) = (last(hi.x, camera.width), last(hi.y, camera.height));
+    Canvas {
+        x0,
+        y0,
+        w: x1.saturating_sub(x0),
+        h: y1.saturating_sub(y0),
+    }
+}
+
+/// Rasterizes `mesh` under `pose` into `canvas`: `write(i, t, (rgb, sem))` for each pixel that passes
+/// the depth test, `i` its index in the canvas (row-major), `t` the triangle; a later write to a pixel
+/// replaces an earlier one.
+fn rasterize(
+    mesh: &Mesh,
+    camera: &CameraUniform,
+    pose: &PoseUniform,
+    culling: Culling,
+    canvas: Canvas,
+    mut write: impl FnMut(usize, usize, ([f32; 4], [f32; 4])),
+) {
+    let mut depth_buffer = vec![1.0f32; canvas.w * canvas.h];
     let clips: Vec<Vec4> = mesh
         .positions
         .iter()
         .map(|&p| vs_main(camera, pose, Vec3::from(p)))
         .collect();
+    let (right, bottom) = (canvas.x0 + canvas.w, canvas.y0 + canvas.h);
     for (t, tri) in mesh.triangles.iter().enumerate() {
         let c = tri.map(|i| clips[i as usize]);
         if c.iter().any(|c| c.w <= camera.near) {
@@ -110,16 +210,18 @@ pub fn render_with_ids(
             ([0, 2, 1], -area)
         };
         let v = order.map(|k| s[k]);
-        let x0 = (v.iter().map(|p| p.x).fold(f32::MAX, f32::min) - 0.5)
+        let x0 = ((v.iter().map(|p| p.x).fold(f32::MAX, f32::min) - 0.5)
             .ceil()
-            .max(0.0) as usize;
-        let y0 = (v.iter().map(|p| p.y).fold(f32::MAX, f32::min) - 0.5)
+            .max(0.0) as usize)
+            .max(canvas.x0);
+        let y0 = ((v.iter().map(|p| p.y).fold(f32::MAX, f32::min) - 0.5)
             .ceil()
-            .max(0.0) as usize;
+            .max(0.0) as usize)
+            .max(canvas.y0);
         let x1 = ((v.iter().map(|p| p.x).fold(f32::MIN, f32::max) - 0.5).floor() as i64)
-            .min(w as i64 - 1);
+            .min(right as i64 - 1);
         let y1 = ((v.iter().map(|p| p.y).fold(f32::MIN, f32::max) - 0.5).floor() as i64)
-            .min(h as i64 - 1);
+            .min(bottom as i64 - 1);
         if x1 < 0 || y1 < 0 {
             continue;
         }
@@ -145,17 +247,15 @@ pub fn render_with_ids(
                     b[order[k]] = e[k] / area;
                 }
                 let z = b[0] * d[0] + b[1] * d[1] + b[2] * d[2];
-                let i = y * w + x;
+                let i = (y - canvas.y0) * canvas.w + x - canvas.x0;
                 if !(0.0..=1.0).contains(&z) || z >= depth_buffer[i] {
                     continue;
                 }
                 depth_buffer[i] = z;
-                (out.rgb[i], out.sem[i]) = fs_main(camera, mesh, tri, b, front);
-                ids[i] = if out.rgb[i][3] > 0.0 { t as u32 + 1 } else { 0 };
+                write(i, t, fs_main(camera, mesh, tri, b, front));
             }
         }
     }
-    (out, ids)
 }
 
 /// As `fs_main`: affine (screen-space) interpolation of the attributes; background where back-facing.

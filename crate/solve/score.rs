@@ -6,7 +6,8 @@ use super::config::SearchConfig;
 use super::refine::GradientScorer;
 use super::search::Scorer;
 use super::target::{planar, LossTarget};
-use crate::cpu::msssim::Target;
+use crate::cpu::msssim::{ImageBox, Target};
+use crate::cpu::raster::render_box_at;
 use crate::cpu::raster_backward::PoseGradient;
 use crate::geometry::{Intrinsics, Pose};
 use crate::gpu::msssim::{AtlasBatch, MsSsim, OutSlot};
@@ -335,18 +336,19 @@ impl CpuLoss {
         })
     }
 
-    /// Each group's MS-SSIM of a render given as planar `[3][h][w]` RGB and semantic images: the RGB
+    /// Each group's MS-SSIM of a render given as the boxes of its RGB and semantic images: the RGB
     /// group's, and the semantic group's when the target has one.
     pub(crate) fn groups(
         &self,
         setup: &ScoreSetup<'_>,
-        [rgb, sem]: &[Vec<f32>; 2],
+        [rgb, sem]: [ImageBox<'_>; 2],
     ) -> Result<(f32, Option<f32>), Error> {
         let variant = setup.config.variant;
-        let ms =
-            |t: &Target, x: &[f32]| -> Result<f32, Error> { Ok(t.ms_ssim_f32(x, variant)? as f32) };
-        let ms_rgb = ms(&self.rgb, rgb)?;
-        let ms_sem = self.sem.as_ref().map(|t| ms(t, sem)).transpose()?;
+        let ms = |t: &Target, x: &ImageBox<'_>| -> Result<f32, Error> {
+            Ok(t.ms_ssim_f32_box(x, variant)? as f32)
+        };
+        let ms_rgb = ms(&self.rgb, &rgb)?;
+        let ms_sem = self.sem.as_ref().map(|t| ms(t, &sem)).transpose()?;
         Ok((ms_rgb, ms_sem))
     }
 
@@ -357,7 +359,9 @@ impl CpuLoss {
         setup: &ScoreSetup<'_>,
         images: &[Vec<f32>; 2],
     ) -> Result<f32, Error> {
-        let (ms_rgb, ms_sem) = self.groups(setup, images)?;
+        let (h, w) = (setup.target.height as usize, setup.target.width as usize);
+        let boxes = images.each_ref().map(|x| ImageBox::whole(x, h, w));
+        let (ms_rgb, ms_sem) = self.groups(setup, boxes)?;
         Ok(setup.loss(ms_rgb, ms_sem))
     }
 }
@@ -386,8 +390,15 @@ pub(crate) fn cpu_groups(
     poses: &[Pose],
 ) -> Result<Vec<(f32, Option<f32>)>, Error> {
     crate::parallel::map(poses, |pose| {
-        let img = crate::cpu::raster::render_at(setup.mesh, &setup.k, pose, setup.config.culling);
-        loss.groups(setup, &[planar(&img.rgb), planar(&img.sem)])
+        let r = render_box_at(setup.mesh, &setup.k, pose, setup.config.culling);
+        let cut = |data| ImageBox {
+            r0: r.y0,
+            c0: r.x0,
+            rows: r.rows,
+            cols: r.cols,
+            data,
+        };
+        loss.groups(setup, [cut(&r.rgb), cut(&r.sem)])
     })
 }
 
