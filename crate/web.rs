@@ -452,7 +452,7 @@ impl Session {
     /// `device`: "gpu" (the WebGPU kernels), "cpu" (the CPU twins) or "auto" (WebGPU on a hardware adapter,
     /// the CPU twins on a software one such as SwiftShader, where they are much faster, or without
     /// WebGPU), or "gpu-lost" (as "gpu", the device destroyed first: the fault a test injects; the CPU
-    /// twins carry on), or "gpu-oom" (as "gpu" on a device that holds 4 MiB of render targets: batches
+    /// twins carry on), or "gpu-oom" (as "gpu" on a device that holds 8 MiB of render targets: batches
     /// shrink until they fit). Resolves to the JSON of a [`Summary`], whose note says when the device differs
     /// from the one asked for. `progress` is called with the JSON of each [`Progress`] report (candidates of a
     /// stage scored, refinement evaluations); what it throws is ignored. With a `pool` of helper workers
@@ -472,7 +472,7 @@ impl Session {
                 .map_err(js_error)?
                 .for_protocol(pair.protocol);
             // "gpu-lost" is "gpu" with the device destroyed before the run, "gpu-oom" with a device
-            // that holds 4 MiB of render targets: the faults a test injects.
+            // that holds 8 MiB of render targets: the faults a test injects.
             let fault = match device.as_str() {
                 "gpu-lost" => Some("lost"),
                 "gpu-oom" => Some("oom"),
@@ -486,7 +486,7 @@ impl Session {
             let (ctx, mut note) = match device.as_str() {
                 "cpu" => (None, None),
                 "gpu" | "auto" => match GpuContext::new().await {
-                    Ok(c) if fault == Some("oom") => (Some(c.limit_memory(4 << 20)), None),
+                    Ok(c) if fault == Some("oom") => (Some(c.limit_memory(8 << 20)), None),
                     Ok(c) => (Some(c), None),
                     Err(e) => (None, Some(format!("{e}; the CPU twins ran instead"))),
                 },

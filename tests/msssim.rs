@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use refpose::cpu::msssim::{Target, Variant, CHANNELS};
+use refpose::cpu::msssim::{ImageBox, MsSsimError, Target, Variant, CHANNELS};
 use refpose::gpu::msssim::{upload_atlas, AtlasBatch, MsSsim, OutSlot};
 use refpose::gpu::{AtlasLayout, GpuContext};
 use serde::Deserialize;
@@ -499,6 +499,38 @@ fn lit_window_forward_equals_the_whole_map() {
                 gpu_values[i]
             );
             eprintln!("{v} render {i}: f32 off f64 by {:.2e}", fast - lit);
+            // Given as its lit box (or a box around it), the image scores the same, bit for bit.
+            let (r0, r1, c0, c1) = lit_box(x, h, w).unwrap_or((0, 0, 0, 0));
+            for grow in [0, 7] {
+                let (r0, c0) = (r0.saturating_sub(grow), c0.saturating_sub(grow));
+                let (r1, c1) = ((r1 + grow).min(h), (c1 + grow).min(w));
+                let mut data = Vec::new();
+                for c in 0..CHANNELS {
+                    for row in r0..r1 {
+                        data.extend_from_slice(&x[(c * h + row) * w + c0..(c * h + row) * w + c1]);
+                    }
+                }
+                let cut = ImageBox {
+                    r0,
+                    c0,
+                    rows: r1 - r0,
+                    cols: c1 - c0,
+                    data: &data,
+                };
+                assert_eq!(target.ms_ssim_f32_box(&cut, v).expect("a box"), fast);
+            }
+            let past_the_edge = ImageBox {
+                r0: h - 1,
+                c0: 0,
+                rows: 2,
+                cols: 1,
+                data: &[0.0; 6],
+            };
+            let refused = target.ms_ssim_f32_box(&past_the_edge, v);
+            assert!(
+                matches!(refused, Err(MsSsimError::OutsideBox { .. })),
+                "{refused:?}"
+            );
             let (lit_value, lit_grad) = target.ms_ssim_grad_lit(x, v).expect("valid image");
             let (_, whole_grad) = target.ms_ssim_grad(x, v).expect("valid image");
             assert!((lit_value - whole).abs() < 1e-12);

@@ -132,6 +132,7 @@ fn gpu_and_cpu_twin_agree() {
         let gpu = gpu_render(&mesh, &k, &poses, culling);
         for (i, (g, pose)) in gpu.iter().zip(&poses).enumerate() {
             let c = cpu::raster::render_at(&mesh, &k, pose, culling);
+            assert_box_is_the_render(&cpu::raster::render_box_at(&mesh, &k, pose, culling), &c);
             let (cov, close) = agreement(g, &c, 2e-3);
             println!("{culling:?} pose {i}: coverage agrees on {cov:.5}, attributes within 2e-3 on {close:.5}");
             // Tolerance: edge pixels may flip (vertex snapping, tie-breaking); values differ by float rounding.
@@ -143,6 +144,29 @@ fn gpu_and_cpu_twin_agree() {
                 close >= 0.999,
                 "{culling:?} pose {i}: attributes agree on only {close}"
             );
+        }
+    }
+}
+
+/// The box render is the whole render within its box, and the whole render is background outside it.
+fn assert_box_is_the_render(b: &cpu::raster::BoxRender, whole: &Rendered) {
+    let (w, h) = (whole.width as usize, whole.height as usize);
+    assert!(
+        b.y0 + b.rows <= h && b.x0 + b.cols <= w,
+        "the box lies in the image"
+    );
+    let n = b.rows * b.cols;
+    for (i, (rgb, sem)) in whole.rgb.iter().zip(&whole.sem).enumerate() {
+        let (y, x) = (i / w, i % w);
+        let inside = (b.y0..b.y0 + b.rows).contains(&y) && (b.x0..b.x0 + b.cols).contains(&x);
+        for c in 0..3 {
+            let (r, s) = if inside {
+                let j = c * n + (y - b.y0) * b.cols + x - b.x0;
+                (b.rgb[j], b.sem[j])
+            } else {
+                (0.0, 0.0)
+            };
+            assert_eq!((rgb[c], sem[c]), (r, s), "pixel ({x}, {y}) channel {c}");
         }
     }
 }
@@ -267,5 +291,31 @@ fn real_lmo_pairs_overlap_the_query_mask_at_the_gt_pose() {
         let iou = render.coverage().iou(&pair.query.crop2.mask);
         println!("object {obj} {r} -> {q}: IoU {iou:.3}");
         assert!(iou >= 0.8, "object {obj} {r} -> {q}: IoU {iou}");
+    }
+}
+
+#[test]
+fn a_mesh_out_of_view_renders_an_empty_box() {
+    let pair = common::sample_pair();
+    let k = pair.loss_k();
+    for t in [DVec3::new(100.0, 0.0, 1.0), DVec3::new(0.0, 0.0, -1.0)] {
+        let pose = Pose {
+            r: DMat3::IDENTITY,
+            t,
+        };
+        let b = cpu::raster::render_box_at(&pair.mesh, &k, &pose, Culling::Paper);
+        assert_eq!(
+            b.rows * b.cols,
+            0,
+            "{t}: {}x{} at ({}, {})",
+            b.cols,
+            b.rows,
+            b.x0,
+            b.y0
+        );
+        assert_box_is_the_render(
+            &b,
+            &cpu::raster::render_at(&pair.mesh, &k, &pose, Culling::Paper),
+        );
     }
 }

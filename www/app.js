@@ -17,7 +17,7 @@ const state = {
   // The worker, behind a handle the page's modules keep: a cancel replaces the worker inside.
   worker: { current: null, postMessage(m, transfer) { if (transfer) this.current.postMessage(m, transfer); else this.current.postMessage(m); } },
   sampleMasks: null, // the sample's ground-truth mask PNGs, used when the checkbox asks for them
-  fault: null, // ?fault=gpu-lost: the GPU device destroyed before each run on it; ?fault=gpu-oom: 4 MiB for render targets (faults a test injects)
+  fault: null, // ?fault=gpu-lost: the GPU device destroyed before each run on it; ?fault=gpu-oom: 8 MiB for render targets (faults a test injects)
   params: new URLSearchParams(location.search),
   liveQuery: false, // the query is a frame frozen in the live section
   seq: 0, // ids of mask requests: the worker answers each, the page keeps the latest per image

@@ -11,7 +11,7 @@
 //     estimate up (a lost track's full search; `restart` is then its step, as a 'tracked' step); with
 //     `link` (a link state's inputs, the sample's), `link` is
 //     the hash that reruns it; with `expect` (a link's result), `reproduction` is {agreement, expected};
-//     `fault: 'gpu-lost'` destroys the GPU device before a run on it, `fault: 'gpu-oom'` gives it only 4 MiB
+//     `fault: 'gpu-lost'` destroys the GPU device before a run on it, `fault: 'gpu-oom'` gives it only 8 MiB
 //     for render targets (the faults a test injects);
 //   {type: 'reproduce', bytes, name, device, workers, expect}: reruns a reproduction bundle; out as for a run, with
 //     `reproduction` {agreement, expected (the bundle's record), rerun, bundle, refpose, modelNote, frames}; a link's

@@ -341,6 +341,9 @@ impl Window {
     /// The bounding box of the pixels of an image that are not zero in some channel (None when all are
     /// zero): only its box is read.
     fn support(img: &ImageBox<'_>) -> Option<Self> {
+        if img.rows == 0 || img.cols == 0 {
+            return None;
+        }
         let mut b: Option<Self> = None;
         for plane in img.data.chunks_exact(img.rows * img.cols) {
             for (r, line) in plane.chunks_exact(img.cols).enumerate() {

@@ -144,7 +144,7 @@ struct Canvas {
 
 /// The pixels whose centres lie within the bounding box of the vertices in front of the near plane:
 /// every triangle `rasterize` draws covers only these (the same bounds per triangle, from the same
-/// floats).
+/// floats). Empty, at the image's edge, where none is in view.
 fn projected_box(mesh: &Mesh, camera: &CameraUniform, pose: &PoseUniform) -> Canvas {
     let (mut lo, mut hi) = (Vec2::splat(f32::MAX), Vec2::splat(f32::MIN));
     for &p in &mesh.positions {
@@ -156,7 +156,10 @@ fn projected_box(mesh: &Mesh, camera: &CameraUniform, pose: &PoseUniform) -> Can
     }
     let first = |v: f32| (v - 0.5).ceil().max(0.0) as usize;
     let last = |v: f32, size: f32| ((v - 0.5).floor().min(size - 1.0) + 1.0).max(0.0) as usize;
-    let (x0, y0) = (first(lo.x), first(lo.y));
+    let (x0, y0) = (
+        first(lo.x).min(camera.width as usize),
+        first(lo.y).min(camera.height as usize),
+    );
     let (x1, y1) = (last(hi.x, camera.width), last(hi.y, camera.height));
     Canvas {
         x0,

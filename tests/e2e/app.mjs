@@ -5,7 +5,7 @@
 //   from the boxes match the ground truth;
 // - kernels: the WebGPU kernels and the CPU twins, forced in turn on a small search (tests/e2e/small.json),
 //   and the WebGPU device lost before a run (?fault=gpu-lost: the CPU twins carry on and the page says so),
-//   give the same rotation and loss; a device with 4 MiB for render targets (?fault=gpu-oom) shrinks its
+//   give the same rotation and loss; a device with 8 MiB for render targets (?fault=gpu-oom) shrinks its
 //   batches, says so, and gives the GPU run's result (to rounding);
 // - no-webgpu: a browser without WebGPU says so and runs on the CPU, here with the sample's ground-truth
 //   masks (masks=gt), which keeps the uploaded-mask path covered;
@@ -291,7 +291,7 @@ try {
     check(angleBetween(lost.initRows, cpu.initRows) < 1e-3 && Math.abs(lost.searchLoss - cpu.searchLoss) < 1e-6,
       `[kernels] after the loss the CPU twins search to the CPU run's rotation (${angleBetween(lost.initRows, cpu.initRows).toFixed(5)} deg, loss ${lost.searchLoss} against ${cpu.searchLoss})`);
     check(angleBetween(lost.rows, cpu.rows) < 1, `[kernels] and refine within 1 deg of it (${angleBetween(lost.rows, cpu.rows).toFixed(3)} deg)`);
-    // A device with 4 MiB for render targets: the batches shrink until they fit, the GPU carries on, the
+    // A device with 8 MiB for render targets: the batches shrink until they fit, the GPU carries on, the
     // page says so, and the result is the GPU run's.
     const oom = await runPage(base, 'kernels-oom', { webgpu: true, query: `config=${small}&device=gpu&fault=gpu-oom` });
     check(/search on gpu \(.*ran out of memory for \d+ renders at once.*at a time\)/.test(oom.details), `[kernels] out of GPU memory, the batches shrink, and the page says so: "${oom.details}"`);
