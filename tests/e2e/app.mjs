@@ -294,7 +294,7 @@ try {
     // A device with 8 MiB for render targets: the batches shrink until they fit, the GPU carries on, the
     // page says so, and the result is the GPU run's.
     const oom = await runPage(base, 'kernels-oom', { webgpu: true, query: `config=${small}&device=gpu&fault=gpu-oom` });
-    check(/search on gpu \(.*ran out of memory for \d+ renders at once.*at a time\)/.test(oom.details), `[kernels] out of GPU memory, the batches shrink, and the page says so: "${oom.details}"`);
+    check(/search on gpu.*\(the GPU ran out of memory for \d+ renders at once.*at a time\)/.test(oom.details), `[kernels] out of GPU memory, the batches shrink, and the page says so: "${oom.details}"`);
     // The same candidate wins (its loss within rounding: a render's place in its atlas moves its pixels by
     // rounding errors); the refinement, one render at a time, is the same.
     const same = (a, b) => JSON.stringify(a) === JSON.stringify(b);
