@@ -1,9 +1,10 @@
 //! The search's MS-SSIM in f32, the precision of the WGSL kernels: the lit windows' moments and
 //! per-pixel terms of [`Target::ms_ssim`] computed with the three blurs of a channel fused into one pass
-//! over its rows, then one down its columns, in loops the compiler vectorises (SSE2 on x86_64, SIMD128 in
-//! the browser build). Every sum keeps the order of the f64 twin and no multiply-add is fused, so the
-//! value does not depend on the vector width. The f64 path stays the
-//! oracle (tests/msssim.rs bounds the difference) and gives the refinement's gradients.
+//! over its rows, then one down its columns, in loops compiled for the CPU's widest vectors (AVX-512,
+//! AVX2 or SSE2, chosen at run time by `cpu::widest`; SIMD128 in the browser build). Every sum keeps
+//! the order of the f64 twin and no multiply-add is fused, so the value does not depend on the vector
+//! width. The f64 path stays the oracle
+//! (tests/msssim.rs bounds the difference) and gives the refinement's gradients.
 
 use super::fir::{blur_down, blur_row};
 use super::{Boxed, Target, Window, C1, C2, LEVELS, WIN};
