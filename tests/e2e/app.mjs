@@ -248,10 +248,11 @@ async function runPage(base, name, { webgpu, query, before, after, touch = false
 }
 
 const angleBetween = (a, b) => {
-  // Rows of two rotations, row-major 9: the angle of A^T B.
-  let tr = 0;
-  for (let i = 0; i < 3; i++) for (let k = 0; k < 3; k++) tr += a[3 * k + i] * b[3 * k + i];
-  return (Math.acos(Math.min(1, Math.max(-1, (tr - 1) / 2))) * 180) / Math.PI;
+  // Rows of two rotations, row-major 9: the angle of A^T B, from |A - B| = 2 sqrt(2) sin(angle / 2). Not
+  // from the trace of A^T B: the page's rows have 4 decimals, and acos near 1 turns their rounding into
+  // half a degree between a matrix and itself.
+  const d = Math.hypot(...a.map((v, i) => v - b[i]));
+  return (2 * Math.asin(Math.min(1, d / (2 * Math.SQRT2))) * 180) / Math.PI;
 };
 
 const which = process.argv[2] || 'all';
@@ -286,11 +287,11 @@ try {
     // result is theirs.
     const lost = await runPage(base, 'kernels-lost', { webgpu: true, query: `config=${small}&device=gpu&fault=gpu-lost` });
     check(/search on cpu \(.*the CPU twins made the estimate instead\)/.test(lost.details), `[kernels] a lost GPU device hands over to the CPU twins, and says so: "${lost.details}"`);
-    // The page's CPU run shares its search with a helper worker, the fallback searches alone: the same
-    // candidates, the same search; refinement as between the kernels above.
+    // The page's CPU run shares its search and refinement with a helper worker, the fallback runs alone:
+    // the same result (the workers mode checks one worker against two).
     check(angleBetween(lost.initRows, cpu.initRows) < 1e-3 && Math.abs(lost.searchLoss - cpu.searchLoss) < 1e-6,
       `[kernels] after the loss the CPU twins search to the CPU run's rotation (${angleBetween(lost.initRows, cpu.initRows).toFixed(5)} deg, loss ${lost.searchLoss} against ${cpu.searchLoss})`);
-    check(angleBetween(lost.rows, cpu.rows) < 1, `[kernels] and refine within 1 deg of it (${angleBetween(lost.rows, cpu.rows).toFixed(3)} deg)`);
+    check(angleBetween(lost.rows, cpu.rows) < 1e-3 && lost.loss === cpu.loss, `[kernels] and refine to its rotation (${angleBetween(lost.rows, cpu.rows).toFixed(5)} deg, loss ${lost.loss} against ${cpu.loss})`);
     // A device with 8 MiB for render targets: the batches shrink until they fit, the GPU carries on, the
     // page says so, and the result is the GPU run's.
     const oom = await runPage(base, 'kernels-oom', { webgpu: true, query: `config=${small}&device=gpu&fault=gpu-oom` });
