@@ -473,9 +473,13 @@ impl Session {
                 .for_protocol(pair.protocol);
             // "gpu-lost" is "gpu" with the device destroyed before the run, "gpu-oom" with a device
             // that holds 8 MiB of render targets: the faults a test injects.
+            enum Fault {
+                Lost,
+                OutOfMemory,
+            }
             let fault = match device.as_str() {
-                "gpu-lost" => Some("lost"),
-                "gpu-oom" => Some("oom"),
+                "gpu-lost" => Some(Fault::Lost),
+                "gpu-oom" => Some(Fault::OutOfMemory),
                 _ => None,
             };
             let device = if fault.is_some() {
@@ -486,7 +490,9 @@ impl Session {
             let (ctx, mut note) = match device.as_str() {
                 "cpu" => (None, None),
                 "gpu" | "auto" => match GpuContext::new().await {
-                    Ok(c) if fault == Some("oom") => (Some(c.limit_memory(8 << 20)), None),
+                    Ok(c) if matches!(fault, Some(Fault::OutOfMemory)) => {
+                        (Some(c.limit_memory(8 << 20)), None)
+                    }
                     Ok(c) => (Some(c), None),
                     Err(e) => (None, Some(format!("{e}; the CPU twins ran instead"))),
                 },
@@ -503,7 +509,7 @@ impl Session {
                     (b, _) => b,
                 },
             };
-            if let (Some("lost"), Some(c)) = (fault, &ctx) {
+            if let (Some(Fault::Lost), Some(c)) = (&fault, &ctx) {
                 c.device.destroy();
             }
             if let (Backend::Cpu | Backend::CpuShared(_), Some(c)) = (backend, &ctx) {

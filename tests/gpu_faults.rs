@@ -68,6 +68,10 @@ fn out_of_gpu_memory_the_batches_shrink_and_the_result_stays_the_same() {
         small.check().is_ok(),
         "running out of memory is not a fault"
     );
+    // The device keeps the batch size that fitted: the next estimate on it runs out of nothing.
+    let again = small_estimate(Backend::Gpu(&small));
+    assert_eq!(again.device_note(), None);
+    same_search_and_refinement(&again, &whole);
 }
 
 #[test]

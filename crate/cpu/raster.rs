@@ -84,7 +84,8 @@ pub fn render_with_ids(
         w: w as usize,
         h: h as usize,
     };
-    rasterize(mesh, camera, pose, culling, whole, |i, t, (rgb, sem)| {
+    let clips = clip_positions(mesh, camera, pose);
+    rasterize(mesh, &clips, camera, culling, whole, |i, t, (rgb, sem)| {
         (out.rgb[i], out.sem[i]) = (rgb, sem);
         ids[i] = if rgb[3] > 0.0 { t as u32 + 1 } else { 0 };
     });
@@ -114,10 +115,11 @@ pub struct BoxRender {
 pub fn render_box_at(mesh: &Mesh, k: &Intrinsics, pose: &Pose, culling: Culling) -> BoxRender {
     let camera = CameraUniform::new(k, culling);
     let pose = PoseUniform::from(pose);
-    let canvas = projected_box(mesh, &camera, &pose);
+    let clips = clip_positions(mesh, &camera, &pose);
+    let canvas = projected_box(&clips, &camera);
     let n = canvas.w * canvas.h;
     let (mut rgb, mut sem) = (vec![0.0f32; 3 * n], vec![0.0f32; 3 * n]);
-    rasterize(mesh, &camera, &pose, culling, canvas, |i, _, (r, s)| {
+    rasterize(mesh, &clips, &camera, culling, canvas, |i, _, (r, s)| {
         for c in 0..3 {
             rgb[c * n + i] = r[c];
             sem[c * n + i] = s[c];
@@ -142,50 +144,61 @@ struct Canvas {
     h: usize,
 }
 
+/// Each vertex's clip position, as `vs_main` gives it.
+fn clip_positions(mesh: &Mesh, camera: &CameraUniform, pose: &PoseUniform) -> Vec<Vec4> {
+    mesh.positions
+        .iter()
+        .map(|&p| vs_main(camera, pose, Vec3::from(p)))
+        .collect()
+}
+
+/// Along one axis of an image `size` pixels long, the first and the last pixel (last < first where
+/// there is none) whose centre lies in `lo..=hi`.
+fn centres(lo: f32, hi: f32, size: usize) -> (usize, i64) {
+    (
+        (lo - 0.5).ceil().max(0.0) as usize,
+        ((hi - 0.5).floor() as i64).min(size as i64 - 1),
+    )
+}
+
 /// The pixels whose centres lie within the bounding box of the vertices in front of the near plane:
-/// every triangle `rasterize` draws covers only these (the same bounds per triangle, from the same
-/// floats). Empty, at the image's edge, where none is in view.
-fn projected_box(mesh: &Mesh, camera: &CameraUniform, pose: &PoseUniform) -> Canvas {
+/// every triangle `rasterize` draws covers only these ([`centres`] of a triangle's bounds lie within
+/// those of all vertices'). Empty, at the image's edge, where none is in view.
+fn projected_box(clips: &[Vec4], camera: &CameraUniform) -> Canvas {
     let (mut lo, mut hi) = (Vec2::splat(f32::MAX), Vec2::splat(f32::MIN));
-    for &p in &mesh.positions {
-        let c = vs_main(camera, pose, Vec3::from(p));
+    for &c in clips {
         if c.w > camera.near {
             let (s, _) = viewport(camera, c);
             (lo, hi) = (lo.min(s), hi.max(s));
         }
     }
-    let first = |v: f32| (v - 0.5).ceil().max(0.0) as usize;
-    let last = |v: f32, size: f32| ((v - 0.5).floor().min(size - 1.0) + 1.0).max(0.0) as usize;
-    let (x0, y0) = (
-        first(lo.x).min(camera.width as usize),
-        first(lo.y).min(camera.height as usize),
+    let span = |lo: f32, hi: f32, size: usize| {
+        let (first, last) = centres(lo, hi, size);
+        let first = first.min(size);
+        (
+            first,
+            (last + 1).saturating_sub(first as i64).max(0) as usize,
+        )
+    };
+    let ((x0, w), (y0, h)) = (
+        span(lo.x, hi.x, camera.width as usize),
+        span(lo.y, hi.y, camera.height as usize),
     );
-    let (x1, y1) = (last(hi.x, camera.width), last(hi.y, camera.height));
-    Canvas {
-        x0,
-        y0,
-        w: x1.saturating_sub(x0),
-        h: y1.saturating_sub(y0),
-    }
+    Canvas { x0, y0, w, h }
 }
 
-/// Rasterizes `mesh` under `pose` into `canvas`: `write(i, t, (rgb, sem))` for each pixel that passes
-/// the depth test, `i` its index in the canvas (row-major), `t` the triangle; a later write to a pixel
-/// replaces an earlier one.
+/// Rasterizes `mesh`, its vertices at `clips` ([`clip_positions`]), into `canvas`: `write(i, t, (rgb,
+/// sem))` for each pixel that passes the depth test, `i` its index in the canvas (row-major), `t` the
+/// triangle; a later write to a pixel replaces an earlier one.
 fn rasterize(
     mesh: &Mesh,
+    clips: &[Vec4],
     camera: &CameraUniform,
-    pose: &PoseUniform,
     culling: Culling,
     canvas: Canvas,
     mut write: impl FnMut(usize, usize, ([f32; 4], [f32; 4])),
 ) {
     let mut depth_buffer = vec![1.0f32; canvas.w * canvas.h];
-    let clips: Vec<Vec4> = mesh
-        .positions
-        .iter()
-        .map(|&p| vs_main(camera, pose, Vec3::from(p)))
-        .collect();
     let (right, bottom) = (canvas.x0 + canvas.w, canvas.y0 + canvas.h);
     for (t, tri) in mesh.triangles.iter().enumerate() {
         let c = tri.map(|i| clips[i as usize]);
@@ -213,18 +226,14 @@ fn rasterize(
             ([0, 2, 1], -area)
         };
         let v = order.map(|k| s[k]);
-        let x0 = ((v.iter().map(|p| p.x).fold(f32::MAX, f32::min) - 0.5)
-            .ceil()
-            .max(0.0) as usize)
-            .max(canvas.x0);
-        let y0 = ((v.iter().map(|p| p.y).fold(f32::MAX, f32::min) - 0.5)
-            .ceil()
-            .max(0.0) as usize)
-            .max(canvas.y0);
-        let x1 = ((v.iter().map(|p| p.x).fold(f32::MIN, f32::max) - 0.5).floor() as i64)
-            .min(right as i64 - 1);
-        let y1 = ((v.iter().map(|p| p.y).fold(f32::MIN, f32::max) - 0.5).floor() as i64)
-            .min(bottom as i64 - 1);
+        let bounds = |axis: fn(&Vec2) -> f32| {
+            let coords = v.iter().map(axis);
+            let lo = coords.clone().fold(f32::MAX, f32::min);
+            (lo, coords.fold(f32::MIN, f32::max))
+        };
+        let ((xl, xh), (yl, yh)) = (bounds(|p| p.x), bounds(|p| p.y));
+        let ((x0, x1), (y0, y1)) = (centres(xl, xh, right), centres(yl, yh, bottom));
+        let (x0, y0) = (x0.max(canvas.x0), y0.max(canvas.y0));
         if x1 < 0 || y1 < 0 {
             continue;
         }

@@ -54,8 +54,8 @@ fn record(fault: &Fault, what: String) {
     }
 }
 
-/// Bytes of render targets one batch may take at first: well inside what a browser tab (and lavapipe)
-/// can allocate.
+/// Bytes of one atlas texture a batch may take at first: keeps a batch's render targets well inside
+/// what a browser tab (and lavapipe) can allocate.
 const BATCH_BYTES: u64 = 128 << 20;
 
 /// Each named limit of `limits` that fails its bound, said as "NAME is HAVE (the kernels need at least
@@ -117,10 +117,10 @@ pub struct GpuContext {
     /// Set when the device is lost or reports an error no error scope caught (wgpu's default handler
     /// would panic).
     fault: Fault,
-    /// Bytes of render targets one batch may take: halved each time the device runs out of memory, so
+    /// Bytes of one atlas texture a batch may take: halved each time the device runs out of memory, so
     /// that later scorers on this device start at what fitted.
     batch_bytes: Arc<AtomicU64>,
-    /// The last time a batch was shrunk, and why.
+    /// The last time a batch was shrunk since [`GpuContext::take_memory_note`] was called, and why.
     shrunk: Arc<Mutex<Option<String>>>,
     /// Render targets above this many bytes are refused as out of memory (see [`GpuContext::limit_memory`]).
     memory: Option<u64>,
@@ -210,19 +210,25 @@ impl GpuContext {
         }
     }
 
-    /// Bytes of render targets one batch may take now.
+    /// Bytes of one atlas texture a batch may take now.
     pub(crate) fn batch_bytes(&self) -> u64 {
         self.batch_bytes.load(Ordering::Relaxed)
     }
 
-    /// After `why`, an out-of-memory error for a batch of `tiles` renders in `bytes` per atlas: halves
-    /// the batch budget and says so in [`GpuContext::memory_note`]; fails with `why` when a batch is one
-    /// render already.
-    pub(crate) fn shrink_batches(&self, tiles: u32, bytes: u64, why: &str) -> Result<(), GpuError> {
+    /// After `why`, an out-of-memory error for a batch of `tiles` renders of `tile_bytes` each in the
+    /// atlas: halves the batch budget and says so in [`GpuContext::take_memory_note`]; fails with `why`
+    /// when a batch is one render already.
+    pub(crate) fn shrink_batches(
+        &self,
+        tiles: u32,
+        tile_bytes: u64,
+        why: &str,
+    ) -> Result<(), GpuError> {
         if tiles <= 1 {
             return Err(GpuError::OutOfMemory(why.to_string()));
         }
-        self.batch_bytes.store(bytes / 2, Ordering::Relaxed);
+        self.batch_bytes
+            .store(u64::from(tiles) * tile_bytes / 2, Ordering::Relaxed);
         if let Ok(mut s) = self.shrunk.lock() {
             *s = Some(format!(
                 "the GPU ran out of memory for {tiles} renders at once ({}); it scored them {} at a time",
@@ -233,9 +239,10 @@ impl GpuContext {
         Ok(())
     }
 
-    /// Why batches are smaller than planned, when the device ran out of memory on the way.
-    pub fn memory_note(&self) -> Option<String> {
-        self.shrunk.lock().ok().and_then(|s| s.clone())
+    /// Why batches became smaller than planned since the last call, when the device ran out of memory on
+    /// the way: each estimate takes the note of its own run.
+    pub fn take_memory_note(&self) -> Option<String> {
+        self.shrunk.lock().ok().and_then(|mut s| s.take())
     }
 
     /// Fails once the device is lost or has reported an error outside a checked command.

@@ -249,7 +249,7 @@ pub async fn estimate_reporting(
         done => done?,
     };
     if let Backend::Gpu(ctx) = backend {
-        est.shrunk = ctx.memory_note();
+        est.shrunk = ctx.take_memory_note();
     }
     Ok(est)
 }

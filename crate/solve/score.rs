@@ -177,7 +177,7 @@ impl<'a> GpuScorer<'a> {
             let built = ctx.scoped(|| GpuLoss::new(ctx, setup.clone(), tiles)).await;
             match built.map_err(Error::Gpu).and_then(|b| b) {
                 Err(Error::Gpu(GpuError::OutOfMemory(why))) => {
-                    ctx.shrink_batches(tiles, u64::from(tiles) * tile_bytes(&setup), &why)?;
+                    ctx.shrink_batches(tiles, tile_bytes(&setup), &why)?;
                 }
                 built => return built.map(Self),
             }
@@ -225,8 +225,8 @@ impl Scorer for GpuScorer<'_> {
                 Err(Error::Gpu(GpuError::OutOfMemory(why))) => {
                     let core = &self.0;
                     let tiles = core.targets.layout.capacity;
-                    let bytes = u64::from(tiles) * tile_bytes(&core.setup);
-                    core.ctx.shrink_batches(tiles, bytes, &why)?;
+                    core.ctx
+                        .shrink_batches(tiles, tile_bytes(&core.setup), &why)?;
                     core.targets.destroy();
                     *self = Self::new(core.ctx, core.setup.clone()).await?;
                 }
