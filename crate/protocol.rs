@@ -76,6 +76,16 @@ pub enum MaskFrom {
     Box(BoxPx),
 }
 
+impl MaskFrom {
+    /// As the search sees a query mask from this source: given (GT) or segmented (a box).
+    pub fn as_query_mask(self) -> crate::solve::QueryMask {
+        match self {
+            MaskFrom::Gt => crate::solve::QueryMask::Given,
+            MaskFrom::VisibleBox | MaskFrom::Box(_) => crate::solve::QueryMask::Segmented,
+        }
+    }
+}
+
 impl Masks {
     /// The reference's and the query's sources.
     pub fn sources(self) -> [MaskFrom; 2] {

@@ -18,7 +18,7 @@ use crate::solve::estimate::{estimate_reporting, Backend};
 use crate::solve::progress::Progress;
 use crate::solve::share::Helpers;
 use crate::solve::summary::Summary;
-use crate::solve::SearchConfig;
+use crate::solve::{QueryMask, SearchConfig};
 use crate::web_pool::{Pool, PoolHelpers};
 use crate::web_result::{axes, rgba_render};
 use glam::{DMat3, DVec3};
@@ -387,6 +387,8 @@ pub struct Session {
     pub(crate) reference: Frame,
     /// The query as given (its whole picture): a tracker's first frame.
     pub(crate) query: Frame,
+    /// Whether the query's mask was uploaded or found from a box (how the hypotheses are picked).
+    pub(crate) query_mask: QueryMask,
     /// The last estimate's configuration, backend and result.
     pub(crate) last: Rc<RefCell<Option<Run>>>,
 }
@@ -405,7 +407,7 @@ impl Session {
         pair: Pair,
         (mesh, placement): (MeshOptions, Placement),
         reference: &Frame,
-        query: &Frame,
+        (query, query_mask): (&Frame, QueryMask),
     ) -> Self {
         Session {
             pair: Rc::new(pair),
@@ -413,6 +415,7 @@ impl Session {
             placement,
             reference: reference.clone(),
             query: query.clone(),
+            query_mask,
             last: Rc::default(),
         }
     }
@@ -426,7 +429,16 @@ impl Session {
         let (r, q) = (&reference.0.frame, &query.0.frame);
         let mesh = MeshOptions::default();
         let pair = Pair::prepare(r, q, &mesh, Placement::Product).map_err(js_error)?;
-        Ok(Session::of(pair, (mesh, Placement::Product), r, q))
+        let query_mask = match query.0.segmented {
+            Some(_) => QueryMask::Segmented,
+            None => QueryMask::Given,
+        };
+        Ok(Session::of(
+            pair,
+            (mesh, Placement::Product),
+            r,
+            (q, query_mask),
+        ))
     }
 
     /// Vertices and triangles of the mesh, "V vertices, T triangles".
@@ -467,10 +479,11 @@ impl Session {
         let pair = Rc::clone(&self.pair);
         let last = Rc::clone(&self.last);
         let helpers = pool.map(PoolHelpers).filter(|h| h.count() > 0);
+        let query_mask = self.query_mask;
         wasm_bindgen_futures::future_to_promise(async move {
             let cfg = SearchConfig::from_name_or_json(&config)
                 .map_err(js_error)?
-                .for_protocol(pair.protocol);
+                .for_inputs(pair.protocol, query_mask);
             // "gpu-lost" is "gpu" with the device destroyed before the run, "gpu-oom" with a device
             // that holds 8 MiB of render targets: the faults a test injects.
             enum Fault {
@@ -654,7 +667,7 @@ impl Session {
     ) -> Result<Tracker, JsValue> {
         let cfg = SearchConfig::from_name_or_json(&config)
             .map_err(js_error)?
-            .for_protocol(self.pair.protocol);
+            .for_inputs(self.pair.protocol, self.query_mask);
         let start = pose_of(rotation, translation)?;
         let mut t = crate::track::Tracker::new(&self.pair, &cfg, start, Default::default())
             .map_err(js_error)?;

@@ -4,6 +4,7 @@
 
 use crate::bundle::{backend_id, Agreement, Bundle, Expected};
 use crate::link::{host, LinkState};
+use crate::solve::QueryMask;
 use crate::web::{js_error, Run, Session};
 use std::cell::Ref;
 use wasm_bindgen::prelude::*;
@@ -103,7 +104,14 @@ impl ReproBundle {
         let pair = self.0.pair().map_err(js_error)?;
         let (b, m) = (&self.0, &self.0.manifest);
         let prepared = (m.mesh, m.placement);
-        Ok(Session::of(pair, prepared, &b.reference, &b.query))
+        // A bundle's configuration is the one its run used (its pick already decided), so the
+        // query mask's origin changes nothing here.
+        Ok(Session::of(
+            pair,
+            prepared,
+            &b.reference,
+            (&b.query, QueryMask::Given),
+        ))
     }
 
     /// How `session`'s last estimate compares with the recorded result (as

@@ -10,7 +10,7 @@ use refpose::link::{LinkInputs, LinkState};
 use refpose::protocol::{BopPair, Pair, Protocol};
 use refpose::solve::config::{Coarse, Sampler};
 use refpose::solve::estimate::{estimate, Backend};
-use refpose::solve::SearchConfig;
+use refpose::solve::{QueryMask, SearchConfig};
 use std::io::{Cursor, Read, Write};
 
 /// A small search (a few seconds in the dev profile): the bundle records whatever configuration ran.
@@ -26,7 +26,7 @@ fn small_config() -> SearchConfig {
         local: None,
         ..SearchConfig::fast()
     }
-    .for_protocol(Protocol::Product)
+    .for_inputs(Protocol::Product, QueryMask::Given)
 }
 
 fn run(pair: &Pair, cfg: &SearchConfig) -> RecordedResult {

@@ -14,7 +14,7 @@ use refpose::geometry::{geodesic_deg, Intrinsics, Pose};
 use refpose::mesh::MeshOptions;
 use refpose::protocol::{Pair, Placement};
 use refpose::solve::estimate::{estimate, Backend};
-use refpose::solve::SearchConfig;
+use refpose::solve::{QueryMask, SearchConfig};
 use std::io::{Cursor, Write};
 use std::path::PathBuf;
 
@@ -243,7 +243,7 @@ fn relative_rotation(reference: &Frame, query: &Frame) -> DMat3 {
         Placement::Product,
     )
     .expect("prepares");
-    let cfg = SearchConfig::fast().for_protocol(refpose::protocol::Protocol::Product);
+    let cfg = SearchConfig::fast().for_inputs(refpose::protocol::Protocol::Product, QueryMask::Given);
     let est = pollster::block_on(estimate(Backend::Cpu, &pair, &cfg)).expect("estimates");
     pair.relative_rotation(&est.rotation())
 }

@@ -11,7 +11,7 @@ use refpose::protocol::{BopPair, Masks, Protocol};
 use refpose::solve::estimate::{estimate, refine_rotation, Backend};
 use refpose::solve::score::{CpuScorer, ScoreSetup};
 use refpose::solve::target::LossTarget;
-use refpose::solve::{Scorer, SearchConfig};
+use refpose::solve::{QueryMask, Scorer, SearchConfig};
 
 fn product_sample() -> BopPair {
     let scene = BopScene::open(&common::sample(), 2).expect("sample");
@@ -84,7 +84,7 @@ fn real_lmo_pairs_are_placed_from_their_masks() {
 #[test]
 fn refinement_corrects_rotation_and_translation_together() {
     let pair = product_sample();
-    let cfg = SearchConfig::fast().for_protocol(Protocol::Product);
+    let cfg = SearchConfig::fast().for_inputs(Protocol::Product, QueryMask::Given);
     let refine_cfg = cfg.refine.expect("fast refines");
     assert!(refine_cfg.translation);
     let gt = pair.gt_pose();
@@ -121,7 +121,7 @@ fn refinement_corrects_rotation_and_translation_together() {
 #[test]
 fn the_sample_pair_is_estimated_without_ground_truth() {
     let pair = product_sample();
-    let cfg = SearchConfig::fast().for_protocol(Protocol::Product);
+    let cfg = SearchConfig::fast().for_inputs(Protocol::Product, QueryMask::Given);
     let est = pollster::block_on(estimate(Backend::Cpu, &pair, &cfg)).expect("estimate");
     let err = geodesic_deg(&pair.query_rotation(&est.rotation()), &pair.query_gt.r);
     let init = geodesic_deg(
@@ -153,7 +153,7 @@ fn the_sample_pair_is_estimated_from_boxes_alone() {
     assert_eq!(iou.box_fallbacks, 0);
     // Measured 0.80 (reference) and 0.76 (query) when this test was written.
     assert!(iou.reference > 0.7 && iou.query > 0.7, "{iou:?}");
-    let cfg = SearchConfig::fast().for_protocol(Protocol::Product);
+    let cfg = SearchConfig::fast().for_inputs(Protocol::Product, QueryMask::Segmented);
     let est = pollster::block_on(estimate(Backend::Cpu, &pair, &cfg)).expect("estimate");
     let err = geodesic_deg(&pair.query_rotation(&est.rotation()), &pair.query_gt.r);
     println!("sample from boxes: IoU {iou:?}, refined error {err:.2} deg");

@@ -15,7 +15,7 @@ use refpose::solve::score::ScoreSetup;
 use refpose::solve::share::{decode, encode, HelperScorer, Helpers, Losses};
 use refpose::solve::summary::Summary;
 use refpose::solve::target::LossTarget;
-use refpose::solve::SearchConfig;
+use refpose::solve::{QueryMask, SearchConfig};
 use refpose::Error;
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -37,7 +37,7 @@ fn small() -> SearchConfig {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/e2e/small.json");
     SearchConfig::from_name_or_json(&std::fs::read_to_string(path).expect("small.json"))
         .expect("config")
-        .for_protocol(Protocol::Product)
+        .for_inputs(Protocol::Product, QueryMask::Given)
 }
 
 /// Helpers in this process: each decodes its own copy of every setup, as a wasm instance would, and

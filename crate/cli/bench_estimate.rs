@@ -13,7 +13,7 @@ use refpose::features::FeatureExtractor;
 use refpose::mesh::MeshOptions;
 use refpose::protocol::{BopPair, Masks, Protocol};
 use refpose::solve::estimate::{estimate, Backend};
-use refpose::solve::SearchConfig;
+use refpose::solve::{QueryMask, SearchConfig};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -87,7 +87,7 @@ fn print_medians(title: &str, runs: &[StageSeconds]) {
 }
 
 pub(crate) fn run(a: BenchEstimateArgs) -> CliResult {
-    let cfg = SearchConfig::named(&a.config)?.for_protocol(a.protocol);
+    let cfg = SearchConfig::named(&a.config)?.for_inputs(a.protocol, QueryMask::Given);
     let extractor = a.model.load(None)?;
     let ctx = a.device.context()?;
     let backend = a.device.backend(ctx.as_ref());

@@ -21,7 +21,7 @@ use refpose::protocol::{Pair, Placement, Protocol};
 use refpose::solve::agreement::{agreements, Agreement};
 use refpose::solve::estimate::{estimate, Estimate};
 use refpose::solve::Hypothesis;
-use refpose::solve::SearchConfig;
+use refpose::solve::{QueryMask, SearchConfig};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -114,8 +114,8 @@ impl EstimateArgs {
         self.solve.extractor()
     }
 
-    fn config(&self, protocol: Protocol) -> Result<SearchConfig, String> {
-        let mut cfg = SearchConfig::named(&self.solve.config)?.for_protocol(protocol);
+    fn config(&self, protocol: Protocol, query_mask: QueryMask) -> Result<SearchConfig, String> {
+        let mut cfg = SearchConfig::named(&self.solve.config)?.for_inputs(protocol, query_mask);
         if self.no_refine {
             cfg.refine = None;
         }
@@ -145,7 +145,7 @@ pub(crate) fn run(a: EstimateArgs) -> CliResult {
             .map_err(|_| format!("with --bop, --{what} is an image id, not {s:?}"))
     };
     let (reference, query) = (id(&a.reference, "ref")?, id(&a.query, "query")?);
-    let cfg = a.config(a.pair.protocol)?;
+    let cfg = a.config(a.pair.protocol, a.pair.mask_sources()[1].as_query_mask())?;
     let extractor = a.extractor()?;
     let t0 = now_s();
     let mut pair = a.pair.load_with(reference, query, extractor.as_ref())?;
@@ -296,7 +296,11 @@ fn run_files(a: EstimateArgs) -> CliResult {
                 .into(),
         );
     }
-    let cfg = a.config(Protocol::Product)?;
+    let query_mask = match a.pair.query_box {
+        Some(_) => QueryMask::Segmented,
+        None => QueryMask::Given,
+    };
+    let cfg = a.config(Protocol::Product, query_mask)?;
     let extractor = a.extractor()?;
     let t0 = now_s();
     let inputs = file_inputs::load(

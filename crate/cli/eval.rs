@@ -172,7 +172,8 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
     if a.no_rgb && a.no_semantic {
         return Err("--no-rgb and --no-semantic together leave no loss term".into());
     }
-    let mut search = SearchConfig::named(&a.config)?.for_protocol(a.protocol);
+    let mut search = SearchConfig::named(&a.config)?
+        .for_inputs(a.protocol, a.masks.sources()[1].as_query_mask());
     search.culling = a.culling;
     if let Some(align) = a.align {
         search.align = align;

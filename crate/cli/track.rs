@@ -12,7 +12,7 @@ use refpose::geometry::{geodesic_deg, rotation::rows, Intrinsics};
 use refpose::protocol::{query_hints, reference_frame, segmented, Pair, Placement, Protocol};
 use refpose::segment::BoxPx;
 use refpose::solve::estimate::estimate;
-use refpose::solve::SearchConfig;
+use refpose::solve::{QueryMask, SearchConfig};
 use refpose::track::sequence::SequenceTruth;
 use refpose::track::{TrackOptions, TrackState, Tracker};
 use serde_json::json;
@@ -172,7 +172,8 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
         );
     }
     let extractor = a.solve.extractor()?;
-    let cfg = SearchConfig::named(&a.solve.config)?.for_protocol(Protocol::Product);
+    let cfg = SearchConfig::named(&a.solve.config)?
+        .for_inputs(Protocol::Product, QueryMask::Segmented);
     let ctx = a.solve.device.context()?;
     let backend = a.solve.device.backend(ctx.as_ref());
     let frame = |i: usize| video.frame(i % video.len()).ok_or("a frame past the end");

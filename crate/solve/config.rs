@@ -78,6 +78,21 @@ pub struct SearchConfig {
     /// loss groups measured again on the CPU twins (None: the search's own ranking, by the loss).
     #[serde(default)]
     pub pick_w_sem: Option<f32>,
+    /// Under the product protocol, where the query's mask is the user's own (uploaded, or GT in an
+    /// evaluation) rather than cut from a box, the `pick_w_sem` to use instead ([`Self::for_inputs`]
+    /// sets it and clears this): with the mask's edges right, the colours judge the hypotheses best (BENCHMARKS.md,
+    /// "The colours' pick where the mask is given").
+    #[serde(default)]
+    pub pick_given_mask: Option<f32>,
+}
+
+/// Where the query's mask came from, as far as the search cares.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QueryMask {
+    /// The user's own mask (a file, a drawn or uploaded mask) or the GT mask.
+    Given,
+    /// Segmented inside a box.
+    Segmented,
 }
 
 impl SearchConfig {
@@ -97,6 +112,7 @@ impl SearchConfig {
             align: Align::None,
             refine_starts: 1,
             pick_w_sem: None,
+            pick_given_mask: None,
         }
     }
 
@@ -105,7 +121,8 @@ impl SearchConfig {
     /// 96 re-scored at full resolution, then a finer local grid around the best 4 (rings at 3.5 and
     /// 7 degrees). Sized for the search to fit 5 s on a 2-core machine without a GPU (BENCHMARKS.md).
     /// Under the product protocol every candidate is placed on the query mask's box, and the kept ones
-    /// are also scored at the masks' translation (BENCHMARKS.md, "No ground truth").
+    /// are also scored at the masks' translation (BENCHMARKS.md, "No ground truth"); with a mask the
+    /// user gave, the hypotheses are picked for refinement by their colours.
     pub fn fast() -> Self {
         Self {
             name: "fast".into(),
@@ -121,15 +138,25 @@ impl SearchConfig {
                 radius_deg: 7.0,
             }),
             align: Align::BoxAndFixed,
+            pick_given_mask: Some(0.0),
             ..Self::paper()
         }
     }
 
-    /// The configuration as a protocol runs it: the product protocol refines the translation it estimated
-    /// from the masks; the paper protocol keeps the GT translation.
-    pub fn for_protocol(mut self, protocol: crate::protocol::Protocol) -> Self {
+    /// The configuration as it runs on a pair of `protocol` whose query mask is `query_mask`: the product
+    /// protocol refines the translation it estimated from the masks (the paper protocol keeps the GT
+    /// translation), and `pick_given_mask` becomes `pick_w_sem` on a product pair with a given query
+    /// mask. The rule is spent either way (`pick_given_mask` is cleared), so the configuration a result
+    /// prints runs the same again on any inputs.
+    pub fn for_inputs(mut self, protocol: crate::protocol::Protocol, query_mask: QueryMask) -> Self {
+        let product = protocol == crate::protocol::Protocol::Product;
         if let Some(r) = &mut self.refine {
-            r.translation = protocol == crate::protocol::Protocol::Product;
+            r.translation = product;
+        }
+        if let Some(w) = self.pick_given_mask.take() {
+            if product && query_mask == QueryMask::Given {
+                self.pick_w_sem = Some(w);
+            }
         }
         self
     }
@@ -181,8 +208,13 @@ impl SearchConfig {
         within("w_sem", self.w_sem.into(), 0.0, 1e3)?;
         within("top_k", self.top_k as f64, 1.0, 100.0)?;
         within("refine_starts", self.refine_starts as f64, 0.0, 32.0)?;
-        if let Some(w) = self.pick_w_sem {
-            within("pick_w_sem", w.into(), 0.0, 1e3)?;
+        for (what, w) in [
+            ("pick_w_sem", self.pick_w_sem),
+            ("pick_given_mask", self.pick_given_mask),
+        ] {
+            if let Some(w) = w {
+                within(what, w.into(), 0.0, 1e3)?;
+            }
         }
         if let Some(r) = &self.refine {
             within("refine.evaluations", r.evaluations as f64, 1.0, 10_000.0)?;
@@ -259,5 +291,36 @@ mod tests {
         );
         assert!(SearchConfig::paper().validate().is_ok());
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_given_query_mask_picks_by_the_colours_under_the_product_protocol_only() {
+        use crate::protocol::Protocol;
+        let runs = |p, m| SearchConfig::fast().for_inputs(p, m);
+        let given = runs(Protocol::Product, QueryMask::Given);
+        assert_eq!(given.pick_w_sem, Some(0.0));
+        for other in [
+            runs(Protocol::Product, QueryMask::Segmented),
+            runs(Protocol::Paper, QueryMask::Given),
+        ] {
+            assert_eq!(other.pick_w_sem, None);
+        }
+        // The configuration a run prints runs the same again, whatever the inputs say then.
+        for cfg in [given, runs(Protocol::Product, QueryMask::Segmented)] {
+            assert_eq!(cfg.pick_given_mask, None);
+            for m in [QueryMask::Given, QueryMask::Segmented] {
+                assert_eq!(cfg.clone().for_inputs(Protocol::Product, m), cfg);
+            }
+        }
+        // An explicit pick in a user's configuration is left as it is.
+        let mine = SearchConfig {
+            pick_w_sem: Some(0.5),
+            pick_given_mask: None,
+            ..SearchConfig::fast()
+        };
+        assert_eq!(
+            mine.for_inputs(Protocol::Product, QueryMask::Given).pick_w_sem,
+            Some(0.5)
+        );
     }
 }

@@ -14,5 +14,5 @@ pub mod share;
 pub mod summary;
 pub mod target;
 
-pub use config::SearchConfig;
+pub use config::{QueryMask, SearchConfig};
 pub use search::{search, Hypothesis, Scorer, SearchResult};
