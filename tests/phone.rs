@@ -243,7 +243,8 @@ fn relative_rotation(reference: &Frame, query: &Frame) -> DMat3 {
         Placement::Product,
     )
     .expect("prepares");
-    let cfg = SearchConfig::fast().for_inputs(refpose::protocol::Protocol::Product, QueryMask::Given);
+    let cfg =
+        SearchConfig::fast().for_inputs(refpose::protocol::Protocol::Product, QueryMask::Given);
     let est = pollster::block_on(estimate(Backend::Cpu, &pair, &cfg)).expect("estimates");
     pair.relative_rotation(&est.rotation())
 }

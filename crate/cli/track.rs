@@ -172,8 +172,8 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
         );
     }
     let extractor = a.solve.extractor()?;
-    let cfg = SearchConfig::named(&a.solve.config)?
-        .for_inputs(Protocol::Product, QueryMask::Segmented);
+    let cfg =
+        SearchConfig::named(&a.solve.config)?.for_inputs(Protocol::Product, QueryMask::Segmented);
     let ctx = a.solve.device.context()?;
     let backend = a.solve.device.backend(ctx.as_ref());
     let frame = |i: usize| video.frame(i % video.len()).ok_or("a frame past the end");

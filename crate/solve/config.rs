@@ -148,7 +148,11 @@ impl SearchConfig {
     /// translation), and `pick_given_mask` becomes `pick_w_sem` on a product pair with a given query
     /// mask. The rule is spent either way (`pick_given_mask` is cleared), so the configuration a result
     /// prints runs the same again on any inputs.
-    pub fn for_inputs(mut self, protocol: crate::protocol::Protocol, query_mask: QueryMask) -> Self {
+    pub fn for_inputs(
+        mut self,
+        protocol: crate::protocol::Protocol,
+        query_mask: QueryMask,
+    ) -> Self {
         let product = protocol == crate::protocol::Protocol::Product;
         if let Some(r) = &mut self.refine {
             r.translation = product;
@@ -319,7 +323,8 @@ mod tests {
             ..SearchConfig::fast()
         };
         assert_eq!(
-            mine.for_inputs(Protocol::Product, QueryMask::Given).pick_w_sem,
+            mine.for_inputs(Protocol::Product, QueryMask::Given)
+                .pick_w_sem,
             Some(0.5)
         );
     }
