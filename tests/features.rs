@@ -436,6 +436,43 @@ fn reference_and_query_maps_agree_on_corresponding_pixels() {
     assert!(average > 0.6, "average corresponding r {average:.3}");
 }
 
+/// With the reference's ranges a cell has the same map value whatever else the image shows: the
+/// reference's own cells seen through half its mask keep their values, where normalising over that
+/// half's own range stretches them.
+#[test]
+fn over_the_reference_s_ranges_a_cell_keeps_its_colour() {
+    let pair = common::sample_pair();
+    let ex = default_model(None);
+    let crop = &pair.reference.crop1;
+    let r = CropFeatures::extract(&ex, crop, "reference").unwrap_or_else(|e| panic!("{e}"));
+    let pca = Pca::fit(&r.grid, &r.foreground);
+    let ranges = pca.ranges(&r.grid, &r.foreground);
+    let whole = pca.map_cells(&r.grid, &r.foreground);
+    assert_eq!(
+        pca.map_cells_over(&r.grid, &r.foreground, &ranges),
+        whole,
+        "over its own ranges, the same map"
+    );
+    let mut half = crop.mask.clone();
+    for y in 0..half.height {
+        for x in half.width / 2..half.width {
+            half.set(x, y, false);
+        }
+    }
+    let part = r.grid.foreground(&half, "half").expect("half a mask");
+    let over = pca.map_cells_over(&r.grid, &part, &ranges);
+    let own = pca.map_cells(&r.grid, &part);
+    let mut stretched = 0;
+    for i in part.indices() {
+        assert_eq!(over.cell(i), whole.cell(i), "cell {i}");
+        stretched += usize::from(own.cell(i) != whole.cell(i));
+    }
+    assert!(
+        stretched > 0,
+        "half the object has other ranges than the whole"
+    );
+}
+
 #[test]
 fn pca_is_deterministic_orthonormal_and_normalised() {
     let pair = common::sample_pair();

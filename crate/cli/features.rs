@@ -8,7 +8,7 @@ use clap::Args;
 use refpose::capture::{decode, Frame};
 use refpose::crop::paper_crops;
 use refpose::features::{
-    self_map, Background, ExtractorOptions, FeatureExtractor, Layers, ModelKind,
+    self_map, Background, ExtractorOptions, FeatureExtractor, Layers, MapRange, ModelKind,
 };
 use refpose::geometry::Intrinsics;
 use refpose::picture;
@@ -42,6 +42,10 @@ pub(crate) struct ModelArgs {
     /// Append the model-free colour and gradient statistics to the model's features.
     #[arg(long)]
     pub(crate) with_statistics: bool,
+    /// Whose foreground the semantic maps' channels are min-max normalised over: own (each image's) or
+    /// reference (both over the reference's, so that a part has one colour in both maps).
+    #[arg(long, default_value = "own")]
+    pub(crate) map_range: MapRange,
 }
 
 impl ModelArgs {
@@ -52,6 +56,7 @@ impl ModelArgs {
             kind: self.kind,
             layers: self.layers,
             background: self.feature_background,
+            map_range: self.map_range,
             with_statistics: self.with_statistics,
             input_size: size.or(self.feature_size),
             patch: self.patch,

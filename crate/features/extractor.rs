@@ -172,6 +172,30 @@ impl std::str::FromStr for Background {
     }
 }
 
+/// Which foreground's ranges each channel of a semantic map is min-max normalised over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MapRange {
+    /// Each image over its own foreground (DESIGN.md): a query that shows other parts than the
+    /// reference gets its colours stretched to them.
+    #[default]
+    Own,
+    /// Both images over the reference's foreground, the query's values clamped to [0, 1]: a part has
+    /// the same colour in both maps.
+    Reference,
+}
+
+impl std::str::FromStr for MapRange {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "own" => Ok(Self::Own),
+            "reference" => Ok(Self::Reference),
+            _ => Err(format!("unknown map range {s:?}: use own or reference")),
+        }
+    }
+}
+
 /// How to load a model.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ExtractorOptions {
@@ -189,6 +213,9 @@ pub struct ExtractorOptions {
     pub patch: u32,
     /// What the model sees around the object.
     pub background: Background,
+    /// Whose foreground the maps' channels are normalised over.
+    #[serde(default)]
+    pub map_range: MapRange,
     /// Append the model-free statistics ([`super::statistics`]) on the model's grid to its features,
     /// each part scaled to unit length per cell so that neither outweighs the other in the PCA.
     pub with_statistics: bool,
@@ -203,6 +230,7 @@ impl Default for ExtractorOptions {
             normalization: None,
             patch: 14,
             background: Background::Black,
+            map_range: MapRange::Own,
             with_statistics: false,
         }
     }
@@ -264,6 +292,7 @@ pub struct FeatureExtractor {
     side: u32,
     normalization: Normalization,
     background: Background,
+    map_range: MapRange,
     with_statistics: bool,
 }
 
@@ -538,6 +567,7 @@ impl FeatureExtractor {
                 ModelKind::Cnn | ModelKind::Statistics => Normalization::NONE,
             }),
             background: opts.background,
+            map_range: opts.map_range,
             with_statistics: opts.with_statistics,
         })
     }
@@ -556,6 +586,7 @@ impl FeatureExtractor {
             side,
             normalization: Normalization::NONE,
             background: opts.background,
+            map_range: opts.map_range,
             with_statistics: false,
         })
     }
@@ -609,6 +640,11 @@ impl FeatureExtractor {
     /// What the model sees around the object in a crop.
     pub fn background(&self) -> Background {
         self.background
+    }
+
+    /// Whose foreground the maps' channels are normalised over.
+    pub fn map_range(&self) -> MapRange {
+        self.map_range
     }
 
     /// The input normalisation in use.

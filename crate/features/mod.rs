@@ -1,5 +1,6 @@
 //! Semantic maps (DESIGN.md §1 step 3): a dense feature extractor on each masked crop 1, PCA to 3 channels
-//! fitted on the reference's foreground cells, each image min-max normalised over its own foreground,
+//! fitted on the reference's foreground cells, each image min-max normalised over its own foreground (or,
+//! with [`MapRange::Reference`], both over the reference's),
 //! bilinearly upsampled to its crop and masked.
 //!
 //! The reference's map is at its crop-1 resolution, for [`crate::mesh::Mesh::set_semantic`]. The query's is
@@ -15,11 +16,11 @@ mod pca;
 mod statistics;
 
 pub use extractor::{
-    Background, ExtractorOptions, FeatureExtractor, Layers, ModelKind, Normalization, RawOutput,
-    DEFAULT_INPUT_SIZE,
+    Background, ExtractorOptions, FeatureExtractor, Layers, MapRange, ModelKind, Normalization,
+    RawOutput, DEFAULT_INPUT_SIZE,
 };
 pub use grid::{FeatureGrid, Foreground, MIN_FOREGROUND_CELLS};
-pub use pca::{Pca, COMPONENTS};
+pub use pca::{Pca, Ranges, COMPONENTS};
 
 use crate::capture::Mask;
 use crate::crop::{warp_rgb, Crop, Crops, Rgb};
@@ -161,7 +162,18 @@ impl CropFeatures {
     /// The semantic map of this crop under `pca`: cells projected and min-max normalised over this crop's
     /// foreground, bilinearly upsampled to the crop, masked with the crop's mask.
     pub fn semantic_map(&self, pca: &Pca, crop: &Crop) -> Rgb {
-        let cells = pca.map_cells(&self.grid, &self.foreground);
+        Self::upsampled(pca.map_cells(&self.grid, &self.foreground), crop)
+    }
+
+    /// [`Self::semantic_map`] normalised over another image's `ranges`.
+    pub fn semantic_map_over(&self, pca: &Pca, ranges: &Ranges, crop: &Crop) -> Rgb {
+        Self::upsampled(
+            pca.map_cells_over(&self.grid, &self.foreground, ranges),
+            crop,
+        )
+    }
+
+    fn upsampled(cells: FeatureGrid, crop: &Crop) -> Rgb {
         let up = cells.resized(crop.mask.height as usize, crop.mask.width as usize);
         masked(up.to_rgb(), &crop.mask)
     }
@@ -198,7 +210,12 @@ impl SemanticMaps {
         let r = CropFeatures::extract(extractor, reference, "reference")?;
         let q = CropFeatures::extract(extractor, &query.crop1, "query")?;
         let pca = Pca::fit(&r.grid, &r.foreground);
-        let query1 = q.semantic_map(&pca, &query.crop1);
+        let query1 = match extractor.map_range() {
+            MapRange::Own => q.semantic_map(&pca, &query.crop1),
+            MapRange::Reference => {
+                q.semantic_map_over(&pca, &pca.ranges(&r.grid, &r.foreground), &query.crop1)
+            }
+        };
         let crop2 = &query.crop2;
         let warped = warp_rgb(
             &query1,

@@ -18,6 +18,15 @@ const MAX_ITERATIONS: usize = 300;
 /// Converged when every wanted Ritz pair has |M v - theta v| <= TOLERANCE * theta_1.
 const TOLERANCE: f64 = 1e-7;
 
+/// The lowest and the highest projection on each component over a foreground.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ranges {
+    /// Per component.
+    pub lo: [f32; COMPONENTS],
+    /// Per component.
+    pub hi: [f32; COMPONENTS],
+}
+
 /// A fitted PCA.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pca {
@@ -236,13 +245,14 @@ impl Pca {
         }
     }
 
-    /// The 3-channel map of `grid`'s cells: projections on the components (after subtracting the fitted
-    /// mean), each channel min-max normalised to [0, 1] over `foreground`, background cells 0. A channel
-    /// that is constant over the foreground is 0 there.
-    pub fn map_cells(&self, grid: &FeatureGrid, foreground: &Foreground) -> FeatureGrid {
+    /// Each foreground cell's projections on the components (after subtracting the fitted mean), and
+    /// their range per channel; background cells 0.
+    fn projected(&self, grid: &FeatureGrid, foreground: &Foreground) -> (Vec<f32>, Ranges) {
         let mut data = vec![0.0f32; grid.h * grid.w * COMPONENTS];
-        let mut lo = [f32::INFINITY; COMPONENTS];
-        let mut hi = [f32::NEG_INFINITY; COMPONENTS];
+        let mut r = Ranges {
+            lo: [f32::INFINITY; COMPONENTS],
+            hi: [f32::NEG_INFINITY; COMPONENTS],
+        };
         for i in foreground.indices() {
             let centred: Vec<f32> = grid
                 .cell(i)
@@ -253,16 +263,51 @@ impl Pca {
             for (k, comp) in self.components.iter().enumerate() {
                 let y: f32 = centred.iter().zip(comp).map(|(a, b)| a * b).sum();
                 data[i * COMPONENTS + k] = y;
-                lo[k] = lo[k].min(y);
-                hi[k] = hi[k].max(y);
+                r.lo[k] = r.lo[k].min(y);
+                r.hi[k] = r.hi[k].max(y);
             }
         }
+        (data, r)
+    }
+
+    /// The range of each channel's projections over `foreground`.
+    pub fn ranges(&self, grid: &FeatureGrid, foreground: &Foreground) -> Ranges {
+        self.projected(grid, foreground).1
+    }
+
+    /// The 3-channel map of `grid`'s cells: projections on the components (after subtracting the fitted
+    /// mean), each channel min-max normalised to [0, 1] over `foreground`, background cells 0. A channel
+    /// that is constant over the foreground is 0 there.
+    pub fn map_cells(&self, grid: &FeatureGrid, foreground: &Foreground) -> FeatureGrid {
+        let (data, own) = self.projected(grid, foreground);
+        Self::normalised(grid, foreground, data, &own)
+    }
+
+    /// [`Self::map_cells`] normalised over `ranges` (another image's) instead of `grid`'s own, each value
+    /// clamped to [0, 1].
+    pub fn map_cells_over(
+        &self,
+        grid: &FeatureGrid,
+        foreground: &Foreground,
+        ranges: &Ranges,
+    ) -> FeatureGrid {
+        Self::normalised(grid, foreground, self.projected(grid, foreground).0, ranges)
+    }
+
+    /// The foreground's projections min-max normalised over `r` and clamped (a no-op over their own
+    /// range: subtraction and division round monotonically).
+    fn normalised(
+        grid: &FeatureGrid,
+        foreground: &Foreground,
+        mut data: Vec<f32>,
+        r: &Ranges,
+    ) -> FeatureGrid {
         for i in foreground.indices() {
             for k in 0..COMPONENTS {
-                let range = hi[k] - lo[k];
+                let range = r.hi[k] - r.lo[k];
                 let v = &mut data[i * COMPONENTS + k];
                 *v = if range > 0.0 {
-                    (*v - lo[k]) / range
+                    ((*v - r.lo[k]) / range).clamp(0.0, 1.0)
                 } else {
                     0.0
                 };
