@@ -436,15 +436,21 @@ fn reference_and_query_maps_agree_on_corresponding_pixels() {
     assert!(average > 0.6, "average corresponding r {average:.3}");
 }
 
+/// The sample pair and its reference crop's features under the default model.
+fn sample_reference_features() -> (refpose::protocol::BopPair, CropFeatures) {
+    let pair = common::sample_pair();
+    let r = CropFeatures::extract(&default_model(None), &pair.reference.crop1, "reference")
+        .unwrap_or_else(|e| panic!("{e}"));
+    (pair, r)
+}
+
 /// With the reference's ranges a cell has the same map value whatever else the image shows: the
 /// reference's own cells seen through half its mask keep their values, where normalising over that
 /// half's own range stretches them.
 #[test]
 fn over_the_reference_s_ranges_a_cell_keeps_its_colour() {
-    let pair = common::sample_pair();
-    let ex = default_model(None);
+    let (pair, r) = sample_reference_features();
     let crop = &pair.reference.crop1;
-    let r = CropFeatures::extract(&ex, crop, "reference").unwrap_or_else(|e| panic!("{e}"));
     let pca = Pca::fit(&r.grid, &r.foreground);
     let ranges = pca.ranges(&r.grid, &r.foreground);
     let whole = pca.map_cells(&r.grid, &r.foreground);
@@ -475,10 +481,8 @@ fn over_the_reference_s_ranges_a_cell_keeps_its_colour() {
 
 #[test]
 fn pca_is_deterministic_orthonormal_and_normalised() {
-    let pair = common::sample_pair();
-    let ex = default_model(None);
+    let (pair, r) = sample_reference_features();
     let crop = &pair.reference.crop1;
-    let r = CropFeatures::extract(&ex, crop, "reference").unwrap_or_else(|e| panic!("{e}"));
     let start = std::time::Instant::now();
     let pca = Pca::fit(&r.grid, &r.foreground);
     println!(
@@ -559,7 +563,8 @@ fn pca_is_deterministic_orthonormal_and_normalised() {
         }
     }
     // The query map, at the loss size, is black off the crop-2 mask and in [0, 1] on it.
-    let maps = SemanticMaps::compute(&ex, crop, &pair.query).unwrap_or_else(|e| panic!("{e}"));
+    let maps = SemanticMaps::compute(&default_model(None), crop, &pair.query)
+        .unwrap_or_else(|e| panic!("{e}"));
     let q = &pair.query.crop2;
     assert_eq!(
         (maps.query.width, maps.query.height),
