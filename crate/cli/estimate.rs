@@ -296,11 +296,7 @@ fn run_files(a: EstimateArgs) -> CliResult {
                 .into(),
         );
     }
-    let query_mask = match a.pair.query_box {
-        Some(_) => QueryMask::Segmented,
-        None => QueryMask::Given,
-    };
-    let cfg = a.config(Protocol::Product, query_mask)?;
+    let cfg = a.config(Protocol::Product, a.pair.mask_sources()[1].as_query_mask())?;
     let extractor = a.extractor()?;
     let t0 = now_s();
     let inputs = file_inputs::load(
