@@ -737,3 +737,22 @@ impl FeatureExtractor {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn what_the_extractor_sees_and_its_map_range_parse_and_refuse_by_name() {
+        assert_eq!("kept".parse(), Ok(Background::Kept));
+        assert_eq!("reference".parse(), Ok(MapRange::Reference));
+        assert_eq!(
+            "theirs".parse::<MapRange>(),
+            Err("unknown map range \"theirs\": use own or reference".to_string())
+        );
+        assert_eq!(
+            "grey".parse::<Background>(),
+            Err("unknown feature background \"grey\": use black or kept".to_string())
+        );
+    }
+}
