@@ -8,7 +8,8 @@ use glam::DVec3;
 use refpose::capture::bop::BopScene;
 use refpose::geometry::{geodesic_deg, Pose};
 use refpose::protocol::{BopPair, Masks, Protocol};
-use refpose::solve::estimate::{estimate, refine_rotation, Backend};
+use refpose::solve::estimate::{estimate, estimate_reporting, refine_rotation, Backend};
+use refpose::solve::progress::Progress;
 use refpose::solve::score::{CpuScorer, ScoreSetup};
 use refpose::solve::target::LossTarget;
 use refpose::solve::{QueryMask, Scorer, SearchConfig};
@@ -122,7 +123,17 @@ fn refinement_corrects_rotation_and_translation_together() {
 fn the_sample_pair_is_estimated_without_ground_truth() {
     let pair = product_sample();
     let cfg = SearchConfig::fast().for_inputs(Protocol::Product, QueryMask::Given);
-    let est = pollster::block_on(estimate(Backend::Cpu, &pair, &cfg)).expect("estimate");
+    let mut starts = Vec::new();
+    let mut report = |p| {
+        if let Progress::Refined {
+            start, starts: n, ..
+        } = p
+        {
+            starts.push((start, n));
+        }
+    };
+    let est = pollster::block_on(estimate_reporting(Backend::Cpu, &pair, &cfg, &mut report))
+        .expect("estimate");
     let err = geodesic_deg(&pair.query_rotation(&est.rotation()), &pair.query_gt.r);
     let init = geodesic_deg(
         &pair.query_rotation(&est.search.best.rotation),
@@ -130,6 +141,11 @@ fn the_sample_pair_is_estimated_without_ground_truth() {
     );
     println!("sample under the product protocol: init {init:.2} deg, refined {err:.2} deg");
     assert!(err < 5.0, "error {err} deg");
+    // A given mask's pick refines its best two, one after the other, and says which it is refining.
+    let n = cfg.refine_starts;
+    assert!(n > 1 && starts.iter().all(|&(_, m)| m == n), "{starts:?}");
+    assert!(starts.windows(2).all(|w| w[0].0 <= w[1].0), "{starts:?}");
+    assert_eq!((starts[0].0, starts[starts.len() - 1].0), (1, n));
 }
 
 /// No ground truth at all: the masks are segmented inside the sample's visible boxes (as a user's boxes),

@@ -157,7 +157,9 @@ function stageProgress(device) {
     last = performance.now();
     if (p.kind === 'refined') {
       const [a, b] = REFINE_SPAN;
-      progress(`refining the best by gradient steps: ${p.step} of at most ${p.steps}, loss ${p.loss.toFixed(4)}`, a + ((b - a) * p.step) / p.steps);
+      const which = p.starts > 1 ? `hypothesis ${p.start} of the best ${p.starts}` : 'the best';
+      const done = (p.start - 1 + p.step / p.steps) / p.starts;
+      progress(`refining ${which} by gradient steps: ${p.step} of at most ${p.steps}, loss ${p.loss.toFixed(4)}`, a + (b - a) * done);
       return;
     }
     coarse ||= p.stage === 'coarse';

@@ -35,6 +35,18 @@ pub fn agreements(
         .collect())
 }
 
+/// The score [`ranked_with`] ranks by (lower first): w_rgb (1 - RGB agreement) + `w_sem` (1 - semantic
+/// agreement).
+fn score(cfg: &SearchConfig, a: &Agreement, w_sem: f32) -> f32 {
+    cfg.w_rgb * (1.0 - a.rgb) + w_sem * (1.0 - a.semantic.unwrap_or(1.0))
+}
+
+/// [`score`] of the mesh at `pose`.
+pub fn pick_score(pair: &Pair, cfg: &SearchConfig, pose: &Pose, w_sem: f32) -> Result<f32, Error> {
+    let a = agreements(pair, cfg, std::slice::from_ref(pose))?[0];
+    Ok(score(cfg, &a, w_sem))
+}
+
 /// `search` with its distinct hypotheses ranked by w_rgb (1 - RGB agreement) + `w_sem` (1 - semantic
 /// agreement) instead of the loss, the first of them its best (without semantic maps, as it was).
 pub fn ranked_with(
@@ -47,13 +59,11 @@ pub fn ranked_with(
         return Ok(search);
     }
     let poses: Vec<Pose> = search.top.iter().map(|h| h.pose()).collect();
-    let score =
-        |a: &Agreement| cfg.w_rgb * (1.0 - a.rgb) + w_sem * (1.0 - a.semantic.unwrap_or(1.0));
     // A handful of hypotheses: inserted in order (stable for equal scores), which keeps a sort's code
     // out of the browser build.
     let mut scored: Vec<(f32, Hypothesis)> = Vec::with_capacity(poses.len());
     for (a, h) in agreements(pair, cfg, &poses)?.iter().zip(search.top) {
-        let s = score(a);
+        let s = score(cfg, a, w_sem);
         let at = scored
             .iter()
             .position(|(t, _)| s < *t)

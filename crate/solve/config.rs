@@ -70,8 +70,8 @@ pub struct SearchConfig {
     /// protocol; the paper protocol's GT translation is never moved).
     #[serde(default)]
     pub align: Align,
-    /// How many of the best distinct hypotheses are refined; the lowest refined loss wins (0 and 1: the
-    /// best only).
+    /// How many of the best distinct hypotheses are refined (0 and 1: the best only); the lowest refined
+    /// loss wins, or with `pick_w_sem` the one that rule ranks first.
     #[serde(default)]
     pub refine_starts: usize,
     /// The semantic term's weight when the search's distinct hypotheses are ranked for refinement, their
@@ -85,6 +85,11 @@ pub struct SearchConfig {
     #[serde(default)]
     pub pick_given_mask: Option<f32>,
 }
+
+/// How many hypotheses the colours' pick where the mask is given refines, keeping the one it ranks
+/// first after refinement (BENCHMARKS.md, "The colours' pick where the mask is given, after
+/// refinement").
+pub const GIVEN_MASK_REFINE_STARTS: usize = 2;
 
 /// Where the query's mask came from, as far as the search cares.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -146,7 +151,7 @@ impl SearchConfig {
     /// The configuration as it runs on a pair of `protocol` whose query mask is `query_mask`: the product
     /// protocol refines the translation it estimated from the masks (the paper protocol keeps the GT
     /// translation), and `pick_given_mask` becomes `pick_w_sem` on a product pair with a given query
-    /// mask. The rule is spent either way (`pick_given_mask` is cleared), so the configuration a result
+    /// mask, whose best [`GIVEN_MASK_REFINE_STARTS`] hypotheses are then refined. The rule is spent either way (`pick_given_mask` is cleared), so the configuration a result
     /// prints runs the same again on any inputs.
     pub fn for_inputs(
         mut self,
@@ -160,6 +165,7 @@ impl SearchConfig {
         if let Some(w) = self.pick_given_mask.take() {
             if product && query_mask == QueryMask::Given {
                 self.pick_w_sem = Some(w);
+                self.refine_starts = self.refine_starts.max(GIVEN_MASK_REFINE_STARTS);
             }
         }
         self
@@ -303,11 +309,13 @@ mod tests {
         let runs = |p, m| SearchConfig::fast().for_inputs(p, m);
         let given = runs(Protocol::Product, QueryMask::Given);
         assert_eq!(given.pick_w_sem, Some(0.0));
+        assert_eq!(given.refine_starts, GIVEN_MASK_REFINE_STARTS);
         for other in [
             runs(Protocol::Product, QueryMask::Segmented),
             runs(Protocol::Paper, QueryMask::Given),
         ] {
             assert_eq!(other.pick_w_sem, None);
+            assert_eq!(other.refine_starts, 1);
         }
         // The configuration a run prints runs the same again, whatever the inputs say then.
         for cfg in [given, runs(Protocol::Product, QueryMask::Segmented)] {

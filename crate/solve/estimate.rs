@@ -1,11 +1,11 @@
 //! One pair, end to end: loss targets, scorers for each stage, the search.
 
-use super::agreement::ranked_with;
+use super::agreement::{pick_score, ranked_with};
 use super::align::{Align, Aligner};
 use super::config::SearchConfig;
 #[cfg(not(target_arch = "wasm32"))]
 use super::hybrid::HybridScorer;
-use super::progress::Report;
+use super::progress::{Progress, Report};
 use super::refine::{refine, GradientScorer, RefineConfig, Refined};
 use super::score::{CpuScorer, GpuGradientScorer, GpuScorer, ScoreSetup};
 use super::search::{search, Scorer, SearchResult, DEPTH_FACTORS};
@@ -266,19 +266,37 @@ async fn estimate_on(
         search = ranked_with(pair, cfg, search, w)?;
     }
     let t0 = now_s();
-    let mut refined: Option<Refined> = None;
+    let mut refined: Option<(f32, Refined)> = None;
     if let Some(r) = &cfg.refine {
-        for h in search.top.iter().take(cfg.refine_starts.max(1)) {
+        let starts = search.top.len().min(cfg.refine_starts.max(1));
+        for (i, h) in search.top.iter().take(starts).enumerate() {
+            let mut relabelled = |p| {
+                report(match p {
+                    Progress::Refined {
+                        step, steps, loss, ..
+                    } => Progress::Refined {
+                        start: i + 1,
+                        starts,
+                        step,
+                        steps,
+                        loss,
+                    },
+                    other => other,
+                })
+            };
             let candidate =
-                refine_rotation(backend, pair, (cfg, r), &h.pose(), &mut *report).await?;
-            if refined
-                .as_ref()
-                .is_none_or(|best| candidate.loss < best.loss)
-            {
-                refined = Some(candidate);
+                refine_rotation(backend, pair, (cfg, r), &h.pose(), &mut relabelled).await?;
+            // Refined hypotheses are judged by the rule that picked them (one needs no judging).
+            let score = match cfg.pick_w_sem {
+                Some(w) if cfg.refine_starts > 1 => pick_score(pair, cfg, &candidate.pose, w)?,
+                _ => candidate.loss,
+            };
+            if refined.as_ref().is_none_or(|(best, _)| score < *best) {
+                refined = Some((score, candidate));
             }
         }
     }
+    let refined = refined.map(|(_, r)| r);
     Ok(Estimate {
         search,
         refined,

@@ -16,8 +16,13 @@ pub enum Progress {
         /// The stage's candidates.
         total: usize,
     },
-    /// Refinement evaluation `step` of at most `steps` (a plateau may stop it sooner), and its loss.
+    /// Refinement evaluation `step` of at most `steps` (a plateau may stop it sooner) from start
+    /// `start` of `starts` (the hypotheses refined, one after the other), and its loss.
     Refined {
+        /// The hypothesis being refined, from 1.
+        start: usize,
+        /// How many are refined.
+        starts: usize,
         /// Evaluations so far.
         step: usize,
         /// The configuration's evaluations.

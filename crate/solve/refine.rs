@@ -225,6 +225,8 @@ pub async fn refine<S: GradientScorer>(
         };
         let (loss, grad) = scorer.loss_and_gradient(&pose).await?;
         report(Progress::Refined {
+            start: 1,
+            starts: 1,
             step: i + 1,
             steps: cfg.evaluations,
             loss,

@@ -198,6 +198,17 @@ async function presetBoxes(page) {
 }
 
 /** Opens the app with `query`, waits for its result and returns what it shows. */
+/** Keeps every stage text the page shows, as it shows them, in `window.__stages`. */
+async function recordStages(page) {
+  await page.addInitScript(() => {
+    window.__stages = [];
+    addEventListener('DOMContentLoaded', () => {
+      const el = document.getElementById('stage');
+      new MutationObserver(() => window.__stages.push(el.textContent)).observe(el, { childList: true, characterData: true, subtree: true });
+    });
+  });
+}
+
 async function runPage(base, name, { webgpu, query, before, after, touch = false }) {
   const browser = await chromium.launch({
     executablePath: CHROMIUM,
@@ -208,6 +219,7 @@ async function runPage(base, name, { webgpu, query, before, after, touch = false
     const problems = [];
     page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
     page.on('console', (m) => { if (m.type() === 'error') problems.push(`console: ${m.text()}`); });
+    await recordStages(page);
     const t0 = Date.now();
     await page.goto(`${base}/?${before ? '' : 'run=1&'}${query}`);
     if (before) await before(page);
@@ -241,6 +253,7 @@ async function runPage(base, name, { webgpu, query, before, after, touch = false
       initRows: JSON.parse(await page.locator('#result').getAttribute('data-init-rows')),
       loss: Number(/Loss ([0-9.]+)/.exec(details)[1]),
       searchLoss: Number(/\(search ([0-9.]+)\)/.exec(details)[1]),
+      stages: await page.evaluate(() => window.__stages),
     };
   } finally {
     await browser.close();
@@ -309,6 +322,9 @@ try {
     check(['reference', 'query'].every((w) => /the sample's ground-truth mask, .* \(it wins over a box\)/.test(r.masks[w].text)), '[no-webgpu] masks=gt runs on the sample\'s ground-truth masks');
     check(/search on cpu/.test(r.details), '[no-webgpu] ran on the CPU');
     check(r.errorDeg < MAX_ERROR_DEG, `[no-webgpu] error ${r.errorDeg.toFixed(2)} deg < ${MAX_ERROR_DEG}`);
+    // Given masks: the colours' pick refines its best two, one after the other, and says which.
+    const refining = [1, 2].map((i) => r.stages.find((s) => s.startsWith(`refining hypothesis ${i} of the best 2 by gradient steps`)));
+    check(refining.every(Boolean), `[no-webgpu] the given masks' best two are refined in turn ("${refining[1]}")`);
   }
   if (which === 'upload' || which === 'all') {
     const own = await runPage(base, 'upload', {
@@ -1024,14 +1040,7 @@ async function resultMode(base) {
     const page = await browser.newPage();
     const problems = [];
     page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
-    // Every stage text the page shows, as it shows them.
-    await page.addInitScript(() => {
-      window.__stages = [];
-      addEventListener('DOMContentLoaded', () => {
-        const el = document.getElementById('stage');
-        new MutationObserver(() => window.__stages.push(el.textContent)).observe(el, { childList: true, characterData: true, subtree: true });
-      });
-    });
+    await recordStages(page);
     await page.goto(`${base}/?workers=2`);
     await page.waitForFunction(() => !document.getElementById('run').disabled, null, { timeout: 120_000 });
     await page.waitForFunction(() => ['ok', 'error'].includes(document.getElementById('q-seg').dataset.state), null, { timeout: 60_000 });
