@@ -89,7 +89,7 @@ pub struct SearchConfig {
 /// How many hypotheses the colours' pick where the mask is given refines, keeping the one it ranks
 /// first after refinement (BENCHMARKS.md, "The colours' pick where the mask is given, after
 /// refinement").
-pub const GIVEN_MASK_REFINE_STARTS: usize = 2;
+pub const GIVEN_MASK_REFINE_STARTS: usize = 3;
 
 /// Where the query's mask came from, as far as the search cares.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

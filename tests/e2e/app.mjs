@@ -322,9 +322,9 @@ try {
     check(['reference', 'query'].every((w) => /the sample's ground-truth mask, .* \(it wins over a box\)/.test(r.masks[w].text)), '[no-webgpu] masks=gt runs on the sample\'s ground-truth masks');
     check(/search on cpu/.test(r.details), '[no-webgpu] ran on the CPU');
     check(r.errorDeg < MAX_ERROR_DEG, `[no-webgpu] error ${r.errorDeg.toFixed(2)} deg < ${MAX_ERROR_DEG}`);
-    // Given masks: the colours' pick refines its best two, one after the other, and says which.
-    const refining = [1, 2].map((i) => r.stages.find((s) => s.startsWith(`refining hypothesis ${i} of the best 2 by gradient steps`)));
-    check(refining.every(Boolean), `[no-webgpu] the given masks' best two are refined in turn ("${refining[1]}")`);
+    // Given masks: the colours' pick refines its best three, one after the other, and says which.
+    const refining = [1, 2, 3].map((i) => r.stages.find((s) => s.startsWith(`refining hypothesis ${i} of the best 3 by gradient steps`)));
+    check(refining.every(Boolean), `[no-webgpu] the given masks' best three are refined in turn ("${refining[2]}")`);
   }
   if (which === 'upload' || which === 'all') {
     const own = await runPage(base, 'upload', {
