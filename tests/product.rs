@@ -141,7 +141,7 @@ fn the_sample_pair_is_estimated_without_ground_truth() {
     );
     println!("sample under the product protocol: init {init:.2} deg, refined {err:.2} deg");
     assert!(err < 5.0, "error {err} deg");
-    // A given mask's pick refines its best two, one after the other, and says which it is refining.
+    // A given mask's pick refines its best few, one after the other, and says which it is refining.
     let n = cfg.refine_starts;
     assert!(n > 1 && starts.iter().all(|&(_, m)| m == n), "{starts:?}");
     assert!(starts.windows(2).all(|w| w[0].0 <= w[1].0), "{starts:?}");

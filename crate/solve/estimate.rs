@@ -270,25 +270,21 @@ async fn estimate_on(
     if let Some(r) = &cfg.refine {
         let starts = search.top.len().min(cfg.refine_starts.max(1));
         for (i, h) in search.top.iter().take(starts).enumerate() {
-            let mut relabelled = |p| {
-                report(match p {
-                    Progress::Refined {
-                        step, steps, loss, ..
-                    } => Progress::Refined {
-                        start: i + 1,
-                        starts,
-                        step,
-                        steps,
-                        loss,
-                    },
-                    other => other,
-                })
+            // The refinement counts its own evaluations; which start it is, only this loop knows.
+            let mut relabelled = |mut p| {
+                if let Progress::Refined {
+                    start, starts: n, ..
+                } = &mut p
+                {
+                    (*start, *n) = (i + 1, starts);
+                }
+                report(p)
             };
             let candidate =
                 refine_rotation(backend, pair, (cfg, r), &h.pose(), &mut relabelled).await?;
             // Refined hypotheses are judged by the rule that picked them (one needs no judging).
             let score = match cfg.pick_w_sem {
-                Some(w) if cfg.refine_starts > 1 => pick_score(pair, cfg, &candidate.pose, w)?,
+                Some(w) if starts > 1 => pick_score(pair, cfg, &candidate.pose, w)?,
                 _ => candidate.loss,
             };
             if refined.as_ref().is_none_or(|(best, _)| score < *best) {

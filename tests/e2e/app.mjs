@@ -197,7 +197,6 @@ async function presetBoxes(page) {
   return boxes;
 }
 
-/** Opens the app with `query`, waits for its result and returns what it shows. */
 /** Keeps every stage text the page shows, as it shows them, in `window.__stages`. */
 async function recordStages(page) {
   await page.addInitScript(() => {
@@ -209,6 +208,7 @@ async function recordStages(page) {
   });
 }
 
+/** Opens the app with `query`, waits for its result and returns what it shows. */
 async function runPage(base, name, { webgpu, query, before, after, touch = false }) {
   const browser = await chromium.launch({
     executablePath: CHROMIUM,
