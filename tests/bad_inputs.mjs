@@ -44,6 +44,11 @@ if (mode === '--write') {
   fs.writeFileSync('README.md', readme.slice(0, start) + table + readme.slice(end + END.length));
   console.log(`bad-input table: ${rows.length} cases written into README.md`);
 } else if (now !== table) {
+  // Say which rows differ: a CI run on another machine leaves only this log to go by.
+  const lines = (t) => new Set(t.split('\n'));
+  const [readmeRows, testedRows] = [lines(now), lines(table)];
+  for (const row of readmeRows) if (!testedRows.has(row)) console.error(`in README.md, not seen by the tests: ${row}`);
+  for (const row of testedRows) if (!readmeRows.has(row)) console.error(`seen by the tests, not in README.md: ${row}`);
   console.error('README.md\'s bad-input table is not what the tests checked: run `node tests/bad_inputs.mjs --write`');
   process.exit(1);
 } else {

@@ -148,12 +148,12 @@ fn malformed_bundles_are_refused_with_what_is_wrong() {
         Some(manifest.to_string().into_bytes()),
     ));
     common::refused("a bundle of a later format", &e, "reads format 1");
-    manifest["format"] = 1.into();
-    manifest["config"] = "<script>alert(1)</script>".into();
+    // The script comes first, so the error's column does not move with the length of the run's own
+    // fields.
     let e = refused(with_entry(
         &zip,
         "refpose-bundle.json",
-        Some(manifest.to_string().into_bytes()),
+        Some(br#"{"config":"<script>alert(1)</script>","format":1}"#.to_vec()),
     ));
     common::refused("a script in a bundle's field", &e, "not a bundle manifest");
     common::refused(
@@ -254,11 +254,11 @@ fn refpose_link_names_the_published_bundle_and_bad_links_are_refused() {
             .map(|e| e.to_string())
             .unwrap_or_default()
     };
-    common::refused(
-        "a link cut short",
-        &refused(&hash[..hash.len() * 2 / 3]),
-        "cut short",
-    );
+    // Cut after whole groups of four base64url characters, so what is left decodes (to a deflate stream
+    // cut short) wherever the state's own length puts the cut.
+    let payload = hash.find('.').expect("#r1.") + 1;
+    let cut = payload + (hash.len() - payload) * 2 / 3 / 4 * 4;
+    common::refused("a link cut short", &refused(&hash[..cut]), "cut short");
     common::refused(
         "a link of a later version",
         &refused("r2.eJwDAAAAAAE"),

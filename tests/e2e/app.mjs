@@ -9,11 +9,13 @@
 //   batches, says so, and gives the GPU run's result (to rounding);
 // - no-webgpu: a browser without WebGPU says so and runs on the CPU, here with the sample's ground-truth
 //   masks (masks=gt), which keeps the uploaded-mask path covered;
-// - upload: the sample's files given through the form as a user's own captures, with no masks: a box is
+// - upload: the sample's files given through the form as a user's own captures (the query as WebP, which
+//   the browser draws again for the page's decoder), with no masks, in a browser
+//   whose WebGPU offers no adapter (the CPU twins run, and the page says why): a box is
 //   dragged on each image (with a finger on the reference, the mouse on the query); include and exclude
 //   strokes find the masks again; bad boxes (a few pixels, past or outside the image's edge, over the whole
-//   image, malformed), a wrong depth unit and a truncated mask are refused with messages that say what to
-//   fix.
+//   image, malformed), a wrong depth unit, a truncated mask, an iPhone HEIC photo and a WebP query without
+//   its K are refused with messages that say what to fix.
 // - boxes: upload's checks of boxes, strokes and refusals alone (no estimate; seconds).
 // - phone: phone captures built here from the sample (captures.mjs): a 300-frame .r3d reaches its thumbnail
 //   strip within OPEN_MS, lazily; broken captures are refused with the library's messages; the sample as a
@@ -134,21 +136,37 @@ const sampleFile = (p) => new URL(p, SAMPLE).pathname;
 
 /** Fills the "own captures" form with the sample's files (K of each image from scene_camera.json); the
  * masks only where given. */
-async function fillOwn(page, { unit, refMask, queryMask }) {
+async function fillOwn(page, { unit, refMask, queryMask, queryRgb, queryK = true }) {
   const camera = JSON.parse(await readFile(sampleFile('scene_camera.json'), 'utf8'));
   if (!(await page.locator('#own').evaluate((d) => d.open))) await page.locator('#own summary').click();
   await page.setInputFiles('#ref-rgb', sampleFile('rgb/001107.png'));
   await page.setInputFiles('#ref-depth', sampleFile('depth_render/001107.png'));
   await page.setInputFiles('#ref-mask', refMask ? [refMask] : []);
   await page.fill('#ref-unit', String(unit));
-  await page.setInputFiles('#q-rgb', sampleFile('rgb/000079.png'));
+  await page.setInputFiles('#q-rgb', queryRgb || sampleFile('rgb/000079.png'));
   await page.setInputFiles('#q-mask', queryMask ? [queryMask] : []);
   await page.uncheck('#q-same-k');
-  for (const [prefix, im] of [['ref', '1107'], ['q', '79']]) {
+  for (const [prefix, im] of queryK ? [['ref', '1107'], ['q', '79']] : [['ref', '1107']]) {
     const k = camera[im].cam_K;
     for (const [n, v] of [['fx', k[0]], ['fy', k[4]], ['cx', k[2]], ['cy', k[5]]]) await page.fill(`#${prefix}-${n}`, String(v));
   }
   await page.locator('#load-own').click();
+}
+
+/** The sample's query picture encoded as WebP by the page's browser (at its best quality), written to
+ * out/e2e/query.webp; its path. */
+async function sampleAsWebp(page) {
+  const webp = await page.evaluate(async (url) => {
+    const bitmap = await createImageBitmap(await (await fetch(url)).blob());
+    const canvas = new OffscreenCanvas(bitmap.width, bitmap.height);
+    canvas.getContext('2d').drawImage(bitmap, 0, 0);
+    const bytes = new Uint8Array(await (await canvas.convertToBlob({ type: 'image/webp', quality: 1 })).arrayBuffer());
+    return Array.from(bytes);
+  }, 'sample/test/000002/rgb/000079.png');
+  check(webp[8] === 0x57 && webp[9] === 0x45, `[upload] the browser encodes WebP (${webp.length} bytes)`);
+  await mkdir('out/e2e', { recursive: true });
+  await writeFile('out/e2e/query.webp', Buffer.from(webp));
+  return 'out/e2e/query.webp';
 }
 
 /** What an image's mask line says: {state: none|busy|ok|error, text, iou (sample only), pixels}. */
@@ -209,13 +227,14 @@ async function recordStages(page) {
 }
 
 /** Opens the app with `query`, waits for its result and returns what it shows. */
-async function runPage(base, name, { webgpu, query, before, after, touch = false }) {
-  const browser = await chromium.launch({
-    executablePath: CHROMIUM,
-    args: webgpu ? [...FLAGS, '--enable-unsafe-webgpu'] : FLAGS,
-  });
+async function runPage(base, name, { gpu, query, before, after, touch = false }) {
+  const browser = await chromium.launch({ executablePath: CHROMIUM, args: [...FLAGS, '--enable-unsafe-webgpu'] });
   try {
     const page = await (await browser.newContext({ hasTouch: touch })).newPage();
+    // A browser without WebGPU, or with one that offers no adapter, is made so in the page itself: what
+    // Chromium exposes without --enable-unsafe-webgpu changes from one version to the next.
+    if (gpu === 'absent') await page.addInitScript(() => { delete Navigator.prototype.gpu; });
+    if (gpu === 'no-adapter') await page.addInitScript(() => { navigator.gpu.requestAdapter = async () => null; });
     const problems = [];
     page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
     page.on('console', (m) => { if (m.type() === 'error') problems.push(`console: ${m.text()}`); });
@@ -274,7 +293,7 @@ const server = await serve(0);
 const base = `http://127.0.0.1:${server.address().port}`;
 try {
   if (which === 'auto' || which === 'all') {
-    const r = await runPage(base, 'auto', { webgpu: true, query: 'config=fast&device=auto' });
+    const r = await runPage(base, 'auto', { gpu: 'on', query: 'config=fast&device=auto' });
     check(r.errorDeg < MAX_BOX_ERROR_DEG, `[auto] boxes only: error ${r.errorDeg.toFixed(2)} deg < ${MAX_BOX_ERROR_DEG}`);
     check(/on cpu \(the WebGPU adapter is a software one/.test(r.details), '[auto] the software adapter hands over to the CPU twins, and says so');
     for (const w of ['reference', 'query']) {
@@ -285,8 +304,8 @@ try {
   }
   if (which === 'kernels' || which === 'all') {
     const small = encodeURIComponent(await readFile(new URL('small.json', import.meta.url), 'utf8'));
-    const gpu = await runPage(base, 'kernels-gpu', { webgpu: true, query: `config=${small}&device=gpu` });
-    const cpu = await runPage(base, 'kernels-cpu', { webgpu: true, query: `config=${small}&device=cpu` });
+    const gpu = await runPage(base, 'kernels-gpu', { gpu: 'on', query: `config=${small}&device=gpu` });
+    const cpu = await runPage(base, 'kernels-cpu', { gpu: 'on', query: `config=${small}&device=cpu` });
     check(/search on gpu/.test(gpu.details) && /search on cpu/.test(cpu.details), '[kernels] WebGPU kernels, then CPU twins');
     // The same candidates score the same, so the searches pick the same pose; refinement then follows each
     // backend's own gradients.
@@ -298,7 +317,7 @@ try {
     check(Math.abs(gpu.loss - cpu.loss) < 0.03 * cpu.loss, `[kernels] refined losses ${gpu.loss} and ${cpu.loss} within 3%`);
     // The GPU device lost (destroyed before the run): the CPU twins carry on, the page says why, and the
     // result is theirs.
-    const lost = await runPage(base, 'kernels-lost', { webgpu: true, query: `config=${small}&device=gpu&fault=gpu-lost` });
+    const lost = await runPage(base, 'kernels-lost', { gpu: 'on', query: `config=${small}&device=gpu&fault=gpu-lost` });
     check(/search on cpu \(.*the CPU twins made the estimate instead\)/.test(lost.details), `[kernels] a lost GPU device hands over to the CPU twins, and says so: "${lost.details}"`);
     // The page's CPU run shares its search and refinement with a helper worker, the fallback runs alone:
     // the same result (the workers mode checks one worker against two).
@@ -307,7 +326,7 @@ try {
     check(angleBetween(lost.rows, cpu.rows) < 1e-3 && lost.loss === cpu.loss, `[kernels] and refine to its rotation (${angleBetween(lost.rows, cpu.rows).toFixed(5)} deg, loss ${lost.loss} against ${cpu.loss})`);
     // A device with 8 MiB for render targets: the batches shrink until they fit, the GPU carries on, the
     // page says so, and the result is the GPU run's.
-    const oom = await runPage(base, 'kernels-oom', { webgpu: true, query: `config=${small}&device=gpu&fault=gpu-oom` });
+    const oom = await runPage(base, 'kernels-oom', { gpu: 'on', query: `config=${small}&device=gpu&fault=gpu-oom` });
     check(/search on gpu.*\(the GPU ran out of memory for \d+ renders at once.*at a time\)/.test(oom.details), `[kernels] out of GPU memory, the batches shrink, and the page says so: "${oom.details}"`);
     // The same candidate wins (its loss within rounding: a render's place in its atlas moves its pixels by
     // rounding errors); the refinement, one render at a time, is the same.
@@ -316,9 +335,9 @@ try {
       `[kernels] in smaller batches the GPU searches and refines to its own result (loss ${oom.searchLoss} against ${gpu.searchLoss}, refined ${oom.loss} against ${gpu.loss})`);
   }
   if (which === 'nogpu' || which === 'all') {
-    const r = await runPage(base, 'no-webgpu', { webgpu: false, query: 'config=fast&masks=gt' });
-    check(/no WebGPU|no adapter/.test(r.notice), '[no-webgpu] the page says that WebGPU is missing');
-    await recordRefusal('a browser without a WebGPU adapter', r.notice);
+    const r = await runPage(base, 'no-webgpu', { gpu: 'absent', query: 'config=fast&masks=gt' });
+    check(/has no WebGPU/.test(r.notice), '[no-webgpu] the page says that WebGPU is missing');
+    await recordRefusal('a browser without WebGPU', r.notice);
     check(['reference', 'query'].every((w) => /the sample's ground-truth mask, .* \(it wins over a box\)/.test(r.masks[w].text)), '[no-webgpu] masks=gt runs on the sample\'s ground-truth masks');
     check(/search on cpu/.test(r.details), '[no-webgpu] ran on the CPU');
     check(r.errorDeg < MAX_ERROR_DEG, `[no-webgpu] error ${r.errorDeg.toFixed(2)} deg < ${MAX_ERROR_DEG}`);
@@ -328,13 +347,14 @@ try {
   }
   if (which === 'upload' || which === 'all') {
     const own = await runPage(base, 'upload', {
-      webgpu: false,
+      gpu: 'no-adapter',
       query: 'config=fast',
       touch: true,
       before: async (page) => {
         // The sample's preset boxes are the boxes a user would drag on the same files.
         const boxes = await presetBoxes(page);
-        await fillOwn(page, { unit: 0.001 });
+        // The query as a WebP picture, which the page's decoder does not read: the browser draws it again.
+        await fillOwn(page, { unit: 0.001, queryRgb: await sampleAsWebp(page) });
         await page.waitForFunction(() => document.getElementById('pair-status').textContent.includes('your captures'));
         // The reference's box is dragged with a finger, the query's with the mouse.
         for (const [p, w, touch] of [['ref', 'reference', true], ['q', 'query', false]]) {
@@ -370,7 +390,9 @@ try {
     const rel = [0, 1, 2].flatMap((i) => [0, 1, 2].map((j) => [0, 1, 2].reduce((acc, k) => acc + rq[3 * i + k] * rr[3 * j + k], 0)));
     const err = angleBetween(own.rows, rel);
     check(/masks [0-9.]+ s/.test(own.details), '[upload] the masks were found from the boxes');
-    check(err < MAX_BOX_ERROR_DEG, `[upload] the form's captures, boxes only, are estimated: ${err.toFixed(2)} deg from the ground truth (< ${MAX_BOX_ERROR_DEG})`);
+    check(/offers no adapter/.test(own.notice) && /search on cpu/.test(own.details), `[upload] WebGPU without an adapter is named and the run is on the CPU: "${own.notice}"`);
+    await recordRefusal('a browser whose WebGPU offers no adapter', own.notice);
+    check(err < MAX_BOX_ERROR_DEG, `[upload] the form's captures, boxes only, the query a WebP picture, are estimated: ${err.toFixed(2)} deg from the ground truth (< ${MAX_BOX_ERROR_DEG})`);
   }
   if (which === 'upload' || which === 'boxes' || which === 'all') {
     const browser = await chromium.launch({ executablePath: CHROMIUM, args: FLAGS });
@@ -429,10 +451,13 @@ try {
 
       const refused = async (what, options, pattern) => {
         await fillOwn(page, options);
+        // Running before the form's files have loaded would run the sample instead.
+        await page.waitForFunction(() => document.getElementById('pair-status').textContent.includes('your captures'));
+        const t0 = Date.now();
         await page.locator('#run').click();
         await page.locator('#error').waitFor({ state: 'visible', timeout: 60_000 });
         const text = await page.locator('#error').textContent();
-        check(pattern.test(text), `[upload] ${what} is refused: "${text}"`);
+        check(pattern.test(text), `[upload] ${what} is refused in ${((Date.now() - t0) / 1000).toFixed(1)} s: "${text}"`);
         await recordRefusal(what, text);
       };
       const masks = { refMask: sampleFile('mask_visib/001107_000000.png'), queryMask: sampleFile('mask_visib/000079_000000.png') };
@@ -445,6 +470,21 @@ try {
       await mkdir('out/e2e', { recursive: true });
       await writeFile('out/e2e/truncated-mask.png', mask.subarray(0, mask.length >> 1));
       await refused('a truncated mask', { ...masks, unit: 0.001, queryMask: 'out/e2e/truncated-mask.png' }, /query mask is not a readable image/);
+      // Pictures that are neither JPEG nor PNG: an iPhone's HEIC photo, which Chromium cannot read (Safari
+      // can, and the page then draws it again as PNG), and a WebP query without its K (drawn again, it lost
+      // its EXIF focal length).
+      const refusedOnLoad = async (what, options, pattern) => {
+        await page.reload();
+        await page.waitForFunction(() => !document.getElementById('run').disabled);
+        await fillOwn(page, options);
+        await page.locator('#error').waitFor({ state: 'visible', timeout: 60_000 });
+        const text = await page.locator('#error').textContent();
+        check(pattern.test(text), `[upload] ${what} is refused when loaded: "${text}"`);
+        await recordRefusal(what, text);
+      };
+      await writeFile('out/e2e/photo.heic', Buffer.from('\0\0\0\x18ftypheic\0\0\0\0mif1heic\0\0\0\0', 'latin1'));
+      await refusedOnLoad("an iPhone's HEIC photo", { ...masks, unit: 0.001, queryRgb: 'out/e2e/photo.heic' }, /not a picture this browser can read: give a JPEG or PNG .*HEIC/);
+      await refusedOnLoad('a WebP query without its K', { ...masks, unit: 0.001, queryRgb: await sampleAsWebp(page), queryK: false }, /neither JPEG nor PNG.*give its K/);
     } finally {
       await browser.close();
     }
@@ -557,7 +597,9 @@ async function phone(base) {
     const refusal = await page.locator('#phone-status').textContent();
     check(/cannot decode the capture's rgb\.mp4 .*HEVC.*Choose a picture of the frame below/.test(refusal) && await page.locator('#phone-stills').isVisible(),
       `[phone] an undecodable rgb.mp4 is named and stills are asked for: "${refusal}"`);
-    await recordRefusal('a Stray capture whose colour is only in an rgb.mp4 the browser cannot decode', refusal);
+    // The browser's own words (its demuxer's error) change with its version; the table shows them as REASON.
+    await recordRefusal('a Stray capture whose colour is only in an rgb.mp4 the browser cannot decode',
+      refusal.replace(/rgb\.mp4 \(.*?\): Stray/, 'rgb.mp4 (REASON): Stray'));
     await page.setInputFiles('#phone-ref-still', { name: '000000.png', mimeType: 'image/png', buffer: video.pictures[0] });
     await page.setInputFiles('#phone-q-still', { name: '000001.png', mimeType: 'image/png', buffer: video.pictures[1] });
     await usePhoneFrames(page, 'stray-video.zip', 'Stray with stills', video.boxes);
