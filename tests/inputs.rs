@@ -167,6 +167,17 @@ fn truncated_and_huge_images_are_rejected() {
     let e = error_of(&d);
     common::refused("an image 9000 pixels wide", &e, "scale it down");
     assert!(e.contains("000079.png"), "{e}");
+
+    // An iPhone's photo as it leaves the phone: its first bytes are enough to name it.
+    let d = scratch("heic");
+    std::fs::write(
+        d.join("rgb/000079.png"),
+        b"\0\0\0\x18ftypheic\0\0\0\0mif1heic\0\0\0\0",
+    )
+    .expect("write");
+    let e = error_of(&d);
+    common::refused("an iPhone's HEIC photo", &e, "Most Compatible");
+    assert!(e.contains("000079.png"), "{e}");
 }
 
 #[test]

@@ -7,6 +7,7 @@ import { onEstimate, onRunFailed, onTracked, setupLive } from './live/page.js';
 import { askThrough, onAnswer, onWorkerReset as askReset } from './ask.js';
 import { openLink, setupRepro, showLinks, showReproduction } from './repro/page.js';
 import { agreementText, overlay, setupDrawn, showDrawn } from './result/drawn.js';
+import { REDRAWN_WITHOUT_K, decodable } from './picture.js';
 
 const $ = (id) => document.getElementById(id);
 const SAMPLE = { dir: 'sample/test/000002', obj: 5, reference: 1107, query: 79 };
@@ -221,6 +222,13 @@ async function choosePair(loader) {
   state.liveQuery = false;
   try {
     const { pair, gt, gtName, label, boxes, source } = await loader();
+    // Whichever way a picture came (the form, a phone page's photo, a files link), one the worker's decoder
+    // cannot read is drawn again by the browser where it can; a query K still to come from its EXIF cannot.
+    for (const w of WHICH) {
+      const picture = await decodable(pair[w].rgb);
+      if (picture.redrawn && pair[w].k === null) throw new Error(REDRAWN_WITHOUT_K);
+      pair[w].rgb = picture.bytes;
+    }
     // Names this loading of the files: the worker decodes them once and segments them for each box.
     const files = ++state.seq;
     for (const w of WHICH) pair[w].files = files;
@@ -230,7 +238,11 @@ async function choosePair(loader) {
     Object.assign(state, { pair, gt, gtName: gt ? gtName : null, isSample: loader === loadSample, source: source || null });
     if (!state.isSample) state.sampleMasks = null;
     $('editors').hidden = false;
-    await Promise.all(WHICH.map((w) => showImage(w, pair[w].rgb, boxes[w])));
+    // Both pictures are shown before a failure is: the other one's mask request, once shown, clears the
+    // page's message (requestMask), which would hide the error.
+    const shown = await Promise.allSettled(WHICH.map((w) => showImage(w, pair[w].rgb, boxes[w])));
+    const failed = shown.find((s) => s.status === 'rejected');
+    if (failed) throw failed.reason;
     $('pair-status').textContent = `Loaded ${label}.`;
     $('run').disabled = false;
     markUsable();
@@ -305,7 +317,7 @@ async function showImage(which, bytes, { box, note }) {
   const ed = state.editors[which];
   // The browser applies the EXIF orientation, as the Rust decoder does, so both see the same pixels.
   const bitmap = await createImageBitmap(new Blob([bytes]), { imageOrientation: 'from-image' })
-    .catch(() => { throw new Error(`the ${NAME[which]} RGB image is not a picture this browser can read`); });
+    .catch(() => { throw new Error(`the ${NAME[which]} RGB image is not a picture this browser can read: give a JPEG or PNG (an iPhone's HEIC photo: share or export it as JPEG)`); });
   Object.assign(ed, { bitmap, width: bitmap.width, height: bitmap.height, strokes: [], mask: null, maskLayer: null, segmentedBox: null });
   for (const c of [ed.base, ed.top]) { c.width = ed.width; c.height = ed.height; }
   ed.boxNote.textContent = box ? note : '';

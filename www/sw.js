@@ -17,7 +17,7 @@ const KEEP = new Set([APP, `refpose-model-${MODEL}`]);
 // What the page loads before this worker controls it (the first visit): fetched again at install.
 const SHELL = ['./', 'app.js', 'style.css', 'phone/phone.css', 'phone/page.js', 'phone/video_frame.js',
   'worker.js', 'phone/worker.js', 'phone/zip_entry.js', 'live/page.js', 'ask.js', 'repro/page.js', 'result/drawn.js',
-  'pool/pool.js', 'pool/helper.js',
+  'picture.js', 'pool/pool.js', 'pool/helper.js',
   'pkg/version.js', 'pkg/refpose.js'];
 
 self.addEventListener('install', (event) => {

@@ -11,7 +11,49 @@ pub const MAX_SIDE: u32 = 8192;
 /// Largest decoded allocation accepted (bytes).
 const MAX_ALLOC: u64 = 512 << 20;
 
+/// A picture format people meet that refpose does not decode, told by its first bytes: what it is and
+/// what to do.
+fn unsupported_format(bytes: &[u8]) -> Option<(&'static str, &'static str)> {
+    const SAVE: &str = "save it as PNG, or a colour picture as JPEG";
+    let brand = |brands: &[&[u8; 4]]| {
+        bytes.get(4..8) == Some(b"ftyp") && brands.iter().any(|b| bytes.get(8..12) == Some(&b[..]))
+    };
+    if brand(&[
+        b"heic", b"heix", b"hevc", b"hevx", b"heim", b"heis", b"mif1", b"msf1",
+    ]) {
+        return Some((
+            "a HEIC/HEIF picture (an iPhone's own format)",
+            "share or export it as JPEG (on an iPhone, Settings > Camera > Formats > Most Compatible takes JPEGs from then on)",
+        ));
+    }
+    if brand(&[b"avif", b"avis"]) {
+        return Some(("an AVIF picture", SAVE));
+    }
+    if bytes.starts_with(b"RIFF") && bytes.get(8..12) == Some(b"WEBP") {
+        return Some(("a WebP picture", SAVE));
+    }
+    if bytes.starts_with(b"GIF8") {
+        return Some(("a GIF", SAVE));
+    }
+    if bytes.starts_with(b"II*\0") || bytes.starts_with(b"MM\0*") {
+        return Some(("a TIFF", SAVE));
+    }
+    None
+}
+
+/// Refuses a file of a format refpose does not decode, naming the format.
+fn known_format(bytes: &[u8], name: &str) -> Result<(), CaptureError> {
+    match unsupported_format(bytes) {
+        Some((what, todo)) => Err(CaptureError::Image {
+            path: name.into(),
+            reason: format!("it is {what}, which refpose does not decode: {todo}"),
+        }),
+        None => Ok(()),
+    }
+}
+
 fn decode(bytes: &[u8], name: &str) -> Result<DynamicImage, CaptureError> {
+    known_format(bytes, name)?;
     let bad = |e: ImageError| CaptureError::Image {
         path: name.into(),
         reason: format!("{e}; is the file complete? Save it again as PNG or JPEG"),
@@ -44,6 +86,7 @@ fn decode(bytes: &[u8], name: &str) -> Result<DynamicImage, CaptureError> {
 /// The size of an encoded picture once turned upright by its EXIF orientation, as [`rgb`] would decode
 /// it, from its header alone (the pixels are not decoded).
 pub fn upright_size(bytes: &[u8], name: &str) -> Result<(u32, u32), CaptureError> {
+    known_format(bytes, name)?;
     let bad = |e: ImageError| CaptureError::Image {
         path: name.into(),
         reason: e.to_string(),
@@ -137,6 +180,34 @@ mod tests {
         )
         .expect("encode");
         out
+    }
+
+    #[test]
+    fn pictures_of_formats_refpose_does_not_decode_are_named() {
+        let cases: [(&[u8], &str); 5] = [
+            (b"\0\0\0\x18ftypheic\0\0\0\0mif1heic", "HEIC/HEIF"),
+            (b"\0\0\0\x1cftypavif\0\0\0\0avifmif1", "AVIF"),
+            (b"RIFF\x24\0\0\0WEBPVP8 ", "WebP"),
+            (b"GIF89a\x01\0\x01\0", "GIF"),
+            (b"MM\0*\0\0\0\x08", "TIFF"),
+        ];
+        for (bytes, what) in cases {
+            for e in [
+                rgb(bytes, "photo").expect_err("refused").to_string(),
+                upright_size(bytes, "photo")
+                    .expect_err("refused")
+                    .to_string(),
+            ] {
+                assert!(
+                    e.starts_with("photo is not a readable image: it is ")
+                        && e.contains(what)
+                        && e.contains("JPEG"),
+                    "{e}"
+                );
+            }
+        }
+        // A PNG is not taken for any of them.
+        assert!(unsupported_format(&png_with_orientation(1)).is_none());
     }
 
     #[test]

@@ -5,6 +5,7 @@
 // pair to the page's editors like any other pair. Stray colour that is only in rgb.mp4 is taken from the
 // video by the browser, or from a still picture the user gives where the browser cannot decode it.
 import { videoFrame } from './video_frame.js';
+import { decodable } from '../picture.js';
 
 const $ = (id) => document.getElementById(id);
 /** Most thumbnails in the strip, evenly spaced over the capture (any frame can still be typed in). */
@@ -235,7 +236,8 @@ const optionalBytes = async (id) => ($(id).files[0] ? fileBytes($(id).files[0]) 
 /** Frame n's colour where the capture keeps it only in its video: a still the user gave, or the video's. */
 async function stillOf(role, n) {
   const still = $(`phone-${ROLE[role]}-still`).files[0];
-  if (still) return fileBytes(still);
+  // The still goes to the worker inside the frame's request, past the page's own redrawing (choosePair).
+  if (still) return (await decodable(await fileBytes(still))).bytes;
   if (!phone.video) phone.video = ask('video', { handle: phone.opened.handle });
   const video = await phone.video;
   if (!video) throw new Error(`${phone.opened.name} has neither rgb/ frames nor an rgb.mp4: choose a picture of frame ${n} below`);
