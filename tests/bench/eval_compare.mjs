@@ -3,13 +3,16 @@
 // 90 degrees off (gross flips) and how many have a hypothesis under 15 degrees among the search's top k;
 // against the first report, the pairs each later one wins and loses at 15 degrees; and, where the records
 // hold each hypothesis's agreement, the search's top k ranked again offline by w_rgb (1 - colours) +
-// w (1 - parts) for several w (the init error of the pick, plain).
-//   node tests/bench/eval_compare.mjs BASE.json [OTHER.json ...]
+// w (1 - parts) for several w (the init error of the pick, plain). With --init the accuracies, flips and
+// wins are read at the search's pick instead of refined (as an init-only run, `eval --no-refine`, must be).
+//   node tests/bench/eval_compare.mjs [--init] BASE.json [OTHER.json ...]
 import { readFileSync } from 'node:fs';
 
-const files = process.argv.slice(2);
+const args = process.argv.slice(2);
+const stage = args.includes('--init') ? 'init' : 'refined';
+const files = args.filter((a) => a !== '--init');
 if (!files.length) {
-  console.error('usage: node tests/bench/eval_compare.mjs BASE.json [OTHER.json ...]');
+  console.error('usage: node tests/bench/eval_compare.mjs [--init] BASE.json [OTHER.json ...]');
   process.exit(2);
 }
 const key = (p) => `${p.pair.obj} ${p.pair.ref} ${p.pair.query}`;
@@ -20,18 +23,23 @@ let base = null;
 for (const file of files) {
   const report = JSON.parse(readFileSync(file, 'utf8'));
   const pairs = report.pairs;
-  const refined = new Map(pairs.map((p) => [key(p), p.refined.symmetric]));
-  const errors = [...refined.values()];
+  if (pairs.some((p) => !p[stage])) {
+    const hint = stage === 'refined' ? ' (an init-only run?): compare it with --init' : '';
+    console.error(`${file} has pairs without a ${stage} result${hint}`);
+    process.exit(2);
+  }
+  const byPair = new Map(pairs.map((p) => [key(p), p[stage].symmetric]));
+  const errors = [...byPair.values()];
   const covered = pairs.filter((p) => p.top.some((h) => h.error_deg < 15)).length;
-  console.log(`${file}: ${pairs.length} pairs; refined @30/15/10/5 ${accs(errors)}; gross flips (> 90 deg) ` +
+  console.log(`${file}: ${pairs.length} pairs; ${stage} @30/15/10/5 ${accs(errors)}; gross flips (> 90 deg) ` +
     `${errors.filter((e) => e > 90).length}; a top-k hypothesis under 15 deg ${pct(covered, pairs.length)}%`);
   if (base) {
-    const both = [...refined.keys()].filter((k) => base.has(k));
-    const won = both.filter((k) => refined.get(k) < 15 && base.get(k) >= 15).length;
-    const lost = both.filter((k) => refined.get(k) >= 15 && base.get(k) < 15).length;
+    const both = [...byPair.keys()].filter((k) => base.has(k));
+    const won = both.filter((k) => byPair.get(k) < 15 && base.get(k) >= 15).length;
+    const lost = both.filter((k) => byPair.get(k) >= 15 && base.get(k) < 15).length;
     console.log(`  against ${files[0]} at 15 deg: ${won} pairs won, ${lost} lost of ${both.length}`);
   } else {
-    base = refined;
+    base = byPair;
   }
   const agreed = pairs.filter((p) => p.top.length && p.top.every((h) => h.agreement));
   if (agreed.length === pairs.length) {
