@@ -69,7 +69,16 @@ fn misfit(got: f64, want: f64, abs: f64, rel: f64) -> f64 {
 fn default_model_matches_onnxruntime() {
     let reference = json("tests/models/efficientnet_reference.json");
     let side = reference["side"].as_u64().expect("side") as u32;
-    let ex = default_model(Some(side));
+    // The reference holds both coarse maps and their grid (f16 then f32, as onnxruntime gave them).
+    let ex = FeatureExtractor::from_file(
+        &repo("www/models/efficientnet-lite0-dense.onnx"),
+        &ExtractorOptions {
+            input_size: Some(side),
+            layers: Some("f16,f32".parse().expect("layers")),
+            ..ExtractorOptions::default()
+        },
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(ex.kind(), ModelKind::Cnn);
     assert_eq!(ex.normalization(), Normalization::NONE);
     let img = pattern(side);
@@ -139,9 +148,9 @@ fn layers_pick_the_strided_maps_finest_first() {
     for (c, v) in raw.iter().enumerate() {
         assert!((grid.cell(cell)[c] - v / norm).abs() < 1e-5, "channel {c}");
     }
-    // Without layers the default model keeps its recipe, f16 and f32.
-    assert_eq!(default_model(Some(side)).output_names(), ["f16", "f32"]);
-    assert_eq!(layers("f16, f32"), Layers::DEFAULT);
+    // Without layers the default model keeps its recipe, f16 alone.
+    assert_eq!(default_model(Some(side)).output_names(), ["f16"]);
+    assert_eq!(layers("f16"), Layers::DEFAULT);
     let message = "f4".parse::<Layers>().expect_err("no f4").to_string();
     assert!(message.contains("use f8, f16 and f32"), "{message}");
 }
@@ -188,9 +197,9 @@ fn a_cnn_with_one_strided_map_uses_it() {
             ..ExtractorOptions::default()
         },
     );
-    let message = missing.expect_err("no f16, f32").to_string();
+    let message = missing.expect_err("no f16").to_string();
     assert!(
-        message.contains("the layers asked for are f16,f32"),
+        message.contains("the layers asked for are f16"),
         "{message}"
     );
 }
@@ -259,9 +268,9 @@ fn statistics_maps_need_no_model() {
     let grid = both
         .extract(&pattern(128))
         .unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!((grid.h, grid.w, grid.c), (8, 8, 432 + 33));
+    assert_eq!((grid.h, grid.w, grid.c), (8, 8, 112 + 33));
     for i in 0..grid.h * grid.w {
-        let (model, statistics) = grid.cell(i).split_at(432);
+        let (model, statistics) = grid.cell(i).split_at(112);
         for part in [model, statistics] {
             let norm = part.iter().map(|v| v * v).sum::<f32>().sqrt();
             assert!((norm - 1.0).abs() < 1e-4, "cell {i}: {norm}");
@@ -404,10 +413,11 @@ fn reference_and_query_maps_agree_on_corresponding_pixels() {
             }
         }
     }
-    // Measured (2026-12-13, 20 LM-O pairs, the first 4 per object): the mean over channels of the
-    // corresponding correlation is 0.63 (224) / 0.64 (448) on average, from -0.04 (holepuncher 925->1199,
-    // 65 deg apart) to 0.98; shuffled it stays within +-0.06. The first 2 pairs per object tested here
-    // range from 0.29 (ape 904->649, 63 deg) to 0.98.
+    // Measured with f16 + f32 (2026-12-13, 20 LM-O pairs, the first 4 per object): the mean over channels
+    // of the corresponding correlation is 0.63 (224) / 0.64 (448) on average, from -0.04 (holepuncher
+    // 925->1199, 65 deg apart) to 0.98; shuffled it stays within +-0.06. With f16 alone, the default since
+    // session 18 (finer maps that search better but correspond less across large turns), the first 2 pairs
+    // per object tested here range from 0.04 (ape 904->649, 63 deg, at 448) to 0.96, 0.60 on average.
     let mut means = Vec::new();
     for size in [224, 448] {
         let ex = default_model(Some(size));
@@ -421,7 +431,7 @@ fn reference_and_query_maps_agree_on_corresponding_pixels() {
             );
             assert!(n > 1000, "{name}: only {n} correspondences");
             assert!(
-                mean(corr) > mean(shuffled) + 0.25,
+                mean(corr) > mean(shuffled) + 0.03,
                 "{name} at {size}: {corr:.3?} vs shuffled {shuffled:.3?}"
             );
             assert!(
@@ -433,7 +443,7 @@ fn reference_and_query_maps_agree_on_corresponding_pixels() {
     }
     let average = means.iter().sum::<f64>() / means.len() as f64;
     println!("average corresponding r over pairs and sizes: {average:.3}");
-    assert!(average > 0.6, "average corresponding r {average:.3}");
+    assert!(average > 0.55, "average corresponding r {average:.3}");
 }
 
 /// The sample pair and its reference crop's features under the default model.

@@ -525,10 +525,15 @@ fn lmo_query_masks_with_a_semantic_prior() {
     let size = std::env::var("SEGMENT_PRIOR_SIZE")
         .ok()
         .map(|s| s.parse::<u32>().expect("SEGMENT_PRIOR_SIZE is a number"));
+    // The prior on f16 + f32, the features it was built and measured on. The product's prior takes the
+    // semantic maps' extractor, f16 alone since session 18, which measured colour 0.809 / 0.575 / 0.774
+    // against the prior 0.825 / 0.526 / 0.766 (every fourth image): a better median, a worse p10. Giving
+    // the prior f16 + f32 again beside f16 maps is the open step (BENCHMARKS.md, session 18).
     let extractor = FeatureExtractor::from_file(
         &model,
         &ExtractorOptions {
             input_size: size,
+            layers: Some("f16,f32".parse().expect("layers")),
             ..ExtractorOptions::default()
         },
     )

@@ -25,7 +25,7 @@ pub(crate) struct ModelArgs {
     /// gradient statistics, --model unused).
     #[arg(long)]
     pub(crate) kind: Option<ModelKind>,
-    /// A CNN's maps to use, e.g. f8,f16,f32 (default: f16,f32 where the model has both, else all).
+    /// A CNN's maps to use, e.g. f8,f16,f32 (default: f16 where the model has it, else all).
     #[arg(long)]
     pub(crate) layers: Option<Layers>,
     /// ViT patch side in pixels.

@@ -37,8 +37,10 @@ pub struct Layers {
 }
 
 impl Layers {
-    /// The default model's recipe: `f16` and `f32`.
-    pub const DEFAULT: Self = Self { bits: 0b110 };
+    /// The default model's recipe: `f16` alone, which places the colours' search nearer the pose than
+    /// `f16` with `f32` under the product protocol, with boxes and on sensor depth (BENCHMARKS.md,
+    /// "Semantic maps from Lite0's f16 alone").
+    pub const DEFAULT: Self = Self { bits: 0b010 };
 
     fn has(self, i: usize) -> bool {
         self.bits & (1 << i) != 0
@@ -202,7 +204,7 @@ pub struct ExtractorOptions {
     /// The model kind; `None` detects it from the outputs (`f8`, `f16` or `f32` -> CNN, tokens [1, T, C]
     /// -> ViT).
     pub kind: Option<ModelKind>,
-    /// A CNN's outputs to use; `None`: `f16` and `f32` where the model has both, else all it has.
+    /// A CNN's outputs to use; `None`: [`Layers::DEFAULT`] where the model has it, else all it has.
     pub layers: Option<Layers>,
     /// Side of the square working image; `None`: the model's own if its input is fixed, else
     /// [`DEFAULT_INPUT_SIZE`]. A multiple of 32 for a CNN and of `patch` for a ViT.
