@@ -78,10 +78,10 @@ pub struct SearchConfig {
     /// loss groups measured again on the CPU twins (None: the search's own ranking, by the loss).
     #[serde(default)]
     pub pick_w_sem: Option<f32>,
-    /// Under the product protocol, where the query's mask is the user's own (uploaded, or GT in an
-    /// evaluation) rather than cut from a box, the `pick_w_sem` to use instead ([`Self::for_inputs`]
+    /// Where the query's mask is given (the user's own, uploaded, or GT in an evaluation and under the
+    /// paper protocol) rather than cut from a box, the `pick_w_sem` to use instead ([`Self::for_inputs`]
     /// sets it and clears this): with the mask's edges right, the colours judge the hypotheses best (BENCHMARKS.md,
-    /// "The colours' pick where the mask is given").
+    /// "The colours' pick where the mask is given", and session 18's "under the paper protocol too").
     #[serde(default)]
     pub pick_given_mask: Option<f32>,
 }
@@ -126,8 +126,8 @@ impl SearchConfig {
     /// 96 re-scored at full resolution, then a finer local grid around the best 4 (rings at 3.5 and
     /// 7 degrees). Sized for the search to fit 5 s on a 2-core machine without a GPU (BENCHMARKS.md).
     /// Under the product protocol every candidate is placed on the query mask's box, and the kept ones
-    /// are also scored at the masks' translation (BENCHMARKS.md, "No ground truth"); with a mask the
-    /// user gave, the hypotheses are picked for refinement by their colours.
+    /// are also scored at the masks' translation (BENCHMARKS.md, "No ground truth"); with a given mask
+    /// (the user's, or GT), the hypotheses are picked for refinement by their colours.
     pub fn fast() -> Self {
         Self {
             name: "fast".into(),
@@ -150,8 +150,8 @@ impl SearchConfig {
 
     /// The configuration as it runs on a pair of `protocol` whose query mask is `query_mask`: the product
     /// protocol refines the translation it estimated from the masks (the paper protocol keeps the GT
-    /// translation), and `pick_given_mask` becomes `pick_w_sem` on a product pair with a given query
-    /// mask, whose best [`GIVEN_MASK_REFINE_STARTS`] hypotheses are then refined. The rule is spent
+    /// translation), and `pick_given_mask` becomes `pick_w_sem` on a pair with a given query mask (any
+    /// paper pair, and a product pair whose mask was not cut from a box), whose best [`GIVEN_MASK_REFINE_STARTS`] hypotheses are then refined. The rule is spent
     /// either way (`pick_given_mask` is cleared), so the configuration a result prints runs the same
     /// again on any inputs.
     pub fn for_inputs(
@@ -164,7 +164,7 @@ impl SearchConfig {
             r.translation = product;
         }
         if let Some(w) = self.pick_given_mask.take() {
-            if product && query_mask == QueryMask::Given {
+            if query_mask == QueryMask::Given {
                 self.pick_w_sem = Some(w);
                 self.refine_starts = self.refine_starts.max(GIVEN_MASK_REFINE_STARTS);
             }
@@ -305,21 +305,19 @@ mod tests {
     }
 
     #[test]
-    fn a_given_query_mask_picks_by_the_colours_under_the_product_protocol_only() {
+    fn a_given_query_mask_picks_by_the_colours_and_a_cut_one_by_the_loss() {
         use crate::protocol::Protocol;
         let runs = |p, m| SearchConfig::fast().for_inputs(p, m);
         let given = runs(Protocol::Product, QueryMask::Given);
-        assert_eq!(given.pick_w_sem, Some(0.0));
-        assert_eq!(given.refine_starts, GIVEN_MASK_REFINE_STARTS);
-        for other in [
-            runs(Protocol::Product, QueryMask::Segmented),
-            runs(Protocol::Paper, QueryMask::Given),
-        ] {
-            assert_eq!(other.pick_w_sem, None);
-            assert_eq!(other.refine_starts, 1);
+        for cfg in [&given, &runs(Protocol::Paper, QueryMask::Given)] {
+            assert_eq!(cfg.pick_w_sem, Some(0.0));
+            assert_eq!(cfg.refine_starts, GIVEN_MASK_REFINE_STARTS);
         }
+        let cut = runs(Protocol::Product, QueryMask::Segmented);
+        assert_eq!(cut.pick_w_sem, None);
+        assert_eq!(cut.refine_starts, 1);
         // The configuration a run prints runs the same again, whatever the inputs say then.
-        for cfg in [given, runs(Protocol::Product, QueryMask::Segmented)] {
+        for cfg in [given, cut] {
             assert_eq!(cfg.pick_given_mask, None);
             for m in [QueryMask::Given, QueryMask::Segmented] {
                 assert_eq!(cfg.clone().for_inputs(Protocol::Product, m), cfg);
