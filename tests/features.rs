@@ -22,8 +22,14 @@ fn repo(path: &str) -> PathBuf {
 }
 
 fn default_model(size: Option<u32>) -> FeatureExtractor {
+    default_model_with(size, None)
+}
+
+/// The default model with the maps `layers` (e.g. "f16,f32"; None: its recipe).
+fn default_model_with(size: Option<u32>, layers: Option<&str>) -> FeatureExtractor {
     let opts = ExtractorOptions {
         input_size: size,
+        layers: layers.map(|l| l.parse().unwrap_or_else(|e| panic!("{e}"))),
         ..ExtractorOptions::default()
     };
     FeatureExtractor::from_file(&repo("www/models/efficientnet-lite0-dense.onnx"), &opts)
@@ -70,15 +76,7 @@ fn default_model_matches_onnxruntime() {
     let reference = json("tests/models/efficientnet_reference.json");
     let side = reference["side"].as_u64().expect("side") as u32;
     // The reference holds both coarse maps and their grid (f16 then f32, as onnxruntime gave them).
-    let ex = FeatureExtractor::from_file(
-        &repo("www/models/efficientnet-lite0-dense.onnx"),
-        &ExtractorOptions {
-            input_size: Some(side),
-            layers: Some("f16,f32".parse().expect("layers")),
-            ..ExtractorOptions::default()
-        },
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
+    let ex = default_model_with(Some(side), Some("f16,f32"));
     assert_eq!(ex.kind(), ModelKind::Cnn);
     assert_eq!(ex.normalization(), Normalization::NONE);
     let img = pattern(side);
@@ -120,17 +118,7 @@ fn default_model_matches_onnxruntime() {
 fn layers_pick_the_strided_maps_finest_first() {
     let side = 64;
     let layers = |text: &str| text.parse::<Layers>().unwrap_or_else(|e| panic!("{e}"));
-    let load = |l: &str| {
-        FeatureExtractor::from_file(
-            &repo("www/models/efficientnet-lite0-dense.onnx"),
-            &ExtractorOptions {
-                input_size: Some(side),
-                layers: Some(layers(l)),
-                ..ExtractorOptions::default()
-            },
-        )
-        .unwrap_or_else(|e| panic!("{e}"))
-    };
+    let load = |l: &str| default_model_with(Some(side), Some(l));
     let img = pattern(side);
     let all = load("f32,f8,f16");
     assert_eq!(all.output_names(), ["f8", "f16", "f32"]);

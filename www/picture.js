@@ -2,7 +2,8 @@
 // itself reads (WebP, AVIF or GIF; HEIC in Safari, the format an iPhone keeps its photos in) is drawn again
 // as PNG, upright; one it cannot read goes on as it is, and the decoder says what it is.
 
-/** Pictures larger than this a side are left to the decoder, which refuses them with what to do. */
+/** Pictures larger than this a side are left to the decoder, which refuses them with what to do (its twin:
+ * MAX_SIDE in crate/capture/decode.rs). */
 const MAX_SIDE = 8192;
 
 const isPngOrJpeg = (b) => (b[0] === 0x89 && b[1] === 0x50 && b[2] === 0x4e && b[3] === 0x47) || (b[0] === 0xff && b[1] === 0xd8);

@@ -151,8 +151,8 @@ impl SearchConfig {
     /// The configuration as it runs on a pair of `protocol` whose query mask is `query_mask`: the product
     /// protocol refines the translation it estimated from the masks (the paper protocol keeps the GT
     /// translation), and `pick_given_mask` becomes `pick_w_sem` on a pair with a given query mask (any
-    /// paper pair, and a product pair whose mask was not cut from a box), whose best [`GIVEN_MASK_REFINE_STARTS`] hypotheses are then refined. The rule is spent
-    /// either way (`pick_given_mask` is cleared), so the configuration a result prints runs the same
+    /// paper pair, and a product pair whose mask was not cut from a box), whose best
+    /// [`GIVEN_MASK_REFINE_STARTS`] hypotheses are then refined. The rule is spent either way (`pick_given_mask` is cleared), so the configuration a result prints runs the same
     /// again on any inputs.
     pub fn for_inputs(
         mut self,
