@@ -67,6 +67,18 @@ pub struct Crops {
     pub crop2: Crop,
 }
 
+impl Crops {
+    /// The crop-1 -> crop-2 affine (both crops know their map from the frame).
+    pub fn crop1_to_crop2(&self) -> Affine2 {
+        let (a1, a2) = (self.crop1.from_frame, self.crop2.from_frame);
+        let scale = a2.scale / a1.scale;
+        Affine2 {
+            scale,
+            offset: a2.offset - scale * a1.offset,
+        }
+    }
+}
+
 /// An 8-bit RGB image as floats in [0, 1].
 pub fn rgb_of(img: &image::RgbImage) -> Rgb {
     let (w, h) = img.dimensions();

@@ -9,7 +9,7 @@ mod common;
 use refpose::capture::bop::BopScene;
 use refpose::features::{ExtractorOptions, FeatureExtractor};
 use refpose::protocol::{BopPair, Protocol};
-use refpose::solve::agreement::ranked_with;
+use refpose::solve::agreement::ranked;
 use refpose::solve::estimate::{estimate, Backend, Estimate};
 use refpose::solve::score::ScoreSetup;
 use refpose::solve::share::{decode, encode, HelperScorer, Helpers, Losses};
@@ -198,9 +198,13 @@ fn every_hypothesis_says_how_its_colours_and_parts_agree() {
     }
     // Ranked by the loss's own weights the hypotheses keep their order; by the colours alone, they go
     // in the order of their RGB agreement.
-    let again = ranked_with(&pair, &cfg, est.search.clone(), cfg.w_sem).expect("ranked");
+    let with_sem = |w| SearchConfig {
+        pick_w_sem: Some(w),
+        ..cfg.clone()
+    };
+    let again = ranked(&pair, &with_sem(cfg.w_sem), est.search.clone()).expect("ranked");
     assert_eq!(again.top, est.search.top);
-    let by_colour = ranked_with(&pair, &cfg, est.search.clone(), 0.0).expect("ranked");
+    let by_colour = ranked(&pair, &with_sem(0.0), est.search.clone()).expect("ranked");
     let rgb: Vec<f32> = by_colour
         .top
         .iter()

@@ -24,7 +24,6 @@ pub use pca::{Pca, Ranges, COMPONENTS};
 
 use crate::capture::Mask;
 use crate::crop::{warp_rgb, Crop, Crops, Rgb};
-use crate::geometry::Affine2;
 use thiserror::Error;
 
 /// Why no semantic map could be made.
@@ -179,16 +178,6 @@ impl CropFeatures {
     }
 }
 
-/// The crop-1 -> crop-2 affine of a paper crop chain (both crops know their map from the frame).
-fn crop1_to_crop2(crops: &Crops) -> Affine2 {
-    let (a1, a2) = (crops.crop1.from_frame, crops.crop2.from_frame);
-    let scale = a2.scale / a1.scale;
-    Affine2 {
-        scale,
-        offset: a2.offset - scale * a1.offset,
-    }
-}
-
 /// The reference's and the query's semantic maps.
 #[derive(Debug, Clone)]
 pub struct SemanticMaps {
@@ -219,7 +208,7 @@ impl SemanticMaps {
         let crop2 = &query.crop2;
         let warped = warp_rgb(
             &query1,
-            &crop1_to_crop2(query),
+            &query.crop1_to_crop2(),
             crop2.mask.width,
             crop2.mask.height,
         );

@@ -80,11 +80,23 @@ pub struct SearchConfig {
     pub pick_w_sem: Option<f32>,
     /// Where the query's mask is given (the user's own, uploaded, or GT in an evaluation and under the
     /// paper protocol) rather than cut from a box, the `pick_w_sem` to use instead ([`Self::for_inputs`]
-    /// sets it and clears this): with the mask's edges right, the colours judge the hypotheses best (BENCHMARKS.md,
-    /// "The colours' pick where the mask is given", and session 18's "under the paper protocol too").
+    /// sets it and clears this). The fast configuration set it to 0 (the colours' pick) in sessions 14-18;
+    /// the loss with the photo's term ranks better (BENCHMARKS.md, "The photo under the render").
     #[serde(default)]
     pub pick_given_mask: Option<f32>,
+    /// Where set, the search's distinct hypotheses are ranked for refinement (and refined starts
+    /// judged) with this weight times (1 - their photo agreement) added to their score: how well each
+    /// render's colours correlate with the query as photographed, over the render's own pixels, which
+    /// no query mask decides ([`super::photo`]).
+    #[serde(default)]
+    pub pick_w_photo: Option<f32>,
 }
+
+/// How many of the search's hypotheses the fast configuration refines.
+pub const FAST_REFINE_STARTS: usize = 3;
+
+/// The fast configuration's `pick_w_photo`.
+pub const FAST_PICK_W_PHOTO: f32 = 0.25;
 
 /// How many hypotheses the colours' pick where the mask is given refines, keeping the one it ranks
 /// first after refinement (BENCHMARKS.md, "The colours' pick where the mask is given, after
@@ -118,6 +130,7 @@ impl SearchConfig {
             refine_starts: 1,
             pick_w_sem: None,
             pick_given_mask: None,
+            pick_w_photo: None,
         }
     }
 
@@ -126,8 +139,10 @@ impl SearchConfig {
     /// 96 re-scored at full resolution, then a finer local grid around the best 4 (rings at 3.5 and
     /// 7 degrees). Sized for the search to fit 5 s on a 2-core machine without a GPU (BENCHMARKS.md).
     /// Under the product protocol every candidate is placed on the query mask's box, and the kept ones
-    /// are also scored at the masks' translation (BENCHMARKS.md, "No ground truth"); with a given mask
-    /// (the user's, or GT), the hypotheses are picked for refinement by their colours.
+    /// are also scored at the masks' translation (BENCHMARKS.md, "No ground truth"). The best
+    /// [`FAST_REFINE_STARTS`] distinct hypotheses, ranked by their loss plus [`FAST_PICK_W_PHOTO`] times
+    /// their disagreement with the query as photographed, are refined, and the one that rule ranks first
+    /// after refinement wins (BENCHMARKS.md, "The photo under the render").
     pub fn fast() -> Self {
         Self {
             name: "fast".into(),
@@ -143,7 +158,8 @@ impl SearchConfig {
                 radius_deg: 7.0,
             }),
             align: Align::BoxAndFixed,
-            pick_given_mask: Some(0.0),
+            refine_starts: FAST_REFINE_STARTS,
+            pick_w_photo: Some(FAST_PICK_W_PHOTO),
             ..Self::paper()
         }
     }
@@ -222,6 +238,7 @@ impl SearchConfig {
         for (what, w) in [
             ("pick_w_sem", self.pick_w_sem),
             ("pick_given_mask", self.pick_given_mask),
+            ("pick_w_photo", self.pick_w_photo),
         ] {
             if let Some(w) = w {
                 within(what, w.into(), 0.0, 1e3)?;
@@ -305,9 +322,14 @@ mod tests {
     }
 
     #[test]
-    fn a_given_query_mask_picks_by_the_colours_and_a_cut_one_by_the_loss() {
+    fn a_given_query_mask_picks_by_the_colours_where_asked_and_a_cut_one_by_the_loss() {
         use crate::protocol::Protocol;
-        let runs = |p, m| SearchConfig::fast().for_inputs(p, m);
+        let asked = SearchConfig {
+            pick_given_mask: Some(0.0),
+            refine_starts: 1,
+            ..SearchConfig::fast()
+        };
+        let runs = |p, m| asked.clone().for_inputs(p, m);
         let given = runs(Protocol::Product, QueryMask::Given);
         for cfg in [&given, &runs(Protocol::Paper, QueryMask::Given)] {
             assert_eq!(cfg.pick_w_sem, Some(0.0));
@@ -323,10 +345,17 @@ mod tests {
                 assert_eq!(cfg.clone().for_inputs(Protocol::Product, m), cfg);
             }
         }
+        // The fast configuration picks the same way on any inputs, by the loss and the photo.
+        for m in [QueryMask::Given, QueryMask::Segmented] {
+            let cfg = SearchConfig::fast().for_inputs(Protocol::Product, m);
+            assert_eq!(cfg.pick_w_sem, None);
+            assert_eq!(cfg.pick_w_photo, Some(FAST_PICK_W_PHOTO));
+            assert_eq!(cfg.refine_starts, FAST_REFINE_STARTS);
+        }
         // An explicit pick in a user's configuration is left as it is.
         let mine = SearchConfig {
             pick_w_sem: Some(0.5),
-            pick_given_mask: None,
+            pick_given_mask: Some(0.0),
             ..SearchConfig::fast()
         };
         assert_eq!(

@@ -1,6 +1,6 @@
 //! One pair, end to end: loss targets, scorers for each stage, the search.
 
-use super::agreement::{pick_score, ranked_with};
+use super::agreement::{pick_score, picks, ranked};
 use super::align::{Align, Aligner};
 use super::config::SearchConfig;
 #[cfg(not(target_arch = "wasm32"))]
@@ -262,8 +262,8 @@ async fn estimate_on(
     report: Report<'_>,
 ) -> Result<Estimate, Error> {
     let mut search = estimate_rotation(backend, pair, cfg, &mut *report).await?;
-    if let Some(w) = cfg.pick_w_sem {
-        search = ranked_with(pair, cfg, search, w)?;
+    if picks(pair, cfg) {
+        search = ranked(pair, cfg, search)?;
     }
     let t0 = now_s();
     let mut refined: Option<(f32, Refined)> = None;
@@ -283,9 +283,10 @@ async fn estimate_on(
             let candidate =
                 refine_rotation(backend, pair, (cfg, r), &h.pose(), &mut relabelled).await?;
             // Refined hypotheses are judged by the rule that picked them (one needs no judging).
-            let score = match cfg.pick_w_sem {
-                Some(w) if starts > 1 => pick_score(pair, cfg, &candidate.pose, w)?,
-                _ => candidate.loss,
+            let score = if starts > 1 && picks(pair, cfg) {
+                pick_score(pair, cfg, &candidate.pose, candidate.loss)?
+            } else {
+                candidate.loss
             };
             if refined.as_ref().is_none_or(|(best, _)| score < *best) {
                 refined = Some((score, candidate));

@@ -6,6 +6,7 @@ pub mod config;
 pub mod estimate;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod hybrid;
+pub mod photo;
 pub mod progress;
 pub mod refine;
 pub mod score;

@@ -1116,11 +1116,12 @@ async function resultMode(base) {
     const thumbs = await page.locator('#thumbs .thumb').count();
     const listed = await page.locator('#topk li').count();
     check(thumbs === listed && thumbs > 1, `[result] a thumbnail for each of the ${listed} hypotheses`);
-    // The flip check: each hypothesis says how its colours and its parts (the semantic maps) agree.
+    // The flip check: each hypothesis says how its colours, its parts (the semantic maps) and the photo
+    // under it agree.
     const captions = await page.locator('#thumbs .thumb span').allTextContents();
-    const agreed = captions.map((c) => c.match(/agreement: colours (\d\.\d{3}), parts (\d\.\d{3})/));
-    check(agreed.every((m) => m && [m[1], m[2]].every((v) => Number(v) > 0 && Number(v) <= 1)),
-      `[result] every hypothesis shows its colour and parts agreement ("${captions[0]}")`);
+    const agreed = captions.map((c) => c.match(/agreement: colours (\d\.\d{3}), parts (\d\.\d{3}), photo (-?\d\.\d{3})/));
+    check(agreed.every((m) => m && [m[1], m[2]].every((v) => Number(v) > 0 && Number(v) <= 1) && Math.abs(Number(m[3])) <= 1),
+      `[result] every hypothesis shows its colour, parts and photo agreement ("${captions[0]}")`);
     await page.locator('#thumbs .thumb').nth(1).click();
     await page.waitForFunction(() => document.getElementById('c-full').dataset.chosen === '1', null, { timeout: 30_000 });
     check(/Hypothesis 2/.test(await page.locator('#full-caption').textContent()), '[result] a click on the second thumbnail draws it over the query');

@@ -23,10 +23,11 @@ const view = {
 /**
  * A render's agreement with the query, group by group (MS-SSIM, 1 is identical): its colours, and its
  * semantic map (the object's parts) when the maps are on. High colours with low parts is what a flip
- * looks like.
+ * looks like. The photo's is the correlation of its colours with the query as photographed, under the
+ * render alone (no query mask decides it; 1 is identical up to exposure).
  */
-export function agreementText({ rgb, semantic }) {
-  return `agreement: colours ${rgb.toFixed(3)}${semantic === null ? '' : `, parts ${semantic.toFixed(3)}`}`;
+export function agreementText({ rgb, semantic, photo }) {
+  return `agreement: colours ${rgb.toFixed(3)}${semantic === null ? '' : `, parts ${semantic.toFixed(3)}`}, photo ${photo.toFixed(3)}`;
 }
 
 export function overlay(picture, render, weight = 0.6) {
