@@ -36,7 +36,7 @@ pub fn agreements(
     let groups = cpu_groups(&setup, &CpuLoss::new(&setup)?, poses)?;
     let photo = Photo::of_pair(pair);
     let photos = crate::parallel::map(poses, |pose| {
-        let render = crate::cpu::raster::render_at(setup.mesh, &setup.k, pose, cfg.culling);
+        let render = crate::cpu::raster::render_box_at(setup.mesh, &setup.k, pose, cfg.culling);
         Ok::<_, Error>(photo.agreement(&render))
     })?;
     Ok(groups

@@ -90,10 +90,12 @@ pub struct SearchConfig {
     /// no query mask decides ([`super::photo`]).
     #[serde(default)]
     pub pick_w_photo: Option<f32>,
+    /// Where the query's mask is given, refine at least this many starts ([`Self::for_inputs`] applies
+    /// it and clears this): from a cut, more starts find no better pose (BENCHMARKS.md, "The photo under
+    /// the render").
+    #[serde(default)]
+    pub given_mask_starts: Option<usize>,
 }
-
-/// How many of the search's hypotheses the fast configuration refines.
-pub const FAST_REFINE_STARTS: usize = 3;
 
 /// The fast configuration's `pick_w_photo`.
 pub const FAST_PICK_W_PHOTO: f32 = 0.25;
@@ -131,6 +133,7 @@ impl SearchConfig {
             pick_w_sem: None,
             pick_given_mask: None,
             pick_w_photo: None,
+            given_mask_starts: None,
         }
     }
 
@@ -139,10 +142,11 @@ impl SearchConfig {
     /// 96 re-scored at full resolution, then a finer local grid around the best 4 (rings at 3.5 and
     /// 7 degrees). Sized for the search to fit 5 s on a 2-core machine without a GPU (BENCHMARKS.md).
     /// Under the product protocol every candidate is placed on the query mask's box, and the kept ones
-    /// are also scored at the masks' translation (BENCHMARKS.md, "No ground truth"). The best
-    /// [`FAST_REFINE_STARTS`] distinct hypotheses, ranked by their loss plus [`FAST_PICK_W_PHOTO`] times
-    /// their disagreement with the query as photographed, are refined, and the one that rule ranks first
-    /// after refinement wins (BENCHMARKS.md, "The photo under the render").
+    /// are also scored at the masks' translation (BENCHMARKS.md, "No ground truth"). The distinct
+    /// hypotheses are ranked by their loss plus [`FAST_PICK_W_PHOTO`] times their disagreement with the
+    /// query as photographed; the first is refined, or with a given query mask the best
+    /// [`GIVEN_MASK_REFINE_STARTS`], the one that rule ranks first after refinement winning (BENCHMARKS.md,
+    /// "The photo under the render").
     pub fn fast() -> Self {
         Self {
             name: "fast".into(),
@@ -158,7 +162,7 @@ impl SearchConfig {
                 radius_deg: 7.0,
             }),
             align: Align::BoxAndFixed,
-            refine_starts: FAST_REFINE_STARTS,
+            given_mask_starts: Some(GIVEN_MASK_REFINE_STARTS),
             pick_w_photo: Some(FAST_PICK_W_PHOTO),
             ..Self::paper()
         }
@@ -168,8 +172,9 @@ impl SearchConfig {
     /// protocol refines the translation it estimated from the masks (the paper protocol keeps the GT
     /// translation), and `pick_given_mask` becomes `pick_w_sem` on a pair with a given query mask (any
     /// paper pair, and a product pair whose mask was not cut from a box), whose best
-    /// [`GIVEN_MASK_REFINE_STARTS`] hypotheses are then refined. The rule is spent either way (`pick_given_mask` is cleared), so the configuration a result prints runs the same
-    /// again on any inputs.
+    /// [`GIVEN_MASK_REFINE_STARTS`] hypotheses are then refined, and `given_mask_starts` raises
+    /// `refine_starts` there. The rules are spent either way (both fields cleared), so the configuration
+    /// a result prints runs the same again on any inputs.
     pub fn for_inputs(
         mut self,
         protocol: crate::protocol::Protocol,
@@ -179,11 +184,13 @@ impl SearchConfig {
         if let Some(r) = &mut self.refine {
             r.translation = product;
         }
-        if let Some(w) = self.pick_given_mask.take() {
-            if query_mask == QueryMask::Given {
-                self.pick_w_sem = Some(w);
-                self.refine_starts = self.refine_starts.max(GIVEN_MASK_REFINE_STARTS);
-            }
+        let given = query_mask == QueryMask::Given;
+        if let Some(w) = self.pick_given_mask.take().filter(|_| given) {
+            self.pick_w_sem = Some(w);
+            self.refine_starts = self.refine_starts.max(GIVEN_MASK_REFINE_STARTS);
+        }
+        if let Some(n) = self.given_mask_starts.take().filter(|_| given) {
+            self.refine_starts = self.refine_starts.max(n);
         }
         self
     }
@@ -235,6 +242,9 @@ impl SearchConfig {
         within("w_sem", self.w_sem.into(), 0.0, 1e3)?;
         within("top_k", self.top_k as f64, 1.0, 100.0)?;
         within("refine_starts", self.refine_starts as f64, 0.0, 32.0)?;
+        if let Some(n) = self.given_mask_starts {
+            within("given_mask_starts", n as f64, 0.0, 32.0)?;
+        }
         for (what, w) in [
             ("pick_w_sem", self.pick_w_sem),
             ("pick_given_mask", self.pick_given_mask),
@@ -345,17 +355,20 @@ mod tests {
                 assert_eq!(cfg.clone().for_inputs(Protocol::Product, m), cfg);
             }
         }
-        // The fast configuration picks the same way on any inputs, by the loss and the photo.
-        for m in [QueryMask::Given, QueryMask::Segmented] {
+        // The fast configuration picks the same way on any inputs, by the loss and the photo, and
+        // refines more starts where the mask is given.
+        for (m, starts) in [
+            (QueryMask::Given, GIVEN_MASK_REFINE_STARTS),
+            (QueryMask::Segmented, 1),
+        ] {
             let cfg = SearchConfig::fast().for_inputs(Protocol::Product, m);
             assert_eq!(cfg.pick_w_sem, None);
             assert_eq!(cfg.pick_w_photo, Some(FAST_PICK_W_PHOTO));
-            assert_eq!(cfg.refine_starts, FAST_REFINE_STARTS);
+            assert_eq!((cfg.refine_starts, cfg.given_mask_starts), (starts, None));
         }
         // An explicit pick in a user's configuration is left as it is.
         let mine = SearchConfig {
             pick_w_sem: Some(0.5),
-            pick_given_mask: Some(0.0),
             ..SearchConfig::fast()
         };
         assert_eq!(

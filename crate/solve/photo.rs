@@ -8,9 +8,9 @@
 //! The agreement is the normalised cross-correlation of the render's colours with the photo's, averaged
 //! over the three channels: insensitive to a change of exposure or white balance between the two photos.
 
+use crate::cpu::raster::BoxRender;
 use crate::crop::{warp_rgb, Rgb};
 use crate::protocol::Pair;
-use crate::render::Rendered;
 
 /// The query's loss crop as photographed.
 #[derive(Debug, Clone)]
@@ -60,16 +60,24 @@ impl Photo {
     }
 
     /// The render's agreement with the photo in [-1, 1] (1: its colours are the photo's up to gain and
-    /// offset); 0 where the render covers nothing or is flat. The render is at the loss crop's size.
-    pub fn agreement(&self, render: &Rendered) -> f32 {
+    /// offset); 0 where the render covers nothing or is flat. The render is at the loss crop's size; its
+    /// pixels that are exactly black count as uncovered (a box render's background is, and so are only
+    /// the few covered pixels at black vertices on the mask's edge).
+    pub fn agreement(&self, render: &BoxRender) -> f32 {
         let mut sums = [Sums::default(); 3];
         let mut n = 0.0;
-        for (r, p) in render.rgb.iter().zip(&self.0.data) {
-            if r[3] > 0.0 {
-                n += 1.0;
-                for (c, s) in sums.iter_mut().enumerate() {
-                    s.add(f64::from(r[c]), f64::from(p[c]));
-                }
+        let plane = render.rows * render.cols;
+        let width = self.0.width as usize;
+        for i in 0..plane {
+            let r = [0, 1, 2].map(|c| render.rgb[c * plane + i]);
+            if r == [0.0; 3] {
+                continue;
+            }
+            let p =
+                self.0.data[(render.y0 + i / render.cols) * width + render.x0 + i % render.cols];
+            n += 1.0;
+            for (c, s) in sums.iter_mut().enumerate() {
+                s.add(f64::from(r[c]), f64::from(p[c]));
             }
         }
         if n < 2.0 {
@@ -83,16 +91,27 @@ impl Photo {
 mod tests {
     use super::*;
 
-    fn rendered(w: u32, h: u32, px: impl Fn(u32, u32) -> Option<[f32; 3]>) -> Rendered {
-        let mut r = Rendered::blank(w, h);
+    /// A box render of the whole `w` x `h` image.
+    fn rendered(w: u32, h: u32, px: impl Fn(u32, u32) -> Option<[f32; 3]>) -> BoxRender {
+        let (cols, rows) = (w as usize, h as usize);
+        let mut rgb = vec![0.0; 3 * rows * cols];
         for y in 0..h {
             for x in 0..w {
-                if let Some([a, b, c]) = px(x, y) {
-                    r.rgb[(y * w + x) as usize] = [a, b, c, 1.0];
+                if let Some(v) = px(x, y) {
+                    for (c, v) in v.into_iter().enumerate() {
+                        rgb[c * rows * cols + (y * w + x) as usize] = v;
+                    }
                 }
             }
         }
-        r
+        BoxRender {
+            y0: 0,
+            x0: 0,
+            rows,
+            cols,
+            sem: vec![0.0; rgb.len()],
+            rgb,
+        }
     }
 
     #[test]
@@ -120,6 +139,6 @@ mod tests {
             "same colours under another exposure: {a}"
         );
         assert!(m < 0.5, "mirrored: {m}");
-        assert_eq!(photo.agreement(&Rendered::blank(w, h)), 0.0);
+        assert_eq!(photo.agreement(&rendered(w, h, |_, _| None)), 0.0);
     }
 }
