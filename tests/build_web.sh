@@ -16,7 +16,10 @@ if [ "${WASM_OPT:-1}" != 0 ]; then
   opt=node_modules/.bin/wasm-opt
   [ -x "$opt" ] || { echo "build_web: $opt is missing: run bash tests/setup.sh (npm ci installs binaryen)" >&2; exit 1; }
   # -Oz: the smallest code (the features, SIMD included, are read from the module's target_features).
-  flags=(-Oz)
+  # --low-memory-unused lets it fold constant offsets into loads and stores (41 kB less in session 19):
+  # Rust's wasm32 layout puts the stack's top and the static data at 1 MiB, so the low 1 kB is touched only
+  # by a null pointer or a stack overflow, both bugs already.
+  flags=(-Oz --low-memory-unused)
   key="$(cat <(echo "${flags[*]} $("$opt" --version)") "$wasm" | sha256sum | cut -c1-32)"
   kept="$target/wasm-opt/$key.wasm"
   if [ ! -f "$kept" ]; then

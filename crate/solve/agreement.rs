@@ -35,10 +35,15 @@ pub fn agreements(
     let setup = ScoreSetup::of_pair(pair, &target, cfg);
     let groups = cpu_groups(&setup, &CpuLoss::new(&setup)?, poses)?;
     let photo = Photo::of_pair(pair);
-    let photos = crate::parallel::map(poses, |pose| {
-        let render = crate::cpu::raster::render_box_at(setup.mesh, &setup.k, pose, cfg.culling);
-        Ok::<_, Error>(photo.agreement(&render))
-    })?;
+    // Five renders and sums: not worth the threads (nor, in the browser build, another copy of them).
+    let photos = poses.iter().map(|pose| {
+        photo.agreement(&crate::cpu::raster::render_box_at(
+            setup.mesh,
+            &setup.k,
+            pose,
+            cfg.culling,
+        ))
+    });
     Ok(groups
         .into_iter()
         .zip(photos)
