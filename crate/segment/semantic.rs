@@ -96,10 +96,12 @@ impl PriorOptions {
         if ok {
             Ok(())
         } else {
-            Err(SegmentError::BadHints(format!(
+            Err(SegmentError::BadHints(
                 "the semantic prior's settings are out of range: margin 0-4, k >= 1, temperature \
-                 > 0, finite bias, gap 0-8, rounds 0-8, take_fg + take_bg <= 1, floor in [0, 0.5), fg_cover in [0, 1], and at least one source of background"
-            )))
+                 > 0, finite bias, gap 0-8, rounds 0-8, take_fg + take_bg <= 1, floor in [0, 0.5), \
+                 fg_cover in [0, 1], and at least one source of background"
+                    .into(),
+            ))
         }
     }
 }
