@@ -33,20 +33,12 @@ pub fn agreements(
 ) -> Result<Vec<Agreement>, Error> {
     let target = LossTarget::of_pair(pair);
     let setup = ScoreSetup::of_pair(pair, &target, cfg);
-    let groups = cpu_groups(&setup, &CpuLoss::new(&setup)?, poses)?;
     let photo = Photo::of_pair(pair);
-    // Five renders and sums: not worth the threads (nor, in the browser build, another copy of them).
-    let photos = poses.iter().map(|pose| {
-        photo.agreement(&crate::cpu::raster::render_box_at(
-            setup.mesh,
-            &setup.k,
-            pose,
-            cfg.culling,
-        ))
-    });
+    let groups = cpu_groups(&setup, &CpuLoss::new(&setup)?, poses, |r| {
+        photo.agreement(r)
+    })?;
     Ok(groups
         .into_iter()
-        .zip(photos)
         .map(|((rgb, semantic), photo)| Agreement {
             rgb,
             semantic,

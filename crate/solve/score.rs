@@ -7,7 +7,7 @@ use super::refine::GradientScorer;
 use super::search::Scorer;
 use super::target::{planar, LossTarget};
 use crate::cpu::msssim::{ImageBox, Target};
-use crate::cpu::raster::render_box_at;
+use crate::cpu::raster::{render_box_at, BoxRender};
 use crate::cpu::raster_backward::PoseGradient;
 use crate::geometry::{Intrinsics, Pose};
 use crate::gpu::msssim::{AtlasBatch, MsSsim, OutSlot};
@@ -382,13 +382,17 @@ impl<'a> CpuScorer<'a> {
     }
 }
 
+/// One render's group MS-SSIMs: RGB, and semantic where the loss has it.
+pub(crate) type Groups = (f32, Option<f32>);
+
 /// The CPU twins' group MS-SSIMs ([`CpuLoss::groups`]) of `poses` under `setup`, whose target's
-/// statistics `loss` holds.
-pub(crate) fn cpu_groups(
+/// statistics `loss` holds, each with what `also` reads from the same render.
+pub(crate) fn cpu_groups<R: Send>(
     setup: &ScoreSetup<'_>,
     loss: &CpuLoss,
     poses: &[Pose],
-) -> Result<Vec<(f32, Option<f32>)>, Error> {
+    also: impl Fn(&BoxRender) -> R + Sync,
+) -> Result<Vec<(Groups, R)>, Error> {
     crate::parallel::map(poses, |pose| {
         let r = render_box_at(setup.mesh, &setup.k, pose, setup.config.culling);
         let cut = |data| ImageBox {
@@ -398,7 +402,7 @@ pub(crate) fn cpu_groups(
             cols: r.cols,
             data,
         };
-        loss.groups(setup, [cut(&r.rgb), cut(&r.sem)])
+        Ok((loss.groups(setup, [cut(&r.rgb), cut(&r.sem)])?, also(&r)))
     })
 }
 
@@ -408,8 +412,11 @@ pub(crate) fn cpu_losses(
     loss: &CpuLoss,
     poses: &[Pose],
 ) -> Result<Vec<f32>, Error> {
-    let groups = cpu_groups(setup, loss, poses)?;
-    Ok(groups.into_iter().map(|(r, s)| setup.loss(r, s)).collect())
+    let groups = cpu_groups(setup, loss, poses, |_| ())?;
+    Ok(groups
+        .into_iter()
+        .map(|((r, s), ())| setup.loss(r, s))
+        .collect())
 }
 
 /// One group's MS-SSIM of a render (RGB or semantic, interleaved with coverage) and the loss's
