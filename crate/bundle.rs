@@ -5,6 +5,7 @@
 
 use crate::capture::files::{Archive, Files};
 use crate::capture::{decode, depth, CaptureError, Frame};
+use crate::features::ExtractorOptions;
 use crate::geometry::rotation::rows;
 use crate::geometry::{geodesic_deg, Intrinsics, Pose};
 use crate::mesh::MeshOptions;
@@ -134,6 +135,10 @@ pub struct Manifest {
     pub mesh: MeshOptions,
     /// The feature model's file name when the semantic maps were on (None: the RGB loss alone).
     pub model: Option<String>,
+    /// How the feature model was loaded (its layers, working size, ...) when the semantic maps were
+    /// on; bundles written before it was recorded read as None, which reruns with the defaults.
+    #[serde(default)]
+    pub extractor: Option<ExtractorOptions>,
     /// The reference frame.
     pub reference: FrameRecord,
     /// The query frame.
@@ -242,7 +247,8 @@ impl Agreement {
 }
 
 impl Bundle {
-    /// A bundle of a finished run on `backend` (the solver's name for it).
+    /// A bundle of a finished run on `backend` (the solver's name for it); `model` is the feature
+    /// model's file name and how it was loaded, where the semantic maps were on.
     #[allow(clippy::too_many_arguments)] // a run's inputs, its settings and its result, each a plain value
     pub fn new(
         reference: &Frame,
@@ -251,7 +257,7 @@ impl Bundle {
         mesh: MeshOptions,
         config: &SearchConfig,
         backend: &str,
-        model: Option<String>,
+        model: Option<(String, ExtractorOptions)>,
         result: RecordedResult,
     ) -> Self {
         let record = |f: &Frame| FrameRecord {
@@ -267,7 +273,8 @@ impl Bundle {
                 config: config.clone(),
                 placement,
                 mesh,
-                model,
+                extractor: model.as_ref().map(|m| m.1),
+                model: model.map(|m| m.0),
                 reference: record(reference),
                 query: record(query),
                 result,

@@ -40,7 +40,7 @@ impl Session {
             self.mesh,
             &run.config,
             &run.backend,
-            self.pair.semantic.is_some().then_some(model),
+            self.pair.semantic.as_ref().map(|s| (model, s.extractor)),
             run.result.clone(),
         );
         bundle.to_zip().map_err(js_error)

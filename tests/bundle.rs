@@ -6,6 +6,7 @@ mod common;
 
 use refpose::bundle::{Bundle, RecordedResult, CROSS_BACKEND_DEG};
 use refpose::capture::bop::BopScene;
+use refpose::features::{ExtractorOptions, FeatureExtractor};
 use refpose::link::{LinkInputs, LinkState};
 use refpose::protocol::{BopPair, Pair, Protocol};
 use refpose::solve::config::{Coarse, Sampler};
@@ -94,6 +95,60 @@ fn a_bundle_reruns_to_the_identical_result_and_a_tampered_one_does_not() {
     let mut far = recorded.clone();
     far.relative_rotation = refpose::geometry::rotation::rows(&(turn * r));
     assert!(!bundle.compare(&far, "another").reproduced);
+}
+
+#[test]
+fn a_bundle_records_how_its_feature_model_was_loaded_and_its_maps_come_out_again() {
+    let (mut pair, cfg, _) = sample();
+    let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("www/models/efficientnet-lite0-dense.onnx");
+    // Not the defaults (f16 at the model's own size): a rerun from the defaults would make other maps.
+    let asked = ExtractorOptions {
+        layers: Some("f8,f32".parse().expect("layers")),
+        input_size: Some(320),
+        ..ExtractorOptions::default()
+    };
+    pair.pair
+        .add_semantic(&FeatureExtractor::from_file(&model, &asked).expect("loads"))
+        .expect("maps");
+    let result = run(&pair, &cfg);
+    let maps = pair.semantic.as_ref().expect("maps");
+    let [r, q] = &pair.frames;
+    let bundle = Bundle::new(
+        r,
+        q,
+        pair.placement(),
+        pair.mesh_options,
+        &cfg,
+        Backend::Cpu.name().as_str(),
+        Some(("efficientnet-lite0-dense.onnx".into(), maps.extractor)),
+        result,
+    );
+    let back = Bundle::from_zip(bundle.to_zip().expect("zips"), "run.refpose.zip").expect("reads");
+    let recorded = back
+        .manifest
+        .extractor
+        .expect("the extractor's settings are recorded");
+    assert_eq!(recorded, asked);
+    let mut again = back.pair().expect("prepares");
+    again
+        .add_semantic(&FeatureExtractor::from_file(&model, &recorded).expect("loads"))
+        .expect("maps");
+    let maps_again = again.semantic.as_ref().expect("maps");
+    assert_eq!(maps_again.reference.data, maps.reference.data);
+    assert_eq!(maps_again.query.data, maps.query.data);
+    let new = run(&again, &back.manifest.config);
+    assert!(back.compare(&new, &Backend::Cpu.name()).reproduced);
+
+    // A bundle written before the settings were recorded reads as the defaults'.
+    let mut manifest: serde_json::Value =
+        serde_json::to_value(&back.manifest).expect("manifest JSON");
+    manifest
+        .as_object_mut()
+        .expect("an object")
+        .remove("extractor");
+    let old: refpose::bundle::Manifest = serde_json::from_value(manifest).expect("reads");
+    assert_eq!(old.extractor, None);
 }
 
 /// The bundle's entries, one of them replaced (or removed with `None`).

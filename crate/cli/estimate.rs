@@ -92,7 +92,10 @@ impl EstimateArgs {
             return Ok(());
         };
         let (est, cfg, device) = run;
-        let model = (!self.solve.no_semantic).then(|| self.solve.model.model.display().to_string());
+        let model = pair
+            .semantic
+            .as_ref()
+            .map(|s| (self.solve.model.model.display().to_string(), s.extractor));
         let bundle = Bundle::new(
             frames[0],
             frames[1],

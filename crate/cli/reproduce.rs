@@ -7,6 +7,7 @@ use super::CliResult;
 use clap::Args;
 use refpose::bundle::{Bundle, RecordedResult};
 use refpose::capture::decode;
+use refpose::features::FeatureExtractor;
 use refpose::solve::estimate::estimate;
 use std::path::PathBuf;
 
@@ -45,7 +46,19 @@ pub(crate) fn run(a: ReproduceArgs) -> CliResult {
                 a.model.model.display()
             );
         }
-        pair.add_semantic(&a.model.load(None)?)?;
+        let extractor = match m.extractor {
+            // The settings it was made with, not the flags: a rerun with other layers or another
+            // working size would not be the same run.
+            Some(options) => {
+                eprintln!(
+                    "note: the feature model is loaded with the bundle's settings, not the model flags: {}",
+                    serde_json::to_string(&options)?
+                );
+                FeatureExtractor::from_file(&a.model.model, &options)?
+            }
+            None => a.model.load(None)?,
+        };
+        pair.add_semantic(&extractor)?;
     }
     let ctx = a.device.context()?;
     let backend = a.device.backend(ctx.as_ref());

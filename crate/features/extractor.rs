@@ -296,6 +296,8 @@ pub struct FeatureExtractor {
     background: Background,
     map_range: MapRange,
     with_statistics: bool,
+    /// The options it was loaded with, its working size resolved: what loads it again the same way.
+    options: ExtractorOptions,
 }
 
 impl std::fmt::Debug for FeatureExtractor {
@@ -571,6 +573,10 @@ impl FeatureExtractor {
             background: opts.background,
             map_range: opts.map_range,
             with_statistics: opts.with_statistics,
+            options: ExtractorOptions {
+                input_size: Some(side),
+                ..*opts
+            },
         })
     }
 
@@ -590,6 +596,10 @@ impl FeatureExtractor {
             background: opts.background,
             map_range: opts.map_range,
             with_statistics: false,
+            options: ExtractorOptions {
+                input_size: Some(side),
+                ..*opts
+            },
         })
     }
 
@@ -637,6 +647,11 @@ impl FeatureExtractor {
             Engine::Onnx { output_names, .. } => output_names,
             Engine::Statistics => &[],
         }
+    }
+
+    /// The options that load this extractor again from the same model (its working size resolved).
+    pub fn options(&self) -> ExtractorOptions {
+        self.options
     }
 
     /// What the model sees around the object in a crop.

@@ -187,6 +187,8 @@ pub struct SemanticMaps {
     pub query: Rgb,
     /// The PCA fitted on the reference.
     pub pca: Pca,
+    /// How the extractor that made them was loaded.
+    pub extractor: ExtractorOptions,
 }
 
 impl SemanticMaps {
@@ -216,6 +218,7 @@ impl SemanticMaps {
             reference: r.semantic_map(&pca, reference),
             query: masked(warped, &crop2.mask),
             pca,
+            extractor: extractor.options(),
         })
     }
 }
