@@ -35,22 +35,34 @@ fn run(pair: &Pair, cfg: &SearchConfig) -> RecordedResult {
     RecordedResult::of(pair, &est)
 }
 
-fn sample() -> (BopPair, SearchConfig, Bundle) {
+/// The bundled sample's pair, as the tests' bundles run it.
+fn sample_pair() -> (BopPair, SearchConfig) {
     let scene = BopScene::open(&common::sample(), 2).expect("sample");
     let pair = common::pair(&scene, 5, 1107, 79, Protocol::Product);
-    let cfg = small_config();
-    let result = run(&pair, &cfg);
+    (pair, small_config())
+}
+
+/// The bundle of a run of `pair`, its feature model named `model` where the pair has semantic maps.
+fn bundle_of(pair: &BopPair, cfg: &SearchConfig, model: &str) -> Bundle {
+    let result = run(pair, cfg);
     let [r, q] = &pair.frames;
-    let bundle = Bundle::new(
+    Bundle::new(
         r,
         q,
         pair.placement(),
         pair.mesh_options,
-        &cfg,
+        cfg,
         Backend::Cpu.name().as_str(),
-        None,
+        pair.semantic
+            .as_ref()
+            .map(|m| (model.to_owned(), m.extractor)),
         result,
-    );
+    )
+}
+
+fn sample() -> (BopPair, SearchConfig, Bundle) {
+    let (pair, cfg) = sample_pair();
+    let bundle = bundle_of(&pair, &cfg, "");
     (pair, cfg, bundle)
 }
 
@@ -99,7 +111,7 @@ fn a_bundle_reruns_to_the_identical_result_and_a_tampered_one_does_not() {
 
 #[test]
 fn a_bundle_records_how_its_feature_model_was_loaded_and_its_maps_come_out_again() {
-    let (mut pair, cfg, _) = sample();
+    let (mut pair, cfg) = sample_pair();
     let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("www/models/efficientnet-lite0-dense.onnx");
     // Not the defaults (f16 at the model's own size): a rerun from the defaults would make other maps.
@@ -111,19 +123,8 @@ fn a_bundle_records_how_its_feature_model_was_loaded_and_its_maps_come_out_again
     pair.pair
         .add_semantic(&FeatureExtractor::from_file(&model, &asked).expect("loads"))
         .expect("maps");
-    let result = run(&pair, &cfg);
+    let bundle = bundle_of(&pair, &cfg, "efficientnet-lite0-dense.onnx");
     let maps = pair.semantic.as_ref().expect("maps");
-    let [r, q] = &pair.frames;
-    let bundle = Bundle::new(
-        r,
-        q,
-        pair.placement(),
-        pair.mesh_options,
-        &cfg,
-        Backend::Cpu.name().as_str(),
-        Some(("efficientnet-lite0-dense.onnx".into(), maps.extractor)),
-        result,
-    );
     let back = Bundle::from_zip(bundle.to_zip().expect("zips"), "run.refpose.zip").expect("reads");
     let recorded = back
         .manifest
