@@ -54,7 +54,12 @@ pub(crate) fn run(a: ReproduceArgs) -> CliResult {
                     "note: the feature model is loaded with the bundle's settings, not the model flags: {}",
                     serde_json::to_string(&options)?
                 );
-                FeatureExtractor::from_file(&a.model.model, &options)?
+                FeatureExtractor::from_file(&a.model.model, &options).map_err(|e| {
+                    format!(
+                        "{name}: its feature model settings do not load {}: {e}",
+                        a.model.model.display()
+                    )
+                })?
             }
             None => a.model.load(None)?,
         };

@@ -223,6 +223,16 @@ pub struct ExtractorOptions {
     pub with_statistics: bool,
 }
 
+impl ExtractorOptions {
+    /// These options with the working size a load resolved them to.
+    fn at_size(&self, side: u32) -> Self {
+        Self {
+            input_size: Some(side),
+            ..*self
+        }
+    }
+}
+
 impl Default for ExtractorOptions {
     fn default() -> Self {
         Self {
@@ -293,10 +303,9 @@ pub struct FeatureExtractor {
     kind: ModelKind,
     side: u32,
     normalization: Normalization,
-    background: Background,
-    map_range: MapRange,
     with_statistics: bool,
-    /// The options it was loaded with, its working size resolved: what loads it again the same way.
+    /// The options it was loaded with, its working size resolved: what loads it again the same way
+    /// (and what the model sees around the object, whose foreground the maps are normalised over).
     options: ExtractorOptions,
 }
 
@@ -570,13 +579,8 @@ impl FeatureExtractor {
                 ModelKind::Vit => Normalization::PAPER,
                 ModelKind::Cnn | ModelKind::Statistics => Normalization::NONE,
             }),
-            background: opts.background,
-            map_range: opts.map_range,
             with_statistics: opts.with_statistics,
-            options: ExtractorOptions {
-                input_size: Some(side),
-                ..*opts
-            },
+            options: opts.at_size(side),
         })
     }
 
@@ -593,13 +597,8 @@ impl FeatureExtractor {
             kind: ModelKind::Statistics,
             side,
             normalization: Normalization::NONE,
-            background: opts.background,
-            map_range: opts.map_range,
             with_statistics: false,
-            options: ExtractorOptions {
-                input_size: Some(side),
-                ..*opts
-            },
+            options: opts.at_size(side),
         })
     }
 
@@ -656,12 +655,12 @@ impl FeatureExtractor {
 
     /// What the model sees around the object in a crop.
     pub fn background(&self) -> Background {
-        self.background
+        self.options.background
     }
 
     /// Whose foreground the maps' channels are normalised over.
     pub fn map_range(&self) -> MapRange {
-        self.map_range
+        self.options.map_range
     }
 
     /// The input normalisation in use.
