@@ -118,9 +118,14 @@ fn the_sample_object_is_tracked_along_a_rendered_path_lost_and_found_again() {
 
 #[test]
 fn an_object_turned_while_out_of_view_is_found_again_by_a_full_estimate() {
-    // Back at image 156's pose instead of 79's, and held there 6 s: the track's own search looks at the
-    // rotations it saw, so only a full estimate finds the object again.
-    let Some((s, out)) = tracked("turned", &["--back-at", "2", "--hold", "6"], &[]) else {
+    // Back at image 156's pose instead of 79's, and held there 6 s. The track's own search looks at the
+    // rotations it saw, and it saw 156's on the way (with its views kept it finds the object itself,
+    // 2.6 s after it left); keeping the estimated frame's view only, only a full estimate finds it.
+    let Some((s, out)) = tracked(
+        "turned",
+        &["--back-at", "2", "--hold", "6"],
+        &["--options", r#"{"views": 1}"#],
+    ) else {
         return;
     };
     let searches = s["full_searches"].as_array().expect("listed");
@@ -132,6 +137,37 @@ fn an_object_turned_while_out_of_view_is_found_again_by_a_full_estimate() {
     assert!(
         recovered >= 1,
         "tracking never found the turned object again: {out}"
+    );
+}
+
+#[test]
+fn an_object_back_while_a_full_estimate_ran_is_found_mid_turn_and_the_empty_scene_is_never_tracked()
+{
+    // Away 8 s, so the lost track asks for a full estimate; the camera plays on for 9 s while it runs
+    // (as a slow tab's does), so the object is back and turning along its path when the track searches
+    // again. Before the track kept views of the object along its path and checked a pose's colours,
+    // it took up the object 19 degrees off and then tracked the empty scene behind (88 of the 117 frames
+    // away reported tracking; BENCHMARKS.md, "Tracking while the camera plays on").
+    let Some((s, out)) = tracked(
+        "plays-on",
+        &["--away", "8"],
+        &["--loops", "3", "--full-search-plays-s", "9"],
+    ) else {
+        return;
+    };
+    assert_eq!(
+        s["lost_away"], s["away"],
+        "frames out of the picture not reported lost: {out}"
+    );
+    let recovered = s["recovered_after_s"].as_array().map_or(0, Vec::len);
+    assert!(
+        recovered >= 2,
+        "tracking did not find the object again after each stretch away: {out}"
+    );
+    let within = s["within_15_pct"].as_f64().expect("scored");
+    assert!(
+        within >= 80.0,
+        "only {within}% of the frames within 15 degrees: {out}"
     );
 }
 

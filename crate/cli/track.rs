@@ -44,6 +44,10 @@ pub(crate) struct TrackArgs {
     /// Passes over the video (a fake camera loops it).
     #[arg(long, default_value_t = 1)]
     loops: usize,
+    /// Seconds of video that play on while each full estimate runs, their frames never tracked (as in the
+    /// tab, which drops the frames that arrive meanwhile); by default the video waits.
+    #[arg(long, default_value_t = 0.0)]
+    full_search_plays_s: f64,
     /// Also run a full estimate on every N-th frame the truth shows whole, inside its box, to compare.
     #[arg(long)]
     full_every: Option<usize>,
@@ -230,10 +234,17 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
     let total = video.len() * a.loops;
     let mut records = Vec::new();
     let mut full_searches = Vec::new();
-    for i in (a.start..total).step_by(a.every.max(1)) {
+    if !(a.full_search_plays_s >= 0.0 && a.full_search_plays_s.is_finite()) {
+        return Err("--full-search-plays-s is seconds of video, 0 or more".into());
+    }
+    let played_on = (a.full_search_plays_s * video.fps).round() as usize;
+    let mut next = a.start;
+    while next < total {
+        let i = next;
+        next += a.every.max(1);
         let mut step = pollster::block_on(tracker.step(backend, frame(i)?, &k))?;
-        // Long lost: a full estimate in the box where the object's colours are (the tab does the same, dropping
-        // the frames that arrive meanwhile; here the video waits).
+        // Long lost: a full estimate in the box where the object's colours are (the tab does the same,
+        // dropping the frames that arrive meanwhile: `--full-search-plays-s`).
         let mut full_search_s = None;
         if let Some([x, y, w, h]) = step.full_search {
             let t = refpose::clock::now_s();
@@ -244,6 +255,7 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
                 Err(e) => eprintln!("frame {i}: the full estimate in {x},{y},{w},{h} failed: {e}"),
             }
             full_search_s = Some(refpose::clock::now_s() - t);
+            next += played_on;
             full_searches.push(json!({
                 "frame": i % video.len(), "pass": i / video.len(), "box": [x, y, w, h],
                 "seconds": full_search_s, "found": step.state == TrackState::Tracking,

@@ -138,28 +138,25 @@ impl Appearance {
     /// (x, y, score) over 3 x 3 neighbourhoods.
     fn correlate(&self, img: &Rgb) -> Vec<(u32, u32, f32)> {
         let (nx, ny) = (img.width - self.width + 1, img.height - self.height + 1);
-        let n = (self.width * self.height) as f32;
+        let n = f64::from(self.width * self.height);
+        let sums = WindowSums::of(img);
         let mut scores = vec![f32::NEG_INFINITY; (nx * ny) as usize];
         for y in 0..ny {
             for x in 0..nx {
-                let (mut dot, mut sum, mut sq) = (0.0f32, [0.0f32; 3], 0.0f32);
+                let mut dot = 0.0f32;
                 for j in 0..self.height {
                     let row = ((y + j) * img.width + x) as usize;
                     let t_row = (j * self.width) as usize;
                     for i in 0..self.width as usize {
-                        let p = img.data[row + i];
-                        let t = self.pixels[t_row + i];
-                        for c in 0..3 {
-                            dot += p[c] * t[c];
-                            sum[c] += p[c];
-                            sq += p[c] * p[c];
-                        }
+                        let (p, t) = (img.data[row + i], self.pixels[t_row + i]);
+                        dot += p[0] * t[0] + p[1] * t[1] + p[2] * t[2];
                     }
                 }
                 // The template is zero-mean, so the window's mean drops out of the dot product.
-                let var = sq - sum.iter().map(|s| s * s).sum::<f32>() / n;
+                let (sum, sq) = sums.window(x, y, self.width, self.height);
+                let var = sq - sum.iter().map(|s| s * s).sum::<f64>() / n;
                 if var > 1e-6 {
-                    scores[(y * nx + x) as usize] = dot / (self.norm * var.sqrt());
+                    scores[(y * nx + x) as usize] = dot / (self.norm * var.sqrt() as f32);
                 }
             }
         }
@@ -180,6 +177,50 @@ impl Appearance {
             }
         }
         peaks
+    }
+}
+
+/// Summed-area tables of a picture's channels and of its squared values: any window's sums in four
+/// lookups (in f64, where f32 would lose the small differences of large sums).
+struct WindowSums {
+    stride: usize,
+    sum: Vec<[f64; 3]>,
+    sq: Vec<f64>,
+}
+
+impl WindowSums {
+    fn of(img: &Rgb) -> Self {
+        let stride = img.width as usize + 1;
+        let mut sum = vec![[0.0f64; 3]; stride * (img.height as usize + 1)];
+        let mut sq = vec![0.0f64; sum.len()];
+        for y in 0..img.height as usize {
+            let (mut row_sum, mut row_sq) = ([0.0f64; 3], 0.0f64);
+            for x in 0..img.width as usize {
+                let p = img.data[y * img.width as usize + x].map(f64::from);
+                for c in 0..3 {
+                    row_sum[c] += p[c];
+                }
+                row_sq += p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
+                let (at, above) = ((y + 1) * stride + x + 1, y * stride + x + 1);
+                sum[at] = [0, 1, 2].map(|c| sum[above][c] + row_sum[c]);
+                sq[at] = sq[above] + row_sq;
+            }
+        }
+        Self { stride, sum, sq }
+    }
+
+    /// The channel sums and the sum of squares of the w x h window at (x, y).
+    fn window(&self, x: u32, y: u32, w: u32, h: u32) -> ([f64; 3], f64) {
+        let (x0, y0, x1, y1) = (x as usize, y as usize, (x + w) as usize, (y + h) as usize);
+        let [a, b, c, d] = [
+            y0 * self.stride + x0,
+            y0 * self.stride + x1,
+            y1 * self.stride + x0,
+            y1 * self.stride + x1,
+        ];
+        let sum =
+            [0, 1, 2].map(|k| self.sum[d][k] - self.sum[b][k] - self.sum[c][k] + self.sum[a][k]);
+        (sum, self.sq[d] - self.sq[b] - self.sq[c] + self.sq[a])
     }
 }
 
@@ -237,6 +278,17 @@ impl Colours {
             })
             .collect();
         Some(Self { log_ratio })
+    }
+
+    /// The mean log ratio of the colours of `rgb` at `points` (frame pixel positions; those outside it
+    /// left out): above 0 where the object's colours are more than the scene's; None with no point in.
+    pub fn mean_at(&self, rgb: &Rgb, points: impl Iterator<Item = (u32, u32)>) -> Option<f32> {
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for (x, y) in points.filter(|&(x, y)| x < rgb.width && y < rgb.height) {
+            sum += f64::from(self.log_ratio[bin(rgb.get(x, y))]);
+            n += 1;
+        }
+        (n > 0).then(|| (sum / n as f64) as f32)
     }
 
     /// The square window of `rgb` (side `side` frame pixels times each of `scales`) whose colours are
@@ -343,5 +395,60 @@ mod tests {
             "{x} {y} {w} {h}"
         );
         assert_eq!((w, h), (60, 60));
+    }
+
+    #[test]
+    fn the_summed_areas_give_each_windows_sums_as_adding_its_pixels_does() {
+        let img = scene(41, 33, (7, 5), 19);
+        let sums = WindowSums::of(&img);
+        for (x, y, w, h) in [
+            (0, 0, 41, 33),
+            (3, 4, 10, 7),
+            (30, 20, 11, 13),
+            (7, 5, 1, 1),
+        ] {
+            let (mut sum, mut sq) = ([0.0f64; 3], 0.0f64);
+            for j in y..y + h {
+                for i in x..x + w {
+                    let p = img.get(i, j).map(f64::from);
+                    for c in 0..3 {
+                        sum[c] += p[c];
+                        sq += p[c] * p[c];
+                    }
+                }
+            }
+            let (s, q) = sums.window(x, y, w, h);
+            for c in 0..3 {
+                assert!(
+                    (s[c] - sum[c]).abs() < 1e-9,
+                    "{x} {y} {w} {h}: {s:?} {sum:?}"
+                );
+            }
+            assert!((q - sq).abs() < 1e-9, "{x} {y} {w} {h}: {q} {sq}");
+        }
+    }
+
+    #[test]
+    fn the_objects_colours_score_above_zero_on_it_and_below_on_the_scene() {
+        let img = scene(320, 240, (40, 50), 60);
+        let object: Vec<(u32, u32)> = (50..110)
+            .flat_map(|y| (40..100).map(move |x| (x, y)))
+            .collect();
+        let colours = Colours::of(&img, &object, (40, 50, 100, 110)).expect("colours");
+        let on = colours
+            .mean_at(&img, object.iter().copied())
+            .expect("points");
+        let off = colours
+            .mean_at(&img, object.iter().map(|&(x, y)| (x + 150, y + 100)))
+            .expect("points");
+        assert!(
+            on > 1.0 && off < -1.0,
+            "on the object {on}, on the scene {off}"
+        );
+        // Points outside the picture are left out; none inside is None.
+        assert_eq!(
+            colours.mean_at(&img, [(400, 10), (10, 300)].into_iter()),
+            None
+        );
     }
 }

@@ -5,8 +5,10 @@
 //!
 //! A frame whose loss jumps above the level the first tracked frames scored at, or whose mesh leaves the
 //! picture, is *lost*. The frames after it are searched for the object: where its appearance (as last seen
-//! with confidence, and as the estimated frame saw it) matches the picture, each match scored at the
-//! rotation and distance it was seen at and the best probed, until one scores like a tracked frame again.
+//! with confidence, and in the views the track kept of it, one per turn of [`VIEW_SPACING_DEG`]) matches
+//! the picture, the best matches scored at the rotation and distance they were seen at and the best
+//! probed, until one scores like a tracked frame again (an object back from out of view mid-turn is near
+//! one of the rotations it was tracked through).
 //! A track lost for long (the object may have turned while out of view, where no seen rotation fits)
 //! asks its caller for a full estimate in the box where its colours are most, and takes that estimate's
 //! pose only if it scores like a tracked frame ([`Tracker::restart`]).
@@ -42,8 +44,19 @@ const RECOVERY_DEPTHS: [f64; 3] = [0.85, 1.0, 1.18];
 /// halving adds a round.
 const RECOVERY_SCALE: f64 = 2.0;
 
-/// How many appearance matches a recovery scores.
+/// How many matches a recovery takes of each view of the object.
 const RECOVERY_MATCHES: usize = 3;
+
+/// How many matches, the best of all views', a recovery scores.
+const RECOVERY_CANDIDATES: usize = 9;
+
+/// A confident frame is kept as a view of the object when its rotation is this far from every kept
+/// view's (a recovery's probing closes half of it).
+const VIEW_SPACING_DEG: f64 = 10.0;
+
+/// How many kept views beside the estimated frame's a lost frame is matched with, the next ones in turn
+/// on the next frame (a lost frame costs the same however many views are kept).
+const VIEWS_PER_FRAME: usize = 4;
 
 /// Longest side of the picture a silhouette is rendered at: it only shapes the crop's mask.
 const SILHOUETTE_SIDE: f64 = 160.0;
@@ -80,6 +93,10 @@ pub struct TrackOptions {
     pub found_ratio: f32,
     /// Lost when less than this fraction of the mesh's vertices projects inside the picture.
     pub min_inside: f64,
+    /// Lost (and not found again) where the mean log ratio of the object's colours to the scene's, as
+    /// the first tracked frame saw them, is below this at the mesh's projected vertices (0: where the
+    /// scene's colours are more; -3 or lower: never).
+    pub min_colours: f32,
     /// How many of the first tracked frames set the level (a slowly drifting track must not move it).
     pub anchor_frames: usize,
     /// Start each frame from the last frame-to-frame change applied once more (constant motion) as well
@@ -101,6 +118,9 @@ pub struct TrackOptions {
     /// for `anchor_frames`), a step asks for a full estimate (a search over all rotations) in the box
     /// where the object's colours are most; again after as many more (0: never).
     pub full_search_after: usize,
+    /// Most views of the object a track keeps for a lost track's search: the first tracked frame's
+    /// and the latest of those [`VIEW_SPACING_DEG`] apart (1: the first only).
+    pub views: usize,
 }
 
 impl Default for TrackOptions {
@@ -115,6 +135,7 @@ impl Default for TrackOptions {
             lost_ratio: 1.4,
             found_ratio: 1.25,
             min_inside: 0.6,
+            min_colours: 0.0,
             anchor_frames: 8,
             predict: true,
             shape: Shape::Box,
@@ -123,6 +144,7 @@ impl Default for TrackOptions {
             probe_depth: 0.03,
             probe_deg: 2.0,
             full_search_after: 30,
+            views: 12,
         }
     }
 }
@@ -137,6 +159,9 @@ pub enum Lost {
     LeftPicture,
     /// A lost track's search found nothing that scores like a tracked frame.
     NotFound,
+    /// The pose shows more of the scene's colours than of the object's (as the estimated frame saw
+    /// them): it slid off the object, onto something the loss cannot tell from it.
+    Colours,
 }
 
 /// A frame's outcome.
@@ -181,8 +206,9 @@ pub struct Tracker {
     pose: Pose,
     anchor: Vec<f32>,
     appearance: Option<Seen>,
-    /// The object as the first tracked frame (the estimated one) saw it.
-    first_seen: Option<Seen>,
+    /// The object as the first tracked frame (the estimated one) saw it, then as confident frames
+    /// [`VIEW_SPACING_DEG`] apart saw it.
+    views: Vec<Seen>,
     /// The last frame-to-frame change (rotation applied on the left, translation added), while tracking.
     motion: Option<Pose>,
     /// The pose the last tracked frame's crop was cut around.
@@ -291,9 +317,13 @@ impl Tracker {
         start: Pose,
         options: TrackOptions,
     ) -> Result<Self, Error> {
-        if options.evaluations + options.probes == 0 || options.side < 64 || options.stride == 0 {
+        if options.evaluations + options.probes == 0
+            || options.side < 64
+            || options.stride == 0
+            || options.views == 0
+        {
             return Err(Error::Config(
-                "tracking needs a probe round or an evaluation, a crop of 64 pixels or more and a mesh stride of 1 or more"
+                "tracking needs a probe round or an evaluation, a crop of 64 pixels or more, a mesh stride of 1 or more and one view or more"
                     .into(),
             ));
         }
@@ -306,7 +336,7 @@ impl Tracker {
             pose: start,
             anchor: Vec::new(),
             appearance: None,
-            first_seen: None,
+            views: Vec::new(),
             motion: None,
             crop_pose: None,
             lost: false,
@@ -437,6 +467,11 @@ impl Tracker {
                     lost(Lost::LeftPicture)
                 } else if reference_loss.is_some_and(|r| refined.loss > r * ratio) {
                     lost(Lost::LossJump)
+                } else if self
+                    .colours_at(&frame, &refined.pose)
+                    .is_some_and(|c| c < self.options.min_colours)
+                {
+                    lost(Lost::Colours)
                 } else {
                     TrackState::Tracking
                 };
@@ -522,8 +557,17 @@ impl Tracker {
                 offset: k.project(pose.t) - centre,
                 pose: *pose,
             };
-            if self.first_seen.is_none() {
-                self.first_seen = Some(seen.clone());
+            let new_view = self
+                .views
+                .iter()
+                .all(|v| crate::geometry::geodesic_deg(&v.pose.r, &pose.r) >= VIEW_SPACING_DEG);
+            let cap = self.options.views;
+            if new_view && (self.views.len() < cap || cap > 1) {
+                if self.views.len() == cap {
+                    // The first tracked frame's view is the pose least drifted: the oldest other goes.
+                    self.views.remove(1);
+                }
+                self.views.push(seen.clone());
             }
             self.appearance = Some(seen);
         }
@@ -543,6 +587,20 @@ impl Tracker {
         let (x0, y0) = (x.saturating_sub(grow), y.saturating_sub(grow));
         let (x1, y1) = ((x + w + grow).min(k.width), (y + w + grow).min(k.height));
         Some([x0, y0, x1 - x0, y1 - y0])
+    }
+
+    /// The mean log ratio of the object's colours to the scene's, as the first tracked frame (the
+    /// estimated one, least drifted) saw them, at the mesh's vertices projected at `pose` into `frame`;
+    /// None before a frame has tracked or with no vertex in the picture.
+    fn colours_at(&self, frame: &TrackFrame, pose: &Pose) -> Option<f32> {
+        let colours = self.views.first()?.colours.as_ref()?;
+        let k = &frame.frame.k;
+        let pixels = self.mesh.positions.iter().filter_map(|p| {
+            let c = pose.apply(DVec3::from(p.map(f64::from)));
+            let uv = k.project(c);
+            (c.z > 0.0 && uv.x >= 0.0 && uv.y >= 0.0).then(|| (uv.x as u32, uv.y as u32))
+        });
+        colours.mean_at(&frame.rgb_f, pixels)
     }
 
     /// Where the tracked mesh at `pose` projects in a picture with intrinsics `k`.
@@ -745,9 +803,9 @@ impl Tracker {
             && crate::geometry::geodesic_deg(&a.r, &b.r) < 10.0
     }
 
-    /// The poses where an appearance of the object matches `frame` best: the rotation it was seen at,
-    /// its distance then scaled by the match's size.
-    fn matched_poses(&self, seen: &Seen, frame: &TrackFrame) -> Vec<Pose> {
+    /// The poses where an appearance of the object matches `frame` best, with the match's score: the
+    /// rotation it was seen at, its distance then scaled by the match's size.
+    fn matched_poses(&self, seen: &Seen, frame: &TrackFrame) -> Vec<(f32, Pose)> {
         let k = &frame.frame.k;
         seen.appearance
             .find(
@@ -758,10 +816,11 @@ impl Tracker {
             .iter()
             .map(|m| {
                 let uv = m.centre + seen.offset * m.scale;
-                Pose {
+                let pose = Pose {
                     r: seen.pose.r,
                     t: k.back_project(uv.x, uv.y, seen.pose.t.z / m.scale),
-                }
+                };
+                (m.score, pose)
             })
             .collect()
     }
@@ -806,16 +865,38 @@ impl Tracker {
         given: Option<Pose>,
     ) -> Result<(Option<(Refined, f64)>, usize), Error> {
         let mut best: Option<(f32, Pose)> = None;
-        // Matched as it was last seen with confidence and as the estimate saw it (the pose least
-        // drifted), each at the rotation and distance it was seen at.
-        let seen: Vec<&Seen> = self.appearance.iter().chain(&self.first_seen).collect();
+        // Matched as it was last seen with confidence, as the estimate saw it (the pose least drifted)
+        // and in the kept views' turn, each at the rotation and distance it was seen at; the best
+        // matches of all are scored.
+        let others = self.views.get(1..).unwrap_or_default();
+        let turn = (self.lost_streak * VIEWS_PER_FRAME) % others.len().max(1);
+        let seen: Vec<&Seen> = self
+            .appearance
+            .iter()
+            .chain(self.views.first())
+            .chain(
+                others
+                    .iter()
+                    .cycle()
+                    .skip(turn)
+                    .take(VIEWS_PER_FRAME.min(others.len())),
+            )
+            .collect();
         let candidates = match given {
             Some(pose) => vec![pose],
             None if seen.is_empty() => self.search_poses(&frame.frame.k),
-            None => seen
-                .iter()
-                .flat_map(|s| self.matched_poses(s, frame))
-                .collect(),
+            None => {
+                let mut matched: Vec<(f32, Pose)> = seen
+                    .iter()
+                    .flat_map(|s| self.matched_poses(s, frame))
+                    .collect();
+                matched.sort_by(|a, b| b.0.total_cmp(&a.0));
+                matched
+                    .into_iter()
+                    .take(RECOVERY_CANDIDATES)
+                    .map(|(_, pose)| pose)
+                    .collect()
+            }
         };
         let mut evaluations = 0;
         for pose in &candidates {

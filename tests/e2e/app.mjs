@@ -94,6 +94,10 @@ const MIN_TRACKED = 0.8;
 const TRACK_MS = 20_000;
 /** Longest wait, after those, for a lost track's full estimate to be answered, and then for the track. */
 const FULL_SEARCH_MS = 60_000;
+// How long the track is watched once it is found again: a slow machine's full estimate lets the object
+// come back mid-turn, where the first frames found may be the farthest off (`refpose track
+// --full-search-plays-s`: 2-20 deg, then settling; BENCHMARKS.md, "Tracking while the camera plays on").
+const FOUND_AGAIN_MS = 4_000;
 const LMO = new URL('../../../shared/data/lmo-scene2/lmo/', import.meta.url).pathname;
 
 /** The sequence's frame number from the barcode `refpose sequence --barcode` wrote into its bottom rows. */
@@ -846,7 +850,7 @@ async function liveMode(base) {
     check(answered, `[live] a full estimate is asked for and answered within ${FULL_SEARCH_MS / 1000} s (status: "${await page.locator('#live-status').textContent()}"; ` +
       `run: "${await page.locator('#stage').textContent()}"; error: "${await page.locator('#error').textContent().catch(() => '')}")`);
     await page.waitForFunction(() => document.getElementById('live-status').dataset.state === 'tracking', null, { timeout: FULL_SEARCH_MS }).catch(() => null);
-    await page.waitForTimeout(1_000);
+    await page.waitForTimeout(FOUND_AGAIN_MS);
     await page.locator('#live-stop').click();
     const status = await page.locator('#live-status').evaluate((e) => ({ ...e.dataset, text: e.textContent }));
     const lines = await page.evaluate(async () => (await (await fetch(document.getElementById('live-download').href)).text())

@@ -247,7 +247,7 @@ export function onTracked(m) {
   });
   drawOverlay(m);
   const lost = s.state.state === 'lost';
-  const why = { loss_jump: 'the loss jumped', left_picture: 'it left the picture', not_found: 'searching for it' }[s.state.why] || '';
+  const why = { loss_jump: 'the loss jumped', left_picture: 'it left the picture', not_found: 'searching for it', colours: 'it slid off the object' }[s.state.why] || '';
   const status = $('live-status');
   status.dataset.state = lost ? 'lost' : 'tracking';
   status.dataset.rate = rate.toFixed(2);
