@@ -598,7 +598,7 @@ impl Tracker {
         let pixels = self.mesh.positions.iter().filter_map(|p| {
             let c = pose.apply(DVec3::from(p.map(f64::from)));
             let uv = k.project(c);
-            (c.z > 0.0 && uv.x >= 0.0 && uv.y >= 0.0).then(|| (uv.x as u32, uv.y as u32))
+            (c.z > 0.0 && uv.x >= 0.0 && uv.y >= 0.0).then_some((uv.x as u32, uv.y as u32))
         });
         colours.mean_at(&frame.rgb_f, pixels)
     }
