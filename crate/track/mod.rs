@@ -50,11 +50,6 @@ const RECOVERY_MATCHES: usize = 3;
 /// How many matches, the best of all views', a recovery scores.
 const RECOVERY_CANDIDATES: usize = 9;
 
-/// Each match is also scored at these factors of its distance: a match's size says the distance only to
-/// the nearest of the three [`RECOVERY_DEPTHS`], and a start too near or too far leaves the probing in
-/// the loss's valley where distance and rotation trade.
-const MATCH_DEPTHS: [f64; 3] = [1.0, 0.92, 1.08];
-
 /// A confident frame is kept as a view of the object when its rotation is this far from every kept
 /// view's (a recovery's probing closes half of it).
 const VIEW_SPACING_DEG: f64 = 10.0;
@@ -899,7 +894,7 @@ impl Tracker {
                 matched
                     .into_iter()
                     .take(RECOVERY_CANDIDATES)
-                    .flat_map(|(_, p)| MATCH_DEPTHS.map(|f| Pose { r: p.r, t: p.t * f }))
+                    .map(|(_, pose)| pose)
                     .collect()
             }
         };
