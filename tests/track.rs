@@ -35,6 +35,17 @@ fn tmp(name: &str) -> String {
         .to_string()
 }
 
+/// A one-frame 32 x 24 black video in the temporary folder (for the refusals of track's flags).
+fn blank_video(name: &str) -> String {
+    let video = tmp(&format!("{name}.y4m"));
+    let mut bytes = refpose::capture::y4m::header(32, 24, 10);
+    bytes.extend(refpose::capture::y4m::encode_frame(&image::RgbImage::new(
+        32, 24,
+    )));
+    std::fs::write(&video, bytes).expect("video");
+    video
+}
+
 /// The sample's object along the path `refpose sequence` renders through images 79, 3, 156 and 17 (with
 /// `sequence` added to its arguments), tracked every second frame (with `track` added): the run's
 /// summary and its printout. None without ../shared.
@@ -172,6 +183,22 @@ fn an_object_back_while_a_full_estimate_ran_is_found_mid_turn_and_the_empty_scen
 }
 
 #[test]
+fn a_negative_time_played_on_is_refused_with_the_reason() {
+    let video = blank_video("plays-check");
+    let out = track_sample(
+        &video,
+        &["--video-k", "40,40,16,12", "--full-search-plays-s=-1"],
+    );
+    assert!(!out.status.success(), "a negative time is accepted");
+    let err = String::from_utf8_lossy(&out.stderr);
+    common::refused(
+        "a negative --full-search-plays-s (refpose track)",
+        err.trim().trim_start_matches("error: "),
+        "--full-search-plays-s -1: give the seconds of video that play on during a full estimate, 0 or more",
+    );
+}
+
+#[test]
 fn a_back_at_key_that_is_not_there_is_refused_with_the_reason() {
     let out = refpose(&[
         "sequence",
@@ -218,12 +245,7 @@ fn a_truncated_video_is_refused_with_the_reason() {
 
 #[test]
 fn a_video_k_that_is_not_a_camera_is_refused_with_the_reason() {
-    let video = tmp("k-check.y4m");
-    let mut bytes = refpose::capture::y4m::header(32, 24, 10);
-    bytes.extend(refpose::capture::y4m::encode_frame(&image::RgbImage::new(
-        32, 24,
-    )));
-    std::fs::write(&video, bytes).expect("video");
+    let video = blank_video("k-check");
     let out = track_sample(&video, &["--video-k", "0,500,16,12"]);
     assert!(!out.status.success(), "a zero focal length is accepted");
     let err = String::from_utf8_lossy(&out.stderr);

@@ -113,6 +113,14 @@ fn query_in_box(
 }
 
 pub(crate) fn run(a: TrackArgs) -> CliResult {
+    // Checked before the full estimate on the start frame, which takes seconds.
+    if !(a.full_search_plays_s >= 0.0 && a.full_search_plays_s.is_finite()) {
+        return Err(format!(
+            "--full-search-plays-s {}: give the seconds of video that play on during a full estimate, 0 or more",
+            a.full_search_plays_s
+        )
+        .into());
+    }
     let bop = a
         .pair
         .bop
@@ -234,9 +242,6 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
     let total = video.len() * a.loops;
     let mut records = Vec::new();
     let mut full_searches = Vec::new();
-    if !(a.full_search_plays_s >= 0.0 && a.full_search_plays_s.is_finite()) {
-        return Err("--full-search-plays-s is seconds of video, 0 or more".into());
-    }
     let played_on = (a.full_search_plays_s * video.fps).round() as usize;
     let mut next = a.start;
     while next < total {
