@@ -374,13 +374,20 @@ mod tests {
         assert!(m.centre.distance(DVec2::new(186.0, 136.0)) < 6.0, "{m:?}");
     }
 
-    #[test]
-    fn the_object_turned_is_found_by_its_colours() {
-        let before = scene(320, 240, (40, 50), 60);
+    /// The 60-pixel textured square at (40, 50) in a 320 x 240 scene, its pixels and its colours
+    /// against the scene's.
+    fn square_and_its_colours() -> (Rgb, Vec<(u32, u32)>, Colours) {
+        let img = scene(320, 240, (40, 50), 60);
         let object: Vec<(u32, u32)> = (50..110)
             .flat_map(|y| (40..100).map(move |x| (x, y)))
             .collect();
-        let colours = Colours::of(&before, &object, (40, 50, 100, 110)).expect("colours");
+        let colours = Colours::of(&img, &object, (40, 50, 100, 110)).expect("colours");
+        (img, object, colours)
+    }
+
+    #[test]
+    fn the_object_turned_is_found_by_its_colours() {
+        let (before, _, colours) = square_and_its_colours();
         // The square turned upside down (its colours where they were not) and moved.
         let mut turned = scene(320, 240, (0, 0), 1);
         for j in 0..60 {
@@ -430,11 +437,7 @@ mod tests {
 
     #[test]
     fn the_objects_colours_score_above_zero_on_it_and_below_on_the_scene() {
-        let img = scene(320, 240, (40, 50), 60);
-        let object: Vec<(u32, u32)> = (50..110)
-            .flat_map(|y| (40..100).map(move |x| (x, y)))
-            .collect();
-        let colours = Colours::of(&img, &object, (40, 50, 100, 110)).expect("colours");
+        let (img, object, colours) = square_and_its_colours();
         let on = colours
             .mean_at(&img, object.iter().copied())
             .expect("points");

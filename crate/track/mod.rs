@@ -535,13 +535,7 @@ impl Tracker {
         };
         if let Some(appearance) = Appearance::of(&frame.rgb_f, b) {
             let centre = DVec2::new(b.0 as f64 + b.2 as f64 / 2.0, b.1 as f64 + b.3 as f64 / 2.0);
-            let object: Vec<(u32, u32)> = self
-                .mesh
-                .positions
-                .iter()
-                .map(|p| k.project(pose.apply(DVec3::from(p.map(f64::from)))))
-                .map(|uv| (uv.x as u32, uv.y as u32))
-                .collect();
+            let object: Vec<(u32, u32)> = self.pixels(k, pose).collect();
             let around = projection.grown(k, self.options.margin).map(|(lo, hi)| {
                 (
                     lo.x as u32,
@@ -594,13 +588,21 @@ impl Tracker {
     /// None before a frame has tracked or with no vertex in the picture.
     fn colours_at(&self, frame: &TrackFrame, pose: &Pose) -> Option<f32> {
         let colours = self.views.first()?.colours.as_ref()?;
-        let k = &frame.frame.k;
-        let pixels = self.mesh.positions.iter().filter_map(|p| {
+        colours.mean_at(&frame.rgb_f, self.pixels(&frame.frame.k, pose))
+    }
+
+    /// The pixels (x, y) the mesh's vertices in front of the camera project to at `pose`, those left or
+    /// above the picture left out (the callers leave out those right of or below it).
+    fn pixels<'a>(
+        &'a self,
+        k: &'a Intrinsics,
+        pose: &'a Pose,
+    ) -> impl Iterator<Item = (u32, u32)> + 'a {
+        self.mesh.positions.iter().filter_map(|p| {
             let c = pose.apply(DVec3::from(p.map(f64::from)));
             let uv = k.project(c);
             (c.z > 0.0 && uv.x >= 0.0 && uv.y >= 0.0).then_some((uv.x as u32, uv.y as u32))
-        });
-        colours.mean_at(&frame.rgb_f, pixels)
+        })
     }
 
     /// Where the tracked mesh at `pose` projects in a picture with intrinsics `k`.
