@@ -159,6 +159,9 @@ pub struct Pair {
     pub mesh_frame: Pose,
     /// The query translation renders start from: GT (paper) or estimated from the masks (product).
     pub translation: DVec3,
+    /// Whether `translation` is the query's GT (the paper protocol; a product-protocol evaluation's
+    /// diagnosis, [`BopPair::with_gt_translation`]): the search and the refinement then hold it.
+    pub translation_given: bool,
     /// How the mesh was built.
     pub mesh_options: MeshOptions,
     /// Semantic maps (reference crop 1 in the mesh, query crop 2 in the loss), when computed.
@@ -196,6 +199,7 @@ impl Pair {
             mesh: camera_mesh.transformed(&mesh_frame),
             mesh_frame,
             translation,
+            translation_given: protocol == Protocol::Paper,
             reference: reference_crops,
             query: query_crops,
             mesh_options: *mesh,
@@ -412,6 +416,15 @@ impl BopPair {
             pair: self.pair.with_semantic(extractor)?,
             ..self
         })
+    }
+
+    /// The pair with the query's GT translation given and held (a diagnosis of what the estimated
+    /// translation costs: under the product protocol, the object's centre where the GT pose puts it;
+    /// the paper protocol's pair already has it).
+    pub fn with_gt_translation(mut self) -> Self {
+        self.pair.translation = self.gt_pose().t;
+        self.pair.translation_given = true;
+        self
     }
 
     /// The pose of the mesh that reproduces the query exactly: R_q R_r^T applied in the reference camera

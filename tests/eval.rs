@@ -166,6 +166,7 @@ fn a_sample_pair_evaluates_deterministically_on_the_gpu() {
         protocol: Protocol::Paper,
         masks: Masks::Gt,
         box_prior: None,
+        gt_translation: false,
     };
     let spec = PairSpec {
         obj: 5,

@@ -117,6 +117,25 @@ fn refinement_corrects_rotation_and_translation_together() {
     assert!(d1 < d0, "translation error {d0} -> {d1}");
 }
 
+/// An evaluation's diagnosis gives the product pair the GT translation: the search and the refinement turn
+/// the mesh about it and never move it (without it, the test above moves the translation).
+#[test]
+fn a_given_gt_translation_is_held_through_the_search_and_the_refinement() {
+    let pair = product_sample().with_gt_translation();
+    let gt = pair.gt_pose();
+    assert_eq!(pair.translation, gt.t);
+    let cfg = SearchConfig::fast().for_inputs(Protocol::Product, QueryMask::Given);
+    assert!(cfg.refine.expect("fast refines").translation);
+    let est = pollster::block_on(estimate(Backend::Cpu, &pair, &cfg)).expect("estimate");
+    assert!(est.search.top.iter().all(|h| h.translation == gt.t));
+    let refined = est.refined.as_ref().expect("refined");
+    assert_eq!(refined.pose.t, gt.t);
+    assert!(refined.history.len() > 1, "the rotation was refined");
+    let err = geodesic_deg(&pair.query_rotation(&est.rotation()), &pair.query_gt.r);
+    println!("sample at its GT translation: {err:.2} deg");
+    assert!(err < 5.0, "error {err} deg");
+}
+
 /// The whole product pipeline on the sample: search over the reference camera frame's rotations, then
 /// refinement, with no ground truth.
 #[test]

@@ -55,6 +55,11 @@ pub(crate) struct EvalArgs {
     /// extractor, so --no-semantic drops it too).
     #[arg(long)]
     no_box_prior: bool,
+    /// Diagnosis, not a user's input: give the query's GT translation (the object's centre where the GT
+    /// pose puts it) and hold it through the search and the refinement, so that a product-protocol run
+    /// measures what estimating the translation costs.
+    #[arg(long)]
+    gt_translation: bool,
     /// Search configuration: paper, fast or a JSON file (the "config" of a --json result).
     #[arg(long, default_value = "paper")]
     config: String,
@@ -206,6 +211,7 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
         masks: a.masks,
         box_prior: (a.masks == Masks::Box && !a.no_box_prior && !a.no_semantic)
             .then(PriorOptions::default),
+        gt_translation: a.gt_translation,
     };
     let extractor = if a.no_semantic {
         None
@@ -216,7 +222,7 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
     let backend = a.device.backend(ctx.as_ref());
     let config = json!({
         "bop": a.bop, "scene": a.scene, "pairs": a.pairs, "objects": a.objects, "limit": a.limit, "seed": a.seed,
-        "protocol": a.protocol, "masks": a.masks, "box_prior": settings.box_prior, "depth_dir": a.depth_dir, "search": search, "mesh": settings.mesh,
+        "protocol": a.protocol, "masks": a.masks, "box_prior": settings.box_prior, "gt_translation": a.gt_translation, "depth_dir": a.depth_dir, "search": search, "mesh": settings.mesh,
         "semantic": !a.no_semantic, "model": (!a.no_semantic).then(|| a.model.model.clone()),
         "extractor": extractor.as_ref().map(|e| json!({"kind": e.kind(), "outputs": e.output_names(), "input_size": e.input_size(),
                                                           "background": e.background(), "map_range": e.map_range()})), "rgb": !a.no_rgb, "refine": search.refine.is_some(), "shard": a.shard,

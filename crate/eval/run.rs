@@ -32,6 +32,9 @@ pub struct EvalSettings {
     /// The semantic prior of a query segmented from its box, learnt from the reference's mask (used
     /// when the semantic maps' extractor is given; None: colour alone).
     pub box_prior: Option<PriorOptions>,
+    /// Give the query's GT translation and hold it, under either protocol (a diagnosis of what the
+    /// product protocol's estimated translation costs).
+    pub gt_translation: bool,
 }
 
 /// Estimates one pair under the settings' protocol (with semantic maps when `extractor` is given) and scores it
@@ -59,6 +62,9 @@ pub async fn evaluate_pair(
         settings.masks.sources(),
         prior.as_ref(),
     )?;
+    if settings.gt_translation {
+        pair = pair.with_gt_translation();
+    }
     let tf = now_s();
     if let Some(ext) = extractor {
         pair = pair.with_semantic(ext)?;

@@ -16,7 +16,7 @@ use crate::cpu::raster_backward::PoseGradient;
 use crate::geometry::Pose;
 use crate::gpu::GpuContext;
 use crate::mesh::Mesh;
-use crate::protocol::{Pair, Protocol};
+use crate::protocol::Pair;
 use crate::Error;
 
 /// Mesh pixel stride of the silhouettes that place candidates: their boxes and moments need no detail.
@@ -181,7 +181,11 @@ pub async fn refine_rotation(
 ) -> Result<Refined, Error> {
     let target = LossTarget::of_pair(pair);
     let setup = ScoreSetup::of_pair(pair, &target, cfg);
-    refine_in(backend, setup, start, refine_cfg, report).await
+    let refine_cfg = RefineConfig {
+        translation: refine_cfg.translation && !pair.translation_given,
+        ..*refine_cfg
+    };
+    refine_in(backend, setup, start, &refine_cfg, report).await
 }
 
 /// The gradient scorer of a backend: one type, so that the refinement is compiled once.
@@ -349,9 +353,9 @@ pub async fn estimate_rotation(
     .await?;
     // The product protocol's translation is an estimate: each candidate is placed on the query mask
     // (when the config says how) and the distance is searched as well.
-    let (depths, align): (&[f64], _) = match pair.protocol {
-        Protocol::Paper => (&[], Align::None),
-        Protocol::Product => (&DEPTH_FACTORS, cfg.align),
+    let (depths, align): (&[f64], _) = match pair.translation_given {
+        true => (&[], Align::None),
+        false => (&DEPTH_FACTORS, cfg.align),
     };
     // The coarse stage's mesh serves when it has the stride the silhouettes need (the fast config's).
     let reuse = cfg.coarse.is_some_and(|c| c.stride == ALIGN_STRIDE);
