@@ -351,11 +351,12 @@ pub async fn estimate_rotation(
         },
     )
     .await?;
-    // The product protocol's translation is an estimate: each candidate is placed on the query mask
-    // (when the config says how) and the distance is searched as well.
-    let (depths, align): (&[f64], _) = match pair.translation_given {
-        true => (&[], Align::None),
-        false => (&DEPTH_FACTORS, cfg.align),
+    // A translation that is not given (the product protocol's) is an estimate: each candidate is placed
+    // on the query mask (when the config says how) and the distance is searched as well.
+    let (depths, align): (&[f64], _) = if pair.translation_given {
+        (&[], Align::None)
+    } else {
+        (&DEPTH_FACTORS, cfg.align)
     };
     // The coarse stage's mesh serves when it has the stride the silhouettes need (the fast config's).
     let reuse = cfg.coarse.is_some_and(|c| c.stride == ALIGN_STRIDE);
