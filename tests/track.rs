@@ -182,6 +182,14 @@ fn an_object_back_while_a_full_estimate_ran_is_found_mid_turn_and_the_empty_scen
     );
 }
 
+/// Checks that a run of the CLI failed (`accepted` says what it let through otherwise) and that its
+/// message says `expected`, recorded for the bad-input table as `input` ([`common::refused`]).
+fn refused_run(out: &std::process::Output, accepted: &str, input: &str, expected: &str) {
+    assert!(!out.status.success(), "{accepted}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    common::refused(input, err.trim().trim_start_matches("error: "), expected);
+}
+
 #[test]
 fn a_negative_time_played_on_is_refused_with_the_reason() {
     let video = blank_video("plays-check");
@@ -189,11 +197,10 @@ fn a_negative_time_played_on_is_refused_with_the_reason() {
         &video,
         &["--video-k", "40,40,16,12", "--full-search-plays-s=-1"],
     );
-    assert!(!out.status.success(), "a negative time is accepted");
-    let err = String::from_utf8_lossy(&out.stderr);
-    common::refused(
+    refused_run(
+        &out,
+        "a negative time is accepted",
         "a negative --full-search-plays-s (refpose track)",
-        err.trim().trim_start_matches("error: "),
         "--full-search-plays-s -1: give the seconds of video that play on during a full estimate, 0 or more",
     );
 }
@@ -219,11 +226,10 @@ fn a_back_at_key_that_is_not_there_is_refused_with_the_reason() {
         "--truth",
         &tmp("x.json"),
     ]);
-    assert!(!out.status.success(), "a missing key is accepted");
-    let err = String::from_utf8_lossy(&out.stderr);
-    common::refused(
+    refused_run(
+        &out,
+        "a missing key is accepted",
         "a --back-at key past the --keys given (refpose sequence)",
-        err.trim().trim_start_matches("error: "),
         "--back-at 2 names no key: there are 2 (count from 0)",
     );
 }
@@ -247,11 +253,10 @@ fn a_truncated_video_is_refused_with_the_reason() {
 fn a_video_k_that_is_not_a_camera_is_refused_with_the_reason() {
     let video = blank_video("k-check");
     let out = track_sample(&video, &["--video-k", "0,500,16,12"]);
-    assert!(!out.status.success(), "a zero focal length is accepted");
-    let err = String::from_utf8_lossy(&out.stderr);
-    common::refused(
+    refused_run(
+        &out,
+        "a zero focal length is accepted",
         "a zero focal length in --video-k (refpose track)",
-        err.trim().trim_start_matches("error: "),
         "--video-k: focal lengths fx = 0, fy = 500 are not positive",
     );
 }
