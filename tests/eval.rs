@@ -1,5 +1,5 @@
-//! Evaluation: the pair generator's criterion, shards that merge into the whole report, and a
-//! deterministic end-to-end pair on the GPU.
+//! Evaluation: the pair generator's criterion, shards that merge into the whole report, a
+//! deterministic end-to-end pair on the GPU, and what each hypothesis records.
 
 mod common;
 
@@ -151,33 +151,39 @@ fn shard_reports_merge_into_the_whole() {
     assert!(Report::merge(vec![whole.clone(), other]).is_err());
 }
 
-#[test]
-fn a_sample_pair_evaluates_deterministically_on_the_gpu() {
-    let ctx = common::gpu();
-    let scene = BopScene::open(&common::sample(), 2).expect("sample");
+/// The fast configuration shrunk to a few candidates, under `protocol` with GT masks.
+fn small_settings(protocol: Protocol) -> EvalSettings {
     let mut search = SearchConfig::fast();
     search.sampler = Sampler::Uniform { count: 24 };
     search.coarse.as_mut().expect("coarse").keep = 6;
     search.local.as_mut().expect("local").axes = 4;
-    let settings = EvalSettings {
+    EvalSettings {
         search,
         depth_dir: DepthDir::DepthRender,
         mesh: MeshOptions::default(),
-        protocol: Protocol::Paper,
+        protocol,
         masks: Masks::Gt,
         box_prior: None,
         gt_translation: false,
-    };
-    let spec = PairSpec {
-        obj: 5,
-        reference: 1107,
-        query: 79,
-    };
+    }
+}
+
+const SAMPLE: PairSpec = PairSpec {
+    obj: 5,
+    reference: 1107,
+    query: 79,
+};
+
+#[test]
+fn a_sample_pair_evaluates_deterministically_on_the_gpu() {
+    let ctx = common::gpu();
+    let scene = BopScene::open(&common::sample(), 2).expect("sample");
+    let settings = small_settings(Protocol::Paper);
     let run = || {
         pollster::block_on(evaluate_pair(
             Backend::Gpu(&ctx),
             &scene,
-            spec,
+            SAMPLE,
             &settings,
             None,
             &Symmetries::default(),
@@ -190,4 +196,42 @@ fn a_sample_pair_evaluates_deterministically_on_the_gpu() {
     assert_eq!(a.loss, b.loss);
     assert!(a.init.plain.is_finite() && a.init.plain <= 180.0);
     assert!((a.gt_angle_deg - 23.58).abs() < 0.05, "{}", a.gt_angle_deg);
+}
+
+#[test]
+fn each_hypothesis_records_its_translation_against_the_truth_and_the_start() {
+    let scene = BopScene::open(&common::sample(), 2).expect("sample");
+    let run = |protocol| {
+        let mut settings = small_settings(protocol);
+        settings.search.refine = None;
+        pollster::block_on(evaluate_pair(
+            Backend::Cpu,
+            &scene,
+            SAMPLE,
+            &settings,
+            None,
+            &Symmetries::default(),
+        ))
+        .expect("evaluate")
+    };
+    // The paper protocol holds the GT translation: no error, every hypothesis at the start.
+    let paper = run(Protocol::Paper);
+    for h in &paper.top {
+        assert!(h.translation.mm < 1e-9, "{h:?}");
+        assert!(
+            (h.from_start[0] - 1.0).abs() < 1e-12 && h.from_start[1] < 1e-6,
+            "{h:?}"
+        );
+    }
+    // The product protocol places each hypothesis: the unrefined estimate is the first hypothesis,
+    // so their translation errors agree, and every hypothesis lies near the masks' estimate (the depth
+    // stage moves it by at most 12%, the placement by the box a little sideways).
+    let product = run(Protocol::Product);
+    let first = product.top.first().expect("hypotheses");
+    assert_eq!(first.translation, product.translation);
+    assert!(product.translation.mm > 0.0);
+    for h in &product.top {
+        let [ratio, angle] = h.from_start;
+        assert!((0.5..2.0).contains(&ratio) && angle < 10.0, "{h:?}");
+    }
 }

@@ -96,6 +96,13 @@ pub struct RankedError {
     /// read as None).
     #[serde(default)]
     pub agreement: Option<Agreement>,
+    /// Its translation's error against the GT (reports written before it was recorded read as zero).
+    #[serde(default)]
+    pub translation: TranslationError,
+    /// Its translation against the pair's own (the masks' estimate): the distance's ratio, and the
+    /// angle between the two rays in degrees.
+    #[serde(default)]
+    pub from_start: [f64; 2],
 }
 
 /// Stats of a group of records.

@@ -99,10 +99,22 @@ pub async fn evaluate_pair(
             .top
             .iter()
             .zip(agreed)
-            .map(|(h, agreement)| RankedError {
-                error_deg: errors(&h.rotation).plain,
-                loss: h.loss,
-                agreement: Some(agreement),
+            .map(|(h, agreement)| {
+                let (mm, percent) = translation_error(h.translation, pair.gt_pose().t);
+                let start = pair.translation;
+                RankedError {
+                    error_deg: errors(&h.rotation).plain,
+                    loss: h.loss,
+                    agreement: Some(agreement),
+                    translation: TranslationError {
+                        mm: 1000.0 * mm,
+                        percent,
+                    },
+                    from_start: [
+                        h.translation.length() / start.length(),
+                        h.translation.angle_between(start).to_degrees(),
+                    ],
+                }
             })
             .collect(),
         seconds: Seconds {
