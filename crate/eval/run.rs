@@ -80,7 +80,14 @@ pub async fn evaluate_pair(
             symmetric: symmetries.error_deg(spec.obj, &r, gt),
         }
     };
-    let (t_err, t_pct) = translation_error(est.pose().t, pair.gt_pose().t);
+    let gt_t = pair.gt_pose().t;
+    let t_error = |t: glam::DVec3| {
+        let (metres, percent) = translation_error(t, gt_t);
+        TranslationError {
+            mm: 1000.0 * metres,
+            percent,
+        }
+    };
     let poses: Vec<_> = est.search.top.iter().map(|h| h.pose()).collect();
     let agreed = agreements(&pair, &settings.search, &poses)?;
     Ok(PairRecord {
@@ -90,31 +97,21 @@ pub async fn evaluate_pair(
         refined: est.refined.as_ref().map(|r| errors(&r.pose.r)),
         loss: est.loss(),
         mask_iou: pair.mask_iou,
-        translation: TranslationError {
-            mm: 1000.0 * t_err,
-            percent: t_pct,
-        },
+        translation: t_error(est.pose().t),
         top: est
             .search
             .top
             .iter()
             .zip(agreed)
-            .map(|(h, agreement)| {
-                let (mm, percent) = translation_error(h.translation, pair.gt_pose().t);
-                let start = pair.translation;
-                RankedError {
-                    error_deg: errors(&h.rotation).plain,
-                    loss: h.loss,
-                    agreement: Some(agreement),
-                    translation: TranslationError {
-                        mm: 1000.0 * mm,
-                        percent,
-                    },
-                    from_start: [
-                        h.translation.length() / start.length(),
-                        h.translation.angle_between(start).to_degrees(),
-                    ],
-                }
+            .map(|(h, agreement)| RankedError {
+                error_deg: errors(&h.rotation).plain,
+                loss: h.loss,
+                agreement: Some(agreement),
+                translation: t_error(h.translation),
+                from_start: [
+                    h.translation.length() / pair.translation.length(),
+                    h.translation.angle_between(pair.translation).to_degrees(),
+                ],
             })
             .collect(),
         seconds: Seconds {
