@@ -168,28 +168,30 @@ fn small_settings(protocol: Protocol) -> EvalSettings {
     }
 }
 
-const SAMPLE: PairSpec = PairSpec {
-    obj: 5,
-    reference: 1107,
-    query: 79,
-};
+/// The bundled sample's pair (object 5, 1107 -> 79) evaluated on `backend`.
+fn evaluate_sample(backend: Backend<'_>, scene: &BopScene, settings: &EvalSettings) -> PairRecord {
+    let spec = PairSpec {
+        obj: 5,
+        reference: 1107,
+        query: 79,
+    };
+    pollster::block_on(evaluate_pair(
+        backend,
+        scene,
+        spec,
+        settings,
+        None,
+        &Symmetries::default(),
+    ))
+    .expect("evaluate")
+}
 
 #[test]
 fn a_sample_pair_evaluates_deterministically_on_the_gpu() {
     let ctx = common::gpu();
     let scene = BopScene::open(&common::sample(), 2).expect("sample");
     let settings = small_settings(Protocol::Paper);
-    let run = || {
-        pollster::block_on(evaluate_pair(
-            Backend::Gpu(&ctx),
-            &scene,
-            SAMPLE,
-            &settings,
-            None,
-            &Symmetries::default(),
-        ))
-        .expect("evaluate")
-    };
+    let run = || evaluate_sample(Backend::Gpu(&ctx), &scene, &settings);
     let a = run();
     let b = run();
     assert_eq!(a.init, b.init);
@@ -204,15 +206,7 @@ fn each_hypothesis_records_its_translation_against_the_truth_and_the_start() {
     let run = |protocol| {
         let mut settings = small_settings(protocol);
         settings.search.refine = None;
-        pollster::block_on(evaluate_pair(
-            Backend::Cpu,
-            &scene,
-            SAMPLE,
-            &settings,
-            None,
-            &Symmetries::default(),
-        ))
-        .expect("evaluate")
+        evaluate_sample(Backend::Cpu, &scene, &settings)
     };
     // The paper protocol holds the GT translation: no error, every hypothesis at the start.
     let paper = run(Protocol::Paper);
