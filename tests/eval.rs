@@ -212,8 +212,9 @@ fn each_hypothesis_records_its_translation_against_the_truth_and_the_start() {
     let paper = run(Protocol::Paper);
     for h in &paper.top {
         assert!(h.translation.mm < 1e-9, "{h:?}");
+        let o = h.from_start;
         assert!(
-            (h.from_start[0] - 1.0).abs() < 1e-12 && h.from_start[1] < 1e-6,
+            (o.distance_ratio - 1.0).abs() < 1e-12 && o.ray_angle_deg < 1e-6,
             "{h:?}"
         );
     }
@@ -225,7 +226,10 @@ fn each_hypothesis_records_its_translation_against_the_truth_and_the_start() {
     assert_eq!(first.translation, product.translation);
     assert!(product.translation.mm > 0.0);
     for h in &product.top {
-        let [ratio, angle] = h.from_start;
-        assert!((0.5..2.0).contains(&ratio) && angle < 10.0, "{h:?}");
+        let o = h.from_start;
+        assert!(
+            (0.5..2.0).contains(&o.distance_ratio) && o.ray_angle_deg < 10.0,
+            "{h:?}"
+        );
     }
 }

@@ -99,10 +99,20 @@ pub struct RankedError {
     /// Its translation's error against the GT (reports written before it was recorded read as zero).
     #[serde(default)]
     pub translation: TranslationError,
-    /// Its translation against the pair's own (the masks' estimate): the distance's ratio, and the
-    /// angle between the two rays in degrees.
+    /// Its translation against the pair's starting one (reports written before it was recorded read
+    /// as zero).
     #[serde(default)]
-    pub from_start: [f64; 2],
+    pub from_start: StartOffset,
+}
+
+/// Where a hypothesis' translation lies against the pair's starting translation (under the product
+/// protocol the masks' estimate, under the paper protocol the GT).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct StartOffset {
+    /// Its distance over the start's.
+    pub distance_ratio: f64,
+    /// The angle between the two rays, degrees.
+    pub ray_angle_deg: f64,
 }
 
 /// Stats of a group of records.

@@ -2,7 +2,7 @@
 
 use super::metrics::{translation_error, Symmetries};
 use super::pairs::PairSpec;
-use super::report::{PairRecord, RankedError, Seconds, StageErrors, TranslationError};
+use super::report::{PairRecord, RankedError, Seconds, StageErrors, StartOffset, TranslationError};
 use crate::capture::bop::{BopScene, DepthDir};
 use crate::clock::now_s;
 use crate::features::FeatureExtractor;
@@ -108,10 +108,10 @@ pub async fn evaluate_pair(
                 loss: h.loss,
                 agreement: Some(agreement),
                 translation: t_error(h.translation),
-                from_start: [
-                    h.translation.length() / pair.translation.length(),
-                    h.translation.angle_between(pair.translation).to_degrees(),
-                ],
+                from_start: StartOffset {
+                    distance_ratio: h.translation.length() / pair.translation.length(),
+                    ray_angle_deg: h.translation.angle_between(pair.translation).to_degrees(),
+                },
             })
             .collect(),
         seconds: Seconds {
