@@ -87,8 +87,10 @@ fn record(obj: u32, i: u32, err: f64) -> PairRecord {
         translation: TranslationError {
             mm: f64::from(i),
             percent: 0.1 * f64::from(i),
+            distance_ratio: 1.0,
         },
         mask_iou: None,
+        truth_placed: None,
         seconds: Seconds {
             total: 1.0,
             init: 0.5,
@@ -210,8 +212,10 @@ fn each_hypothesis_records_its_translation_against_the_truth_and_the_start() {
     };
     // The paper protocol holds the GT translation: no error, every hypothesis at the start.
     let paper = run(Protocol::Paper);
+    assert!(paper.truth_placed.is_none(), "nothing is placed: {paper:?}");
     for h in &paper.top {
         assert!(h.translation.mm < 1e-9, "{h:?}");
+        assert!((h.translation.distance_ratio - 1.0).abs() < 1e-12, "{h:?}");
         let o = h.from_start;
         assert!(
             (o.distance_ratio - 1.0).abs() < 1e-12 && o.ray_angle_deg < 1e-6,
@@ -225,6 +229,18 @@ fn each_hypothesis_records_its_translation_against_the_truth_and_the_start() {
     let first = product.top.first().expect("hypotheses");
     assert_eq!(first.translation, product.translation);
     assert!(product.translation.mm > 0.0);
+    // Each error's distance ratio is the estimate's distance over the truth's: the error's percent
+    // is at least how far the ratio is from 1.
+    let t = product.translation;
+    assert!(
+        t.percent >= 100.0 * (t.distance_ratio - 1.0).abs() - 1e-9,
+        "{t:?}"
+    );
+    // The GT rotation placed as every candidate is: on the sample, within a few percent of the truth.
+    let placed = product
+        .truth_placed
+        .expect("the product protocol places candidates");
+    assert!(placed.percent < 10.0, "{placed:?}");
     for h in &product.top {
         let o = h.from_start;
         assert!(

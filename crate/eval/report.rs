@@ -41,6 +41,10 @@ pub struct TranslationError {
     pub mm: f64,
     /// Percent of the true distance.
     pub percent: f64,
+    /// The estimate's distance over the true distance: under 1 nearer, over 1 farther (reports
+    /// written before it was recorded read as zero).
+    #[serde(default)]
+    pub distance_ratio: f64,
 }
 
 /// Median and 10th percentile of the masks' IoU over a group of pairs.
@@ -77,6 +81,11 @@ pub struct PairRecord {
     /// The masks' IoU against the GT, when they were made from boxes.
     #[serde(default)]
     pub mask_iou: Option<MaskIou>,
+    /// Where the search's placement puts the GT rotation, against the GT translation: the translation
+    /// the right rotation is scored at (None where nothing is placed: a translation given, or no
+    /// placement rule).
+    #[serde(default)]
+    pub truth_placed: Option<TranslationError>,
     /// Timings.
     pub seconds: Seconds,
     /// The search's distinct hypotheses, best first: where the right mode ranked, and by how much it
@@ -151,6 +160,7 @@ impl GroupStats {
             translation_median: TranslationError {
                 mm: median(records.iter().map(|r| r.translation.mm)),
                 percent: median(records.iter().map(|r| r.translation.percent)),
+                distance_ratio: median(records.iter().map(|r| r.translation.distance_ratio)),
             },
             mask_iou: MaskIouStats::of(records),
         })

@@ -12,7 +12,7 @@ use crate::protocol::{BopPair, Masks, Protocol};
 use crate::segment::semantic::SemanticPrior;
 use crate::segment::PriorOptions;
 use crate::solve::agreement::agreements;
-use crate::solve::estimate::{estimate, Backend};
+use crate::solve::estimate::{estimate, placed, Backend};
 use crate::solve::SearchConfig;
 use crate::Error;
 
@@ -86,8 +86,10 @@ pub async fn evaluate_pair(
         TranslationError {
             mm: 1000.0 * metres,
             percent,
+            distance_ratio: t.length() / gt_t.length().max(1e-12),
         }
     };
+    let truth_placed = placed(&pair, &settings.search, pair.gt_pose().r)?.map(|p| t_error(p.t));
     let poses: Vec<_> = est.search.top.iter().map(|h| h.pose()).collect();
     let agreed = agreements(&pair, &settings.search, &poses)?;
     Ok(PairRecord {
@@ -98,6 +100,7 @@ pub async fn evaluate_pair(
         loss: est.loss(),
         mask_iou: pair.mask_iou,
         translation: t_error(est.pose().t),
+        truth_placed,
         top: est
             .search
             .top

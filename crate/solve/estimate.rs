@@ -307,6 +307,23 @@ async fn estimate_on(
     })
 }
 
+/// Where the search places a candidate of rotation `r` before it scores it (None where it places
+/// nothing: a translation given, or no placement rule). The evaluation asks it of the GT rotation.
+pub fn placed(pair: &Pair, cfg: &SearchConfig, r: glam::DMat3) -> Result<Option<Pose>, Error> {
+    if pair.translation_given || cfg.align == Align::None {
+        return Ok(None);
+    }
+    let mesh = pair.mesh_at_stride(ALIGN_STRIDE)?;
+    let start = Pose {
+        r,
+        t: pair.translation,
+    };
+    Ok(
+        Aligner::new(cfg.align, &mesh, pair.loss_k(), &pair.query.crop2.mask)
+            .map(|a| a.place(start)),
+    )
+}
+
 /// Searches the mesh's rotation at the pair's translation.
 pub async fn estimate_rotation(
     backend: Backend<'_>,
