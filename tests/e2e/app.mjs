@@ -121,9 +121,11 @@ const BARCODE_HOOK = () => {
 };
 
 
+// Each check says when it passed (seconds since the start), so a slow run shows which part took the time.
+const STARTED = Date.now();
 function check(ok, what) {
   if (!ok) throw new Error(`e2e: ${what}`);
-  console.log(`e2e: ok: ${what}`);
+  console.log(`e2e: ok: ${what} (at ${((Date.now() - STARTED) / 1000).toFixed(0)} s)`);
 }
 
 // Refusals the page showed, recorded beside the native tests' for README.md's bad-input table
