@@ -307,10 +307,31 @@ async fn estimate_on(
     })
 }
 
+/// The rule that places a pair's candidates: none where its translation is given (nothing is
+/// estimated), otherwise the config's.
+fn placement(pair: &Pair, cfg: &SearchConfig) -> Align {
+    if pair.translation_given {
+        Align::None
+    } else {
+        cfg.align
+    }
+}
+
+/// What places a pair's candidates with `mesh` (the pair's mesh at `ALIGN_STRIDE`) in the loss
+/// camera, onto the query's loss-crop mask (None where nothing is placed).
+fn aligner<'a>(pair: &Pair, cfg: &SearchConfig, mesh: &'a Mesh) -> Option<Aligner<'a>> {
+    Aligner::new(
+        placement(pair, cfg),
+        mesh,
+        pair.loss_k(),
+        &pair.query.crop2.mask,
+    )
+}
+
 /// Where the search places a candidate of rotation `r` before it scores it (None where it places
 /// nothing: a translation given, or no placement rule). The evaluation asks it of the GT rotation.
 pub fn placed(pair: &Pair, cfg: &SearchConfig, r: glam::DMat3) -> Result<Option<Pose>, Error> {
-    if pair.translation_given || cfg.align == Align::None {
+    if placement(pair, cfg) == Align::None {
         return Ok(None);
     }
     let mesh = pair.mesh_at_stride(ALIGN_STRIDE)?;
@@ -318,10 +339,7 @@ pub fn placed(pair: &Pair, cfg: &SearchConfig, r: glam::DMat3) -> Result<Option<
         r,
         t: pair.translation,
     };
-    Ok(
-        Aligner::new(cfg.align, &mesh, pair.loss_k(), &pair.query.crop2.mask)
-            .map(|a| a.place(start)),
-    )
+    Ok(aligner(pair, cfg, &mesh).map(|a| a.place(start)))
 }
 
 /// Searches the mesh's rotation at the pair's translation.
@@ -370,20 +388,20 @@ pub async fn estimate_rotation(
     .await?;
     // A translation that is not given (the product protocol's) is an estimate: each candidate is placed
     // on the query mask (when the config says how) and the distance is searched as well.
-    let (depths, align): (&[f64], _) = if pair.translation_given {
-        (&[], Align::None)
+    let depths: &[f64] = if pair.translation_given {
+        &[]
     } else {
-        (&DEPTH_FACTORS, cfg.align)
+        &DEPTH_FACTORS
     };
     // The coarse stage's mesh serves when it has the stride the silhouettes need (the fast config's).
     let reuse = cfg.coarse.is_some_and(|c| c.stride == ALIGN_STRIDE);
-    let own_mesh = (align != Align::None && !reuse)
+    let own_mesh = (placement(pair, cfg) != Align::None && !reuse)
         .then(|| pair.mesh_at_stride(ALIGN_STRIDE))
         .transpose()?;
     let align_mesh = own_mesh
         .as_ref()
         .or(coarse_inputs.as_ref().map(|c| &c.mesh));
-    let aligner = align_mesh.and_then(|m| Aligner::new(align, m, k, &pair.query.crop2.mask));
+    let aligner = align_mesh.and_then(|m| aligner(pair, cfg, m));
     search(
         cfg,
         (coarse.as_mut(), &mut fine),
