@@ -10,7 +10,7 @@ use refpose::capture::Mask;
 use refpose::crop::Rgb;
 use refpose::features::{
     Background, CropFeatures, ExtractorOptions, FeatureExtractor, FeaturesError, Layers, ModelKind,
-    Normalization, Pca, SemanticMaps,
+    Normalization, Pca, SemanticMaps, DEFAULT_FIRST_COMPONENT, LAST_FIRST_COMPONENT,
 };
 use refpose::geometry::rotation::SplitMix64;
 use refpose::protocol::BopPair;
@@ -449,7 +449,7 @@ fn sample_reference_features() -> (refpose::protocol::BopPair, CropFeatures) {
 fn over_the_reference_s_ranges_a_cell_keeps_its_colour() {
     let (pair, r) = sample_reference_features();
     let crop = &pair.reference.crop1;
-    let pca = Pca::fit(&r.grid, &r.foreground);
+    let pca = Pca::fit(&r.grid, &r.foreground, 1);
     let ranges = pca.ranges(&r.grid, &r.foreground);
     let whole = pca.map_cells(&r.grid, &r.foreground);
     assert_eq!(
@@ -477,19 +477,67 @@ fn over_the_reference_s_ranges_a_cell_keeps_its_colour() {
     );
 }
 
+/// The maps may take components past the largest: fitted from the k-th, the second and third are the
+/// fits from the (k+1)-th and (k+2)-th, so those from the 4th are the 4th to 6th, orthogonal to the 3
+/// largest and of no more variance; a first component the PCA does not fit is refused with its range.
+#[test]
+fn the_maps_components_can_start_past_the_largest() {
+    let (_, r) = sample_reference_features();
+    let fits: Vec<Pca> = (1..=4)
+        .map(|first| Pca::fit(&r.grid, &r.foreground, first))
+        .collect();
+    let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x * y) as f64).sum::<f64>();
+    for (k, pair) in fits.windows(2).enumerate() {
+        for c in 1..3 {
+            let same = dot(&pair[0].components[c], &pair[1].components[c - 1]);
+            assert!(
+                (same - 1.0).abs() < 1e-4,
+                "component {} from {} and from {}: dot {same}",
+                k + c + 1,
+                k + 1,
+                k + 2
+            );
+        }
+    }
+    let (largest, past) = (&fits[0], &fits[3]);
+    for a in &largest.components {
+        for b in &past.components {
+            assert!(dot(a, b).abs() < 1e-4, "orthogonal: {}", dot(a, b));
+        }
+    }
+    assert!(past.variances[0] <= largest.variances[2]);
+    for first in [0, LAST_FIRST_COMPONENT + 1] {
+        let opts = ExtractorOptions {
+            first_component: first,
+            ..ExtractorOptions::default()
+        };
+        let e = FeatureExtractor::statistics(&opts).expect_err("refused");
+        assert!(matches!(e, FeaturesError::FirstComponent(f) if f == first));
+        assert!(
+            e.to_string()
+                .contains(&format!("1 to {LAST_FIRST_COMPONENT}")),
+            "{e}"
+        );
+    }
+}
+
 #[test]
 fn pca_is_deterministic_orthonormal_and_normalised() {
     let (pair, r) = sample_reference_features();
     let crop = &pair.reference.crop1;
     let start = std::time::Instant::now();
-    let pca = Pca::fit(&r.grid, &r.foreground);
+    let pca = Pca::fit(&r.grid, &r.foreground, DEFAULT_FIRST_COMPONENT);
     println!(
         "PCA fit: {:.1} ms on {} cells x {} channels (test profile)",
         start.elapsed().as_secs_f64() * 1e3,
         r.foreground.indices().count(),
         r.grid.c
     );
-    assert_eq!(pca, Pca::fit(&r.grid, &r.foreground), "deterministic");
+    assert_eq!(
+        pca,
+        Pca::fit(&r.grid, &r.foreground, DEFAULT_FIRST_COMPONENT),
+        "deterministic"
+    );
     let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x * y) as f64).sum::<f64>();
     for (i, a) in pca.components.iter().enumerate() {
         for (j, b) in pca.components.iter().enumerate() {

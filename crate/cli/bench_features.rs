@@ -48,7 +48,7 @@ pub(crate) fn run(a: BenchFeaturesArgs) -> CliResult {
         let r = CropFeatures::extract(&extractor, reference, "reference")?;
         let q = CropFeatures::extract(&extractor, query, "query")?;
         let pca_ms = median_ms(a.reps, || {
-            let pca = Pca::fit(&r.grid, &r.foreground);
+            let pca = Pca::fit(&r.grid, &r.foreground, extractor.first_component());
             Ok::<_, refpose::Error>((r.semantic_map(&pca, reference), q.semantic_map(&pca, query)))
         })?;
         println!(

@@ -225,7 +225,8 @@ pub(crate) fn run(a: EvalArgs) -> CliResult {
         "protocol": a.protocol, "masks": a.masks, "box_prior": settings.box_prior, "gt_translation": a.gt_translation, "depth_dir": a.depth_dir, "search": search, "mesh": settings.mesh,
         "semantic": !a.no_semantic, "model": (!a.no_semantic).then(|| a.model.model.clone()),
         "extractor": extractor.as_ref().map(|e| json!({"kind": e.kind(), "outputs": e.output_names(), "input_size": e.input_size(),
-                                                          "background": e.background(), "map_range": e.map_range()})), "rgb": !a.no_rgb, "refine": search.refine.is_some(), "shard": a.shard,
+                                                          "background": e.background(), "map_range": e.map_range(),
+                                                          "first_component": e.first_component()})), "rgb": !a.no_rgb, "refine": search.refine.is_some(), "shard": a.shard,
         "device": backend.name(),
     });
     let mut records = Vec::with_capacity(pairs.len());

@@ -9,6 +9,7 @@ use refpose::capture::{decode, Frame};
 use refpose::crop::paper_crops;
 use refpose::features::{
     self_map, Background, ExtractorOptions, FeatureExtractor, Layers, MapRange, ModelKind,
+    DEFAULT_FIRST_COMPONENT,
 };
 use refpose::geometry::Intrinsics;
 use refpose::picture;
@@ -46,6 +47,10 @@ pub(crate) struct ModelArgs {
     /// reference (both over the reference's, so that a part has one colour in both maps).
     #[arg(long, default_value = "own")]
     pub(crate) map_range: MapRange,
+    /// The first of the 3 principal components the semantic maps' channels are: 1 (the largest, the
+    /// paper's) to 8.
+    #[arg(long, default_value_t = DEFAULT_FIRST_COMPONENT)]
+    pub(crate) first_component: u32,
 }
 
 impl ModelArgs {
@@ -57,6 +62,7 @@ impl ModelArgs {
             layers: self.layers,
             background: self.feature_background,
             map_range: self.map_range,
+            first_component: self.first_component,
             with_statistics: self.with_statistics,
             input_size: size.or(self.feature_size),
             patch: self.patch,

@@ -11,6 +11,7 @@
 //!   tokens are dropped and the patch tokens used as they are (the paper's choice).
 
 use super::grid::FeatureGrid;
+use super::pca::{DEFAULT_FIRST_COMPONENT, LAST_FIRST_COMPONENT};
 use super::statistics::CELL;
 use super::{FeaturesError, COMPONENTS};
 use crate::crop::Rgb;
@@ -221,6 +222,14 @@ pub struct ExtractorOptions {
     /// Append the model-free statistics ([`super::statistics`]) on the model's grid to its features,
     /// each part scaled to unit length per cell so that neither outweighs the other in the PCA.
     pub with_statistics: bool,
+    /// The first of the 3 principal components the maps' channels are (1: the largest); 1 in records
+    /// made before the choice existed, whose maps are the 3 largest.
+    #[serde(default = "largest_components")]
+    pub first_component: u32,
+}
+
+fn largest_components() -> u32 {
+    1
 }
 
 impl ExtractorOptions {
@@ -244,6 +253,7 @@ impl Default for ExtractorOptions {
             background: Background::Black,
             map_range: MapRange::Own,
             with_statistics: false,
+            first_component: DEFAULT_FIRST_COMPONENT,
         }
     }
 }
@@ -516,10 +526,19 @@ fn grid_from_nchw(out: &RawOutput) -> FeatureGrid {
     FeatureGrid { h, w, c, data }
 }
 
+/// Refuses a first component the PCA does not fit.
+fn check_first_component(opts: &ExtractorOptions) -> Result<(), FeaturesError> {
+    if (1..=LAST_FIRST_COMPONENT).contains(&opts.first_component) {
+        return Ok(());
+    }
+    Err(FeaturesError::FirstComponent(opts.first_component))
+}
+
 impl FeatureExtractor {
     /// Loads an ONNX model from its bytes (a file natively, a fetched buffer on the web) and optimises it
     /// for the working size.
     pub fn from_bytes(bytes: &[u8], opts: &ExtractorOptions) -> Result<Self, FeaturesError> {
+        check_first_component(opts)?;
         if opts.kind == Some(ModelKind::Statistics) {
             return Self::statistics(opts);
         }
@@ -586,6 +605,7 @@ impl FeatureExtractor {
 
     /// The model-free statistics maps at the working size of `opts` (a multiple of 32, as a CNN's).
     pub fn statistics(opts: &ExtractorOptions) -> Result<Self, FeaturesError> {
+        check_first_component(opts)?;
         let side = working_side(opts.input_size, None)?;
         if !(side as usize).is_multiple_of(CNN_STRIDE) {
             return Err(FeaturesError::Input(format!(
@@ -661,6 +681,11 @@ impl FeatureExtractor {
     /// Whose foreground the maps' channels are normalised over.
     pub fn map_range(&self) -> MapRange {
         self.options.map_range
+    }
+
+    /// The first of the principal components the maps' channels are (1: the largest).
+    pub fn first_component(&self) -> u32 {
+        self.options.first_component
     }
 
     /// The input normalisation in use.

@@ -20,7 +20,7 @@ pub use extractor::{
     RawOutput, DEFAULT_INPUT_SIZE,
 };
 pub use grid::{FeatureGrid, Foreground, MIN_FOREGROUND_CELLS};
-pub use pca::{Pca, Ranges, COMPONENTS};
+pub use pca::{Pca, Ranges, COMPONENTS, DEFAULT_FIRST_COMPONENT, LAST_FIRST_COMPONENT};
 
 use crate::capture::Mask;
 use crate::crop::{warp_rgb, Crop, Crops, Rgb};
@@ -74,6 +74,13 @@ pub enum FeaturesError {
     /// tract failed while preparing or running the model.
     #[error("running the feature model failed: {0}")]
     Inference(String),
+    /// The maps' first principal component is out of range.
+    #[error(
+        "the semantic maps' first principal component must be 1 to {last} (1: the largest; the default \
+         {default}), not {0}",
+        last = pca::LAST_FIRST_COMPONENT, default = pca::DEFAULT_FIRST_COMPONENT
+    )]
+    FirstComponent(u32),
     /// The crop cannot be used.
     #[error("cannot compute features of this crop: {0}")]
     BadCrop(String),
@@ -200,7 +207,7 @@ impl SemanticMaps {
     ) -> Result<Self, FeaturesError> {
         let r = CropFeatures::extract(extractor, reference, "reference")?;
         let q = CropFeatures::extract(extractor, &query.crop1, "query")?;
-        let pca = Pca::fit(&r.grid, &r.foreground);
+        let pca = Pca::fit(&r.grid, &r.foreground, extractor.first_component());
         let query1 = match extractor.map_range() {
             MapRange::Own => q.semantic_map(&pca, &query.crop1),
             MapRange::Reference => {
@@ -226,5 +233,8 @@ impl SemanticMaps {
 /// The semantic map of one crop with the PCA fitted on itself (for looking at a single image).
 pub fn self_map(extractor: &FeatureExtractor, crop: &Crop) -> Result<Rgb, FeaturesError> {
     let f = CropFeatures::extract(extractor, crop, "image")?;
-    Ok(f.semantic_map(&Pca::fit(&f.grid, &f.foreground), crop))
+    Ok(f.semantic_map(
+        &Pca::fit(&f.grid, &f.foreground, extractor.first_component()),
+        crop,
+    ))
 }

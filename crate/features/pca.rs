@@ -1,6 +1,8 @@
 //! PCA to 3 components (DESIGN.md §1 step 3): fitted on the reference's foreground cells, applied to both
 //! images with the reference's mean; each image is then min-max normalised per channel over its own
-//! foreground, background 0.
+//! foreground, background 0. The 3 components are the largest by default; a later first component
+//! leaves out the largest, which on masked crops mostly says how far a cell lies inside the silhouette
+//! (BENCHMARKS.md, "Semantic maps without the largest components").
 //!
 //! The eigenvectors come from subspace iteration with Rayleigh-Ritz on the smaller of the C x C covariance
 //! and the n x n Gram matrix of the n centred foreground cells (n is a few hundred, C = 432 for the default
@@ -10,9 +12,13 @@ use super::grid::{FeatureGrid, Foreground};
 
 /// Number of principal components: the three semantic channels.
 pub const COMPONENTS: usize = 3;
-/// Vectors iterated together: a few more than needed, so each wanted one converges at the rate
-/// lambda_{BLOCK+1} / lambda_i instead of lambda_{i+1} / lambda_i.
-const BLOCK: usize = COMPONENTS + 4;
+/// The first of the 3 components the maps take by default: 1, the largest (the paper's choice).
+pub const DEFAULT_FIRST_COMPONENT: u32 = 1;
+/// The last component a map may start at.
+pub const LAST_FIRST_COMPONENT: u32 = 8;
+/// Vectors iterated beside the wanted ones, so that the k-th converges at the rate
+/// lambda_{k+SPARE+1} / lambda_k instead of lambda_{k+1} / lambda_k.
+const SPARE: usize = 4;
 /// Subspace iterations at most; convergence usually takes far fewer.
 const MAX_ITERATIONS: usize = 300;
 /// Converged when every wanted Ritz pair has |M v - theta v| <= TOLERANCE * theta_1.
@@ -32,7 +38,8 @@ pub struct Ranges {
 pub struct Pca {
     /// The reference's mean feature (C values).
     pub mean: Vec<f32>,
-    /// Orthonormal principal directions, largest variance first; each has its largest-|entry| positive.
+    /// Orthonormal principal directions, the largest variance of those fitted first; each has its
+    /// largest-|entry| positive.
     pub components: [Vec<f32>; COMPONENTS],
     /// The variance along each component.
     pub variances: [f32; COMPONENTS],
@@ -123,7 +130,7 @@ fn jacobi(mut a: Vec<f64>, n: usize) -> (Vec<f64>, Vec<f64>) {
 /// The `k` largest eigenpairs of the symmetric positive semi-definite `dim` x `dim` matrix `m` (row-major),
 /// by subspace iteration with Rayleigh-Ritz.
 fn top_eigenpairs(m: &[f64], dim: usize, k: usize) -> Vec<(f64, Vec<f64>)> {
-    let p = BLOCK.min(dim);
+    let p = (k + SPARE).min(dim);
     let times = |v: &[f64]| -> Vec<f64> { m.chunks_exact(dim).map(|row| dot(row, v)).collect() };
     // Start from the columns with the largest diagonal entries: deterministic and inside M's range.
     let mut order: Vec<usize> = (0..dim).collect();
@@ -175,8 +182,11 @@ fn top_eigenpairs(m: &[f64], dim: usize, k: usize) -> Vec<(f64, Vec<f64>)> {
 }
 
 impl Pca {
-    /// Fits on the foreground cells of `grid` (the reference's).
-    pub fn fit(grid: &FeatureGrid, foreground: &Foreground) -> Self {
+    /// Fits on the foreground cells of `grid` (the reference's) the components `first` (1: the largest)
+    /// to `first + 2`; `first` within 1..=[`LAST_FIRST_COMPONENT`] (checked where the extractor's options
+    /// are, [`super::ExtractorOptions`]; beyond, the last).
+    pub fn fit(grid: &FeatureGrid, foreground: &Foreground, first: u32) -> Self {
+        let skipped = first.clamp(1, LAST_FIRST_COMPONENT) as usize - 1;
         let c = grid.c;
         let rows: Vec<&[f32]> = foreground.indices().map(|i| grid.cell(i)).collect();
         let n = rows.len();
@@ -210,7 +220,8 @@ impl Pca {
                 m[j * dim + i] = v;
             }
         }
-        let pairs = top_eigenpairs(&m, dim, COMPONENTS);
+        let mut pairs = top_eigenpairs(&m, dim, skipped + COMPONENTS);
+        pairs.drain(..skipped.min(pairs.len()));
         let mut vectors: Vec<Vec<f64>> = pairs
             .iter()
             .map(|(_, u)| {
@@ -225,7 +236,8 @@ impl Pca {
                 }
             })
             .collect();
-        // Fewer than 3 cells or channels leaves fewer pairs; pad, then complete to an orthonormal set.
+        // Fewer cells or channels than components leave fewer pairs; pad, then complete to an orthonormal
+        // set.
         vectors.resize(COMPONENTS, vec![0.0; c]);
         orthonormalise(&mut vectors);
         for v in &mut vectors {
