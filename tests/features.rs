@@ -449,7 +449,7 @@ fn sample_reference_features() -> (refpose::protocol::BopPair, CropFeatures) {
 fn over_the_reference_s_ranges_a_cell_keeps_its_colour() {
     let (pair, r) = sample_reference_features();
     let crop = &pair.reference.crop1;
-    let pca = Pca::fit(&r.grid, &r.foreground, 1);
+    let pca = Pca::fit(&r.grid, &r.foreground, DEFAULT_FIRST_COMPONENT);
     let ranges = pca.ranges(&r.grid, &r.foreground);
     let whole = pca.map_cells(&r.grid, &r.foreground);
     assert_eq!(
@@ -511,13 +511,18 @@ fn the_maps_components_can_start_past_the_largest() {
             first_component: first,
             ..ExtractorOptions::default()
         };
-        let e = FeatureExtractor::statistics(&opts).expect_err("refused");
-        assert!(matches!(e, FeaturesError::FirstComponent(f) if f == first));
-        assert!(
-            e.to_string()
-                .contains(&format!("1 to {LAST_FIRST_COMPONENT}")),
-            "{e}"
-        );
+        let model = repo("www/models/efficientnet-lite0-dense.onnx");
+        for e in [
+            FeatureExtractor::statistics(&opts).expect_err("refused without a model"),
+            FeatureExtractor::from_file(&model, &opts).expect_err("refused with a model"),
+        ] {
+            assert!(matches!(e, FeaturesError::FirstComponent(f) if f == first));
+            assert!(
+                e.to_string()
+                    .contains(&format!("1 to {LAST_FIRST_COMPONENT}")),
+                "{e}"
+            );
+        }
     }
 }
 

@@ -538,10 +538,10 @@ impl FeatureExtractor {
     /// Loads an ONNX model from its bytes (a file natively, a fetched buffer on the web) and optimises it
     /// for the working size.
     pub fn from_bytes(bytes: &[u8], opts: &ExtractorOptions) -> Result<Self, FeaturesError> {
-        check_first_component(opts)?;
         if opts.kind == Some(ModelKind::Statistics) {
             return Self::statistics(opts);
         }
+        check_first_component(opts)?;
         let model = tract_onnx::onnx()
             .model_for_read(&mut &*bytes)
             .map_err(|e| FeaturesError::Unreadable(tract_message(&e)))?;
