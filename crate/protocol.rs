@@ -239,6 +239,16 @@ impl Pair {
         self.query.crop2.k
     }
 
+    /// How far the camera of `pose` (mesh frame to camera) looks at the mesh from where the reference
+    /// camera did, in degrees: the angle at the point the search turns the mesh about (the mesh frame's
+    /// origin: the object's estimated centre, or the model's origin) between the two cameras' centres.
+    /// A roll about the line of sight changes nothing; 90 sees the reference's surface edge-on.
+    pub fn view_change_deg(&self, pose: &Pose) -> f64 {
+        let reference = self.mesh_frame.t;
+        let camera = -(pose.r.transpose() * pose.t);
+        camera.angle_between(reference).to_degrees()
+    }
+
     /// The relative rotation (reference camera -> query camera) of an estimated mesh rotation `r`.
     pub fn relative_rotation(&self, r: &DMat3) -> DMat3 {
         *r * self.mesh_frame.r

@@ -91,6 +91,7 @@ fn record(obj: u32, i: u32, err: f64) -> PairRecord {
         },
         mask_iou: None,
         truth_placed: None,
+        view_change: None,
         seconds: Seconds {
             total: 1.0,
             init: 0.5,
@@ -248,4 +249,38 @@ fn each_hypothesis_records_its_translation_against_the_truth_and_the_start() {
             "{h:?}"
         );
     }
+}
+
+#[test]
+fn the_view_change_is_the_angle_between_the_cameras_seen_from_the_object() {
+    let scene = BopScene::open(&common::sample(), 2).expect("sample");
+    // Each camera's centre in the model frame, -R^T t, seen from the model's origin.
+    let centre = |imid| {
+        let (_, pose) = scene.instance(imid, 5).expect("instance");
+        -(pose.r.transpose() * pose.t)
+    };
+    let truth = centre(79).angle_between(centre(1107)).to_degrees();
+    let run = |protocol| {
+        let mut settings = small_settings(protocol);
+        settings.search.refine = None;
+        let record = evaluate_sample(Backend::Cpu, &scene, &settings);
+        record.view_change.expect("recorded")
+    };
+    // The paper protocol turns the mesh about the model's origin: the angle itself.
+    let paper = run(Protocol::Paper);
+    assert!(
+        (paper.truth_deg - truth).abs() < 1e-6,
+        "{paper:?} vs {truth}"
+    );
+    assert!((0.0..=180.0).contains(&paper.estimate_deg), "{paper:?}");
+    // The product protocol turns it about the object's estimated centre, a few mm from the can's
+    // origin: nearly the same angle.
+    let product = run(Protocol::Product);
+    assert!(
+        (product.truth_deg - truth).abs() < 3.0,
+        "{product:?} vs {truth}"
+    );
+    // The GT relative rotation is 23.6 degrees, nearly all of it a roll about the line of sight,
+    // which changes the picture, not the side the camera sees.
+    assert!(truth < 5.0, "{truth}");
 }

@@ -47,6 +47,18 @@ pub struct TranslationError {
     pub distance_ratio: f64,
 }
 
+/// The angle between where the reference camera and the query's camera see the object from
+/// ([`crate::protocol::Pair::view_change_deg`]), in degrees: a 2.5D mesh looks complete only from near
+/// its own view, so an estimate whose angle is well under the truth's took a view the mesh renders
+/// better for one the photo shows.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ViewChange {
+    /// The final estimate's.
+    pub estimate_deg: f64,
+    /// The ground truth's.
+    pub truth_deg: f64,
+}
+
 /// Median and 10th percentile of the masks' IoU over a group of pairs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MaskIouStats {
@@ -86,6 +98,10 @@ pub struct PairRecord {
     /// placement rule).
     #[serde(default)]
     pub truth_placed: Option<TranslationError>,
+    /// How far the final estimate's and the truth's cameras look at the mesh from where the reference
+    /// saw it (reports written before it was recorded read as None).
+    #[serde(default)]
+    pub view_change: Option<ViewChange>,
     /// Timings.
     pub seconds: Seconds,
     /// The search's distinct hypotheses, best first: where the right mode ranked, and by how much it

@@ -2,7 +2,9 @@
 
 use super::metrics::{translation_error, Symmetries};
 use super::pairs::PairSpec;
-use super::report::{PairRecord, RankedError, Seconds, StageErrors, StartOffset, TranslationError};
+use super::report::{
+    PairRecord, RankedError, Seconds, StageErrors, StartOffset, TranslationError, ViewChange,
+};
 use crate::capture::bop::{BopScene, DepthDir};
 use crate::clock::now_s;
 use crate::features::FeatureExtractor;
@@ -101,6 +103,10 @@ pub async fn evaluate_pair(
         mask_iou: pair.mask_iou,
         translation: t_error(est.pose().t),
         truth_placed,
+        view_change: Some(ViewChange {
+            estimate_deg: pair.view_change_deg(&est.pose()),
+            truth_deg: pair.view_change_deg(&pair.gt_pose()),
+        }),
         top: est
             .search
             .top

@@ -5,6 +5,9 @@
 // hold each hypothesis's agreement, the search's top k ranked again offline by w_rgb (1 - colours) +
 // w (1 - parts) for several w (the init error of the pick, plain). With --init the accuracies, flips and
 // wins are read at the search's pick instead of refined (as an init-only run, `eval --no-refine`, must be).
+// Where the records hold each final estimate's view change (refined only), it counts the pairs off by 15 degrees or more whose
+// estimate looks at the mesh from 15 degrees or more nearer the reference's own view than the truth does,
+// or farther.
 //   node tests/bench/eval_compare.mjs [--init] BASE.json [OTHER.json ...]
 import { readFileSync } from 'node:fs';
 
@@ -33,6 +36,14 @@ for (const file of files) {
   const covered = pairs.filter((p) => p.top.some((h) => h.error_deg < 15)).length;
   console.log(`${file}: ${pairs.length} pairs; ${stage} @30/15/10/5 ${accs(errors)}; gross flips (> 90 deg) ` +
     `${errors.filter((e) => e > 90).length}; a top-k hypothesis under 15 deg ${pct(covered, pairs.length)}%`);
+  // The record's view change is the final estimate's: refined.
+  const viewed = stage === 'refined' ? pairs.filter((p) => p.view_change && p.refined.symmetric >= 15) : [];
+  if (viewed.length) {
+    const off = (p) => p.view_change.estimate_deg - p.view_change.truth_deg;
+    console.log(`  of the ${viewed.length} pairs 15 deg or more off, estimated from 15 deg or more nearer ` +
+      `the reference's view than the truth: ${viewed.filter((p) => off(p) <= -15).length}; farther: ` +
+      `${viewed.filter((p) => off(p) >= 15).length}`);
+  }
   if (base) {
     const both = [...byPair.keys()].filter((k) => base.has(k));
     const won = both.filter((k) => byPair.get(k) < 15 && base.get(k) >= 15).length;
