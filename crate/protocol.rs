@@ -244,9 +244,9 @@ impl Pair {
     /// origin: the object's estimated centre, or the model's origin) between the two cameras' centres.
     /// A roll about the line of sight changes nothing; 90 sees the reference's surface edge-on.
     pub fn view_change_deg(&self, pose: &Pose) -> f64 {
-        let reference = self.mesh_frame.t;
-        let camera = -(pose.r.transpose() * pose.t);
-        camera.angle_between(reference).to_degrees()
+        // Each camera's centre in the mesh frame is its camera-to-mesh pose's translation.
+        let camera = pose.inverse().t;
+        camera.angle_between(self.mesh_frame.t).to_degrees()
     }
 
     /// The relative rotation (reference camera -> query camera) of an estimated mesh rotation `r`.

@@ -5,9 +5,9 @@
 // hold each hypothesis's agreement, the search's top k ranked again offline by w_rgb (1 - colours) +
 // w (1 - parts) for several w (the init error of the pick, plain). With --init the accuracies, flips and
 // wins are read at the search's pick instead of refined (as an init-only run, `eval --no-refine`, must be).
-// Where the records hold each final estimate's view change (refined only), it counts the pairs off by 15 degrees or more whose
-// estimate looks at the mesh from 15 degrees or more nearer the reference's own view than the truth does,
-// or farther.
+// Where the records hold each final estimate's view change (refined only), it counts the pairs off by 15
+// degrees or more whose estimate looks at the mesh from 15 degrees or more nearer the reference's own view
+// than the truth does, or farther.
 //   node tests/bench/eval_compare.mjs [--init] BASE.json [OTHER.json ...]
 import { readFileSync } from 'node:fs';
 
