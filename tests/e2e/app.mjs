@@ -42,7 +42,8 @@
 //   model of the sample's object along a path through real frames' GT poses (needs ../shared; skipped
 //   with the reason otherwise): a frozen frame is estimated from a typed box, then tracked; the tracked
 //   rotation is within MAX_TRACK_ERROR_DEG of the path's on MIN_TRACKED of the frames that show the object
-//   whole, the frame rate is reported, and the stretch out of the picture is reported lost and recovered;
+//   whole until it first leaves, the frame rate and latency are reported while tracking, and the stretch
+//   out of the picture is reported lost and recovered within MAX_TRACK_ERROR_DEG;
 //   it lasts 8 s, so the lost track asks for a full estimate (the page freezes the frame and runs one),
 //   which on a picture without the object must not be taken up (`cargo test --test track` checks one
 //   that finds an object that came back turned).
@@ -845,6 +846,12 @@ async function liveMode(base) {
       return window.__frameNumber(ctx.getImageData(0, 0, c.width, c.height)) <= 5;
     }, null, { timeout: 30_000, polling: 20 });
     await page.locator('#live-track').click();
+    // The rate and latency a user reads while the object is tracked (at the end a full estimate may be
+    // running, whose status says so instead).
+    const reported = await page.waitForFunction(() => {
+      const s = document.getElementById('live-status');
+      return s.dataset.state === 'tracking' && Number(s.dataset.rate) > 0 && /tracked frames\/s · latency/.test(s.textContent) && s.textContent;
+    }, null, { timeout: TRACK_MS, polling: 100 }).then((h) => h.jsonValue(), () => null);
     await page.waitForTimeout(TRACK_MS);
     // Away for long, the track asks for a full estimate (a run), then searches on until the object is back.
     const answered = await page.waitForFunction(() => Number(document.getElementById('live-status').dataset.fullSearches || 0) > 0, null, { timeout: FULL_SEARCH_MS })
@@ -867,19 +874,27 @@ async function liveMode(base) {
     });
     await writeFile('out/e2e/live-scored.json', JSON.stringify(scored));
     const whole = scored.filter((s) => s.inside >= 0.999);
-    const within = whole.filter((s) => s.error <= MAX_TRACK_ERROR_DEG).length;
     const errors = whole.map((s) => s.error).sort((a, b) => a - b);
+    // Bounded over the frames tracked from the tab's own estimate until the object first leaves: after
+    // it returns, where along its path the track takes it up again depends on how long the full
+    // estimate ran (the camera plays on meanwhile), that is on the machine's speed. `refpose track
+    // --full-search-plays-s` measures the tracking after a return at every such delay, natively
+    // (BENCHMARKS.md, "Tracking after a return, at every delay").
+    const firstAway = scored.findIndex((s) => s.inside === 0);
+    const fromEstimate = scored.slice(0, firstAway < 0 ? scored.length : firstAway).filter((s) => s.inside >= 0.999);
+    const within = fromEstimate.filter((s) => s.error <= MAX_TRACK_ERROR_DEG).length;
     const rate = Number(status.rate);
     const seconds = lines.at(-1).time_s;
     console.log(`e2e [live]: ${lines.length} frames tracked in ${seconds.toFixed(1)} s, a full estimate's included (${(lines.length / seconds).toFixed(1)} per second; the page said ${rate} over its last 2 s); ` +
       `median error on the frames showing the object whole ${errors[errors.length >> 1].toFixed(2)} deg; "${status.text}"`);
     check(scored.some((s) => s.state === 'tracking'), `[live] tracking starts (${scored.filter((s) => s.state === 'tracking').length} of ${scored.length} frames tracking)`);
-    check(rate > 0 && /tracked frames\/s · latency/.test(status.text), `[live] the frame rate and the latency are reported: "${status.text}"`);
-    check(within >= MIN_TRACKED * whole.length, `[live] within ${MAX_TRACK_ERROR_DEG} deg of the path on ${within} of ${whole.length} frames showing the object whole (>= ${MIN_TRACKED * 100}%)`);
+    check(reported !== null, `[live] the frame rate and the latency are reported while tracking: "${reported}"`);
+    check(fromEstimate.length > 0 && within >= MIN_TRACKED * fromEstimate.length,
+      `[live] within ${MAX_TRACK_ERROR_DEG} deg of the path on ${within} of the ${fromEstimate.length} frames showing the object whole before it first left (>= ${MIN_TRACKED * 100}%; ` +
+      `${whole.filter((s) => s.error <= MAX_TRACK_ERROR_DEG).length} of ${whole.length} over the whole run)`);
     const away = scored.filter((s) => s.inside === 0);
     check(away.length > 0 && away.every((s) => s.state === 'lost'), `[live] the ${away.length} frames with the object out of the picture are reported lost`);
     const lastAway = scored.findLastIndex((s) => s.inside === 0);
-    const firstAway = scored.findIndex((s) => s.inside === 0);
     const recovered = scored.slice(firstAway).find((s) => s.inside >= 0.999 && s.state === 'tracking' && s.error <= MAX_TRACK_ERROR_DEG);
     check(Boolean(recovered), `[live] after the object left the picture (grab ${firstAway}), tracking recovers when it returns (frame ${recovered ? recovered.n : 'none'}; last away grab ${lastAway})`);
     const full = scored.filter((s) => s.full);
