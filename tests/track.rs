@@ -105,26 +105,36 @@ fn tracked(name: &str, sequence: &[&str], track: &[&str]) -> Option<(serde_json:
     Some((serde_json::from_str(&text).expect("JSON"), out))
 }
 
-#[test]
-fn the_sample_object_is_tracked_along_a_rendered_path_lost_and_found_again() {
-    let Some((s, out)) = tracked("track", &[], &["--loops", "2"]) else {
-        return;
-    };
-    let within = s["within_15_pct"].as_f64().expect("scored");
+/// Asserts that a run reported every frame out of the picture lost, found the object again after
+/// `returns` stretches away or more, and held `min_within` percent of the frames showing the object
+/// whole within 15 degrees.
+fn assert_held(s: &serde_json::Value, out: &str, returns: usize, min_within: f64) {
     assert!(
-        within >= 80.0,
-        "only {within}% of the frames within 15 degrees: {out}"
+        s["away"].as_u64() > Some(0),
+        "nothing left the picture: {out}"
     );
     assert_eq!(
         s["lost_away"], s["away"],
         "frames out of the picture not reported lost: {out}"
     );
-    assert!(s["away"].as_u64() > Some(0));
     let recovered = s["recovered_after_s"].as_array().map_or(0, Vec::len);
     assert!(
-        recovered >= 1,
-        "tracking never found the object again: {out}"
+        recovered >= returns,
+        "tracking found the object again after {recovered} of {returns} stretches away: {out}"
     );
+    let within = s["within_15_pct"].as_f64().expect("scored");
+    assert!(
+        within >= min_within,
+        "only {within}% of the frames within 15 degrees: {out}"
+    );
+}
+
+#[test]
+fn the_sample_object_is_tracked_along_a_rendered_path_lost_and_found_again() {
+    let Some((s, out)) = tracked("track", &[], &["--loops", "2"]) else {
+        return;
+    };
+    assert_held(&s, &out, 1, 80.0);
 }
 
 #[test]
@@ -166,20 +176,23 @@ fn an_object_back_while_a_full_estimate_ran_is_found_mid_turn_and_the_empty_scen
     ) else {
         return;
     };
-    assert_eq!(
-        s["lost_away"], s["away"],
-        "frames out of the picture not reported lost: {out}"
-    );
-    let recovered = s["recovered_after_s"].as_array().map_or(0, Vec::len);
-    assert!(
-        recovered >= 2,
-        "tracking did not find the object again after each stretch away: {out}"
-    );
-    let within = s["within_15_pct"].as_f64().expect("scored");
-    assert!(
-        within >= 80.0,
-        "only {within}% of the frames within 15 degrees: {out}"
-    );
+    assert_held(&s, &out, 2, 80.0);
+}
+
+#[test]
+fn an_object_found_again_nearer_than_it_is_is_also_fitted_at_the_distance_it_was_last_tracked_at() {
+    // As above, with the camera playing on 12 s, so that the track takes the object up again mid-turn.
+    // Fitted only where its match put it, the track held 77.0% of the frames within 15 degrees here
+    // (at 10 s the match put it 6.5% nearer than it was, and the pose turned to make up for the
+    // distance; BENCHMARKS.md, "Tracking after a return, at every delay").
+    let Some((s, out)) = tracked(
+        "plays-on-12",
+        &["--away", "8"],
+        &["--loops", "3", "--full-search-plays-s", "12"],
+    ) else {
+        return;
+    };
+    assert_held(&s, &out, 2, 90.0);
 }
 
 /// Checks that a run of the CLI failed (`accepted` says what it let through otherwise) and that its
