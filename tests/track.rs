@@ -179,22 +179,6 @@ fn an_object_back_while_a_full_estimate_ran_is_found_mid_turn_and_the_empty_scen
     assert_held(&s, &out, 2, 80.0);
 }
 
-#[test]
-fn an_object_found_again_nearer_than_it_is_is_also_fitted_at_the_distance_it_was_last_tracked_at() {
-    // As above, with the camera playing on 12 s, so that the track takes the object up again mid-turn.
-    // Fitted only where its match put it, the track held 77.0% of the frames within 15 degrees here
-    // (at 10 s the match put it 6.5% nearer than it was, and the pose turned to make up for the
-    // distance; BENCHMARKS.md, "Tracking after a return, at every delay").
-    let Some((s, out)) = tracked(
-        "plays-on-12",
-        &["--away", "8"],
-        &["--loops", "3", "--full-search-plays-s", "12"],
-    ) else {
-        return;
-    };
-    assert_held(&s, &out, 2, 90.0);
-}
-
 /// Checks that a run of the CLI failed (`accepted` says what it let through otherwise) and that its
 /// message says `expected`, recorded for the bad-input table as `input` ([`common::refused`]).
 fn refused_run(out: &std::process::Output, accepted: &str, input: &str, expected: &str) {

@@ -7,9 +7,8 @@
 //! picture, is *lost*. The frames after it are searched for the object: where its appearance (as last seen
 //! with confidence, and in the views the track kept of it, one per turn of [`VIEW_SPACING_DEG`]) matches
 //! the picture, the best matches scored at the rotation and distance they were seen at and the best
-//! probed (also from the distance the object was last tracked at), until one scores like a tracked
-//! frame again (an object back from out of view mid-turn is near one of the rotations it was tracked
-//! through).
+//! probed, until one scores like a tracked frame again (an object back from out of view mid-turn is near
+//! one of the rotations it was tracked through).
 //! A track lost for long (the object may have turned while out of view, where no seen rotation fits)
 //! asks its caller for a full estimate in the box where its colours are most, and takes that estimate's
 //! pose only if it scores like a tracked frame ([`Tracker::restart`]).
@@ -860,8 +859,7 @@ impl Tracker {
     }
 
     /// A lost track's search: every candidate (`given`, else the appearance matches, or the grid before
-    /// any) scored once in its own crop, the best probed from where it is and from the last good pose's
-    /// distance, the lower loss kept; with the loss evaluations it took.
+    /// any) scored once in its own crop, the best probed; with the loss evaluations it took.
     async fn search(
         &self,
         backend: Backend<'_>,
@@ -923,22 +921,9 @@ impl Tracker {
         let Some((_, start)) = best else {
             return Ok((None, evaluations));
         };
-        // Also fitted at the last good pose's distance along the same ray (the loss hardly tells a
-        // nearer pose turned from the right one, and an object is seldom back at another distance).
-        let held = Pose {
-            r: start.r,
-            t: start.t * (self.pose.t.z / start.t.z.max(1e-6)),
-        };
-        let mut found: Option<(Refined, f64)> = None;
-        for from in [start, held] {
-            let (fitted, n) = self
-                .fit(backend, frame, &[from], &start, RECOVERY_SCALE)
-                .await?;
-            evaluations += n;
-            if let Some(f) = fitted.filter(|f| found.as_ref().is_none_or(|b| f.0.loss < b.0.loss)) {
-                found = Some(f);
-            }
-        }
-        Ok((found, evaluations))
+        let (found, fitted) = self
+            .fit(backend, frame, &[start], &start, RECOVERY_SCALE)
+            .await?;
+        Ok((found, evaluations + fitted))
     }
 }
