@@ -44,7 +44,7 @@
 //   rotation is within MAX_TRACK_ERROR_DEG of the path's on MIN_TRACKED of the frames that show the object
 //   whole until it first leaves, the frame rate and latency are reported while tracking, and the stretch
 //   out of the picture is reported lost and recovered within MAX_TRACK_ERROR_DEG;
-//   it lasts 8 s, so the lost track asks for a full estimate (the page freezes the frame and runs one),
+//   it lasts 12 s, so the lost track asks for a full estimate (the page freezes the frame and runs one),
 //   which on a picture without the object must not be taken up (`cargo test --test track` checks one
 //   that finds an object that came back turned).
 // Usage: node tests/e2e/app.mjs [load|auto|kernels|nogpu|upload|boxes|phone|live|repro|result|all]   (screenshots in out/e2e/)
@@ -90,8 +90,9 @@ const CANCEL_MS = 500;
 // object whole.
 const MAX_TRACK_ERROR_DEG = 15;
 const MIN_TRACKED = 0.8;
-// How long the tracking runs before it waits for the full estimate: about one pass of the looped sequence
-// (21 s: 8 s of it out of the picture).
+// How long the tracking runs before it waits for the full estimate: most of one pass of the looped
+// sequence (25 s: 12 s of it out of the picture, so that a tab searching at 2.5 frames a second still
+// counts the 30 lost frames after which it asks for a full estimate).
 const TRACK_MS = 20_000;
 /** Longest wait, after those, for a lost track's full estimate to be answered, and then for the track. */
 const FULL_SEARCH_MS = 60_000;
@@ -804,7 +805,7 @@ async function liveMode(base) {
   await mkdir('out/e2e', { recursive: true });
   const [video, truthPath] = ['out/e2e/live.y4m', 'out/e2e/live-truth.json'];
   execFileSync(bin, ['sequence', '--bop', LMO, '--obj', '5', '--ref', '1107', '--keys', '79,3,156,17', '--background', '79',
-    '--away', '8', '--barcode', '--out', video, '--truth', truthPath], { stdio: 'inherit' });
+    '--away', '12', '--barcode', '--out', video, '--truth', truthPath], { stdio: 'inherit' });
   const truth = JSON.parse(await readFile(truthPath, 'utf8'));
   const browser = await chromium.launch({
     executablePath: CHROMIUM,
