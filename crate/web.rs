@@ -5,6 +5,7 @@
 
 use crate::bundle::RecordedResult;
 use crate::capture::{decode, upload, Frame, Mask, Plane};
+use crate::clock::now_s;
 use crate::crop::{rgb_of, Rgb};
 use crate::features::{ExtractorOptions, FeatureExtractor};
 use crate::geometry::{Intrinsics, Pose};
@@ -674,7 +675,7 @@ impl Session {
         // The estimated frame is tracked first: it sets the loss level a good pose scores at and the
         // object's appearance, whatever the camera shows by the time tracking starts.
         let q = &self.query;
-        finished(t.step(Backend::Cpu, q.rgb.clone(), &q.k))?.map_err(js_error)?;
+        finished(t.step(Backend::Cpu, q.rgb.clone(), &q.k, now_s()))?.map_err(js_error)?;
         Ok(Tracker(t))
     }
 }
@@ -693,7 +694,7 @@ impl Tracker {
         k: &[f64],
     ) -> Result<String, JsValue> {
         let (rgb, k) = video_frame(rgba, width, height, k)?;
-        let step = finished(self.0.step(Backend::Cpu, rgb, &k))?.map_err(js_error)?;
+        let step = finished(self.0.step(Backend::Cpu, rgb, &k, now_s()))?.map_err(js_error)?;
         Ok(self.step_json(&step, &k))
     }
 
@@ -709,8 +710,11 @@ impl Tracker {
     ) -> Result<String, JsValue> {
         let pose = pose_of(rotation, translation)?;
         let q = &session.query;
-        let step =
-            finished(self.0.restart(Backend::Cpu, q.rgb.clone(), &q.k, pose))?.map_err(js_error)?;
+        let step = finished(
+            self.0
+                .restart(Backend::Cpu, q.rgb.clone(), &q.k, pose, now_s()),
+        )?
+        .map_err(js_error)?;
         Ok(self.step_json(&step, &q.k))
     }
 

@@ -8,6 +8,9 @@
 mod common;
 
 use refpose::capture::y4m::Y4m;
+use refpose::solve::estimate::Backend;
+use refpose::solve::SearchConfig;
+use refpose::track::{TrackOptions, TrackState, Tracker};
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -177,6 +180,77 @@ fn an_object_back_while_a_full_estimate_ran_is_found_mid_turn_and_the_empty_scen
         return;
     };
     assert_held(&s, &out, 2, 80.0);
+}
+
+#[test]
+fn a_lost_track_asks_for_a_full_estimate_after_seconds_lost_however_few_frames_it_searched() {
+    let pair = common::sample_pair();
+    let query = &pair.frames[1];
+    let options = TrackOptions::default();
+    let mut tracker =
+        Tracker::new(&pair, &SearchConfig::fast(), pair.gt_pose(), options).expect("tracker");
+    let at = |tracker: &mut Tracker, rgb: &image::RgbImage, at_s: f64| {
+        pollster::block_on(tracker.step(Backend::Cpu, rgb.clone(), &query.k, at_s)).expect("step")
+    };
+    // Held still on view at 10 frames a second, long enough to hold.
+    for i in 0..options.anchor_frames {
+        let step = at(&mut tracker, &query.rgb, 0.1 * i as f64);
+        assert_eq!(step.state, TrackState::Tracking, "frame {i}: {step:?}");
+    }
+    let held_s = 0.1 * (options.anchor_frames - 1) as f64;
+    let (w, h) = query.rgb.dimensions();
+    let empty = image::RgbImage::from_pixel(w, h, image::Rgb([128, 128, 128]));
+    // A fast device: many lost frames, none asking before the wait is over (30 of them at 0.15 s
+    // each are 4.5 s).
+    let mut t = held_s;
+    let mut lost = 0;
+    let asked = loop {
+        t += 0.15;
+        let step = at(&mut tracker, &empty, t);
+        assert_ne!(
+            step.state,
+            TrackState::Tracking,
+            "an empty picture tracked at {t} s"
+        );
+        lost += 1;
+        if step.full_search.is_some() {
+            break t;
+        }
+        assert!(
+            t < held_s + 7.0,
+            "no full estimate asked for after {lost} lost frames"
+        );
+    };
+    let wait = options.full_search_after_s;
+    assert!(
+        (wait..wait + 0.2).contains(&(asked - held_s)),
+        "asked {} s after the track last held ({lost} lost frames), not {wait} s",
+        asked - held_s
+    );
+    // A slow device, after the estimate's answer (10 s later, nothing found): one frame in 2.5 s,
+    // asked for again at the first frame past the wait, counted from the answer.
+    let answered = asked + 10.0;
+    let step = pollster::block_on(tracker.restart(
+        Backend::Cpu,
+        empty.clone(),
+        &query.k,
+        pair.gt_pose(),
+        answered,
+    ))
+    .expect("restart");
+    assert!(step.full_search.is_none(), "asked again at the answer");
+    let slow: Vec<bool> = (1..=3)
+        .map(|i| {
+            at(&mut tracker, &empty, answered + 2.5 * i as f64)
+                .full_search
+                .is_some()
+        })
+        .collect();
+    assert_eq!(
+        slow,
+        [false, false, true],
+        "frames 2.5, 5 and 7.5 s after the answer: asked for a full estimate"
+    );
 }
 
 /// Checks that a run of the CLI failed (`accepted` says what it let through otherwise) and that its

@@ -247,7 +247,8 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
     while next < total {
         let i = next;
         next += a.every.max(1);
-        let mut step = pollster::block_on(tracker.step(backend, frame(i)?, &k))?;
+        let at_s = i as f64 / video.fps;
+        let mut step = pollster::block_on(tracker.step(backend, frame(i)?, &k, at_s))?;
         // Long lost: a full estimate in the box where the object's colours are (the tab does the same,
         // dropping the frames that arrive meanwhile: `--full-search-plays-s`).
         let mut full_search_s = None;
@@ -255,7 +256,14 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
             let t = refpose::clock::now_s();
             match full_estimate(i, BoxPx { x, y, w, h }) {
                 Ok((_, e)) => {
-                    step = pollster::block_on(tracker.restart(backend, frame(i)?, &k, e.pose()))?;
+                    let answered_s = at_s + played_on as f64 / video.fps;
+                    step = pollster::block_on(tracker.restart(
+                        backend,
+                        frame(i)?,
+                        &k,
+                        e.pose(),
+                        answered_s,
+                    ))?;
                 }
                 Err(e) => eprintln!("frame {i}: the full estimate in {x},{y},{w},{h} failed: {e}"),
             }
@@ -269,7 +277,7 @@ pub(crate) fn run(a: TrackArgs) -> CliResult {
         let relative = tracker.relative_rotation();
         let error = error_of(i, &relative);
         let line = json!({
-            "frame": i % video.len(), "pass": i / video.len(), "time_s": i as f64 / video.fps,
+            "frame": i % video.len(), "pass": i / video.len(), "time_s": at_s,
             "relative_rotation": rows(&relative), "translation": step.pose.t.to_array(),
             "loss": step.loss, "state": step.state, "inside": step.inside, "error_deg": error,
             "seconds": step.seconds, "evaluations": step.evaluations, "full_search_s": full_search_s,

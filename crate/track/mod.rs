@@ -9,9 +9,9 @@
 //! the picture, the best matches scored at the rotation and distance they were seen at and the best
 //! probed, until one scores like a tracked frame again (an object back from out of view mid-turn is near
 //! one of the rotations it was tracked through).
-//! A track lost for long (the object may have turned while out of view, where no seen rotation fits)
-//! asks its caller for a full estimate in the box where its colours are most, and takes that estimate's
-//! pose only if it scores like a tracked frame ([`Tracker::restart`]).
+//! A track lost for long (seconds, not frames: the object may have turned while out of view, where no
+//! seen rotation fits) asks its caller for a full estimate in the box where its colours are most, and
+//! takes that estimate's pose only if it scores like a tracked frame ([`Tracker::restart`]).
 
 pub mod detect;
 pub mod sequence;
@@ -114,10 +114,11 @@ pub struct TrackOptions {
     pub probe_depth: f64,
     /// The first round's rotation probe, degrees about each camera axis through the object's centre.
     pub probe_deg: f64,
-    /// After this many lost frames (not counting the frames of a track found again that did not hold
-    /// for `anchor_frames`), a step asks for a full estimate (a search over all rotations) in the box
-    /// where the object's colours are most; again after as many more (0: never).
-    pub full_search_after: usize,
+    /// Seconds (of the frames' own times) a track may stay lost, since it last held for
+    /// `anchor_frames` frames in a row or took up a full estimate's answer, before a step asks for a
+    /// full estimate (a search over all rotations) in the box where the object's colours are most
+    /// (0: never). Seconds, not frames: a slow device searches fewer frames in the same wait.
+    pub full_search_after_s: f64,
     /// Most views of the object a track keeps for a lost track's search: the first tracked frame's
     /// and the latest of those [`VIEW_SPACING_DEG`] apart (1: the first only).
     pub views: usize,
@@ -143,7 +144,7 @@ impl Default for TrackOptions {
             probe_shift: 0.01,
             probe_depth: 0.03,
             probe_deg: 2.0,
-            full_search_after: 30,
+            full_search_after_s: 6.0,
             views: 12,
         }
     }
@@ -192,7 +193,7 @@ pub struct TrackStep {
     /// Seconds this frame took.
     pub seconds: f64,
     /// The box (x, y, w, h) of this frame where a full estimate should search for the object: the track
-    /// has been lost for [`TrackOptions::full_search_after`] frames. Its pose goes to
+    /// has been lost for [`TrackOptions::full_search_after_s`] seconds. Its pose goes to
     /// [`Tracker::restart`] with this frame.
     pub full_search: Option<[u32; 4]>,
 }
@@ -217,6 +218,9 @@ pub struct Tracker {
     /// Lost frames since the track last held for `anchor_frames` frames in a row or asked for a full
     /// estimate (a track that finds something for a frame and slips again is still lost).
     lost_streak: usize,
+    /// The time of the frame at which the track last held for `anchor_frames` frames in a row or took
+    /// up a full estimate's answer (None before the first frame).
+    held_at: Option<f64>,
     /// Tracked frames in a row.
     held: usize,
     radius: f64,
@@ -341,6 +345,7 @@ impl Tracker {
             crop_pose: None,
             lost: false,
             lost_streak: 0,
+            held_at: None,
             held: 0,
             radius,
             mesh_frame: pair.mesh_frame,
@@ -367,28 +372,34 @@ impl Tracker {
         self.radius
     }
 
-    /// Tracks one frame (`rgb` with intrinsics `k`).
+    /// Tracks one frame (`rgb` with intrinsics `k`) shown at `at_s` seconds (any origin; the times
+    /// of a track's frames do not decrease).
     pub async fn step(
         &mut self,
         backend: Backend<'_>,
         rgb: image::RgbImage,
         k: &Intrinsics,
+        at_s: f64,
     ) -> Result<TrackStep, Error> {
-        self.step_from(backend, rgb, k, None).await
+        self.step_from(backend, rgb, k, at_s, None).await
     }
 
     /// The frame a step asked a full estimate for, searched from that estimate's `pose` instead of the
     /// track's own candidates: found again only if it scores like a tracked frame (a full estimate
-    /// always returns some pose, wherever the object is).
+    /// always returns some pose, wherever the object is). `at_s` is when the estimate's answer came
+    /// (the frames shown while it ran are not the track's): the wait for the next full estimate
+    /// counts from there.
     pub async fn restart(
         &mut self,
         backend: Backend<'_>,
         rgb: image::RgbImage,
         k: &Intrinsics,
         pose: Pose,
+        at_s: f64,
     ) -> Result<TrackStep, Error> {
         self.lost = true;
-        self.step_from(backend, rgb, k, Some(pose)).await
+        self.held_at = Some(at_s);
+        self.step_from(backend, rgb, k, at_s, Some(pose)).await
     }
 
     /// A step; a lost track searches from `given` when there is one.
@@ -397,6 +408,7 @@ impl Tracker {
         backend: Backend<'_>,
         rgb: image::RgbImage,
         k: &Intrinsics,
+        at_s: f64,
         given: Option<Pose>,
     ) -> Result<TrackStep, Error> {
         let t0 = now_s();
@@ -505,14 +517,17 @@ impl Tracker {
             self.held += 1;
             if self.held >= self.options.anchor_frames {
                 self.lost_streak = 0;
+                self.held_at = Some(at_s);
             }
         }
-        let n = self.options.full_search_after;
-        let full_search = (given.is_none() && n > 0 && self.lost_streak >= n)
+        let held_at = *self.held_at.get_or_insert(at_s);
+        let after = self.options.full_search_after_s;
+        let full_search = (given.is_none() && self.lost && after > 0.0 && at_s - held_at >= after)
             .then(|| self.where_colours_are(&frame))
             .flatten();
         if full_search.is_some() {
             self.lost_streak = 0;
+            self.held_at = Some(at_s);
         }
         Ok(TrackStep {
             pose: self.pose,

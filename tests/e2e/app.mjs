@@ -91,8 +91,8 @@ const CANCEL_MS = 500;
 const MAX_TRACK_ERROR_DEG = 15;
 const MIN_TRACKED = 0.8;
 // How long the tracking runs before it waits for the full estimate: most of one pass of the looped
-// sequence (25 s: 12 s of it out of the picture, so that a tab searching at 2.5 frames a second still
-// counts the 30 lost frames after which it asks for a full estimate).
+// sequence (25 s: 12 s of it out of the picture, twice the 6 s a track stays lost before it asks for a
+// full estimate, however few frames a slow tab searches meanwhile).
 const TRACK_MS = 20_000;
 /** Longest wait, after those, for a lost track's full estimate to be answered, and then for the track. */
 const FULL_SEARCH_MS = 60_000;
