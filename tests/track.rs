@@ -3,7 +3,8 @@
 //! every second frame tracked over two passes (as a tab at about half the video's rate drops the
 //! others). The bounds: within 15 degrees of the path on 80% of the frames that show the object
 //! whole; the stretch out of the picture reported lost, and tracking found again when it returns; and,
-//! where the object comes back turned, found again by the full estimate a long-lost track asks for.
+//! where the object comes back turned, found again by the full estimate a long-lost track asks for. On
+//! the bundled sample alone (no ../shared): when a lost track asks for that full estimate.
 
 mod common;
 
