@@ -740,6 +740,7 @@ struct StepView {
     translation: [f64; 3],
     axes: Vec<[f64; 2]>,
     full_search: Option<[u32; 4]>,
+    full_search_in_s: Option<f64>,
 }
 
 impl Tracker {
@@ -756,6 +757,7 @@ impl Tracker {
             translation: pose.t.to_array(),
             axes: axes(k, &pose, self.0.radius()),
             full_search: step.full_search,
+            full_search_in_s: step.full_search_in_s,
         };
         serde_json::to_string(&view).unwrap_or_default()
     }

@@ -196,6 +196,9 @@ pub struct TrackStep {
     /// has been lost for [`TrackOptions::full_search_after_s`] seconds. Its pose goes to
     /// [`Tracker::restart`] with this frame.
     pub full_search: Option<[u32; 4]>,
+    /// Seconds until a lost track asks for a full estimate (None while tracking, or when none will be
+    /// asked for): what a user waits, shown in the tab.
+    pub full_search_in_s: Option<f64>,
 }
 
 /// Follows one object from frame to frame.
@@ -529,6 +532,8 @@ impl Tracker {
             self.lost_streak = 0;
             self.held_at = Some(at_s);
         }
+        let full_search_in_s = (self.lost && after > 0.0)
+            .then(|| (after - (at_s - self.held_at.unwrap_or(at_s))).max(0.0));
         Ok(TrackStep {
             pose: self.pose,
             loss,
@@ -538,6 +543,7 @@ impl Tracker {
             evaluations,
             seconds: now_s() - t0,
             full_search,
+            full_search_in_s,
         })
     }
 

@@ -853,7 +853,14 @@ async function liveMode(base) {
       const s = document.getElementById('live-status');
       return s.dataset.state === 'tracking' && Number(s.dataset.rate) > 0 && /tracked frames\/s · latency/.test(s.textContent) && s.textContent;
     }, null, { timeout: TRACK_MS, polling: 100 }).then((h) => h.jsonValue(), () => null);
-    await page.waitForTimeout(TRACK_MS);
+    // Once the object has left, the status says how long until the full estimate over every rotation.
+    const tracking = Date.now();
+    const countdown = await page.waitForFunction(() => {
+      const s = document.getElementById('live-status');
+      return s.dataset.state === 'lost' && /a full estimate in \d+ s/.test(s.textContent) && s.textContent;
+    }, null, { timeout: TRACK_MS, polling: 100 }).then((h) => h.jsonValue(), () => null);
+    check(countdown, `[live] a lost track's status counts down to its full estimate: "${countdown}"`);
+    await page.waitForTimeout(Math.max(0, TRACK_MS - (Date.now() - tracking)));
     // Away for long, the track asks for a full estimate (a run), then searches on until the object is back.
     const answered = await page.waitForFunction(() => Number(document.getElementById('live-status').dataset.fullSearches || 0) > 0, null, { timeout: FULL_SEARCH_MS })
       .then(() => true, () => false);
