@@ -253,8 +253,9 @@ export function onTracked(m) {
   status.dataset.rate = rate.toFixed(2);
   status.dataset.frames = String(live.lines.length);
   status.dataset.fullSearches = String(Number(status.dataset.fullSearches || 0) + (m.fullSearch ? 1 : 0));
-  // What the user waits for while it is lost: the full estimate over every rotation.
-  const wait = lost && s.full_search_in_s !== null && !s.full_search ? ` · a full estimate in ${Math.ceil(s.full_search_in_s)} s` : '';
+  // What the user waits for while it is lost (the tracker gives null while tracking): the full estimate
+  // over every rotation, unless it is asked for now.
+  const wait = s.full_search_in_s !== null && !s.full_search ? ` · a full estimate in ${Math.ceil(s.full_search_in_s)} s` : '';
   status.textContent = `${lost ? `LOST (${why})` : 'tracking'}${m.fullSearch ? (lost ? ' after a full estimate' : ', found again by a full estimate') : ''}${wait}` +
     ` · loss ${s.loss === null ? '–' : s.loss.toFixed(3)}` +
     ` · ${rate.toFixed(1)} tracked frames/s · latency ${latency.toFixed(0)} ms (step ${(s.seconds * 1000).toFixed(0)} ms)`;
